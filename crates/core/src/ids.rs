@@ -1,0 +1,158 @@
+//! Identifiers and the small closed vocabularies (actor classes, high-level actions).
+//!
+//! Codes are stable: they are written into shared-memory messages and Parquet files
+//! (`schemas/`), so a variant's code never changes once released.
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// A scene: one LiDAR sweep (and its map) at one instant of one log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct SceneId(pub u64);
+
+/// A drive log: a sequence of scenes recorded by one vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct LogId(pub u64);
+
+impl fmt::Display for SceneId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "scene {}", self.0)
+    }
+}
+
+impl fmt::Display for LogId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "log {}", self.0)
+    }
+}
+
+/// A numeric code that names no variant of a closed vocabulary.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{code} is not a valid {vocabulary} code (valid: 0..={max})")]
+pub struct UnknownCode {
+    /// The vocabulary the code was read for (`"actor class"`, `"action"`).
+    pub vocabulary: &'static str,
+    /// The code that was read.
+    pub code: u32,
+    /// The largest valid code.
+    pub max: u32,
+}
+
+impl crate::ErrorDomain for UnknownCode {
+    fn domain(&self) -> crate::Domain {
+        crate::Domain::User
+    }
+}
+
+macro_rules! vocabulary {
+    ($(#[$m:meta])* $name:ident, $label:literal, { $($(#[$vm:meta])* $v:ident = $code:literal => $s:literal),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        #[repr(u8)]
+        pub enum $name {
+            $($(#[$vm])* $v = $code),+
+        }
+
+        impl $name {
+            /// Every variant, in code order.
+            pub const ALL: &'static [$name] = &[$($name::$v),+];
+            /// Number of variants.
+            pub const COUNT: usize = Self::ALL.len();
+
+            /// The stable numeric code written to messages and tables.
+            pub const fn code(self) -> u8 {
+                self as u8
+            }
+
+            /// The variant with this code.
+            pub fn from_code(code: u32) -> Result<Self, UnknownCode> {
+                match code {
+                    $($code => Ok($name::$v),)+
+                    _ => Err(UnknownCode { vocabulary: $label, code, max: (Self::COUNT - 1) as u32 }),
+                }
+            }
+
+            /// The lowercase name used in tables, JSONL and on the command line.
+            pub const fn name(self) -> &'static str {
+                match self { $($name::$v => $s),+ }
+            }
+
+            /// This variant's position in [`Self::ALL`] (equal to its code).
+            pub const fn index(self) -> usize {
+                self as usize
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    };
+}
+
+vocabulary!(
+    /// The class of an actor (the paper's multi-class setting: vehicles, pedestrians, cyclists).
+    ActorClass, "actor class", {
+        /// Cars, trucks, buses.
+        Vehicle = 0 => "vehicle",
+        /// People on foot.
+        Pedestrian = 1 => "pedestrian",
+        /// People on bicycles.
+        Cyclist = 2 => "cyclist",
+    }
+);
+
+vocabulary!(
+    /// The high-level action of an actor over the prediction horizon (the paper's Table 1
+    /// breakdown, plus U-turns).
+    Action, "action", {
+        /// Not moving (parked, or waiting).
+        Stationary = 0 => "stationary",
+        /// Driving or walking straight.
+        Straight = 1 => "straight",
+        /// Turning left.
+        Left = 2 => "left",
+        /// Turning right.
+        Right = 3 => "right",
+        /// Reversing direction.
+        UTurn = 4 => "u_turn",
+    }
+);
+
+impl Action {
+    /// Whether the actor moves (everything but [`Action::Stationary`]).
+    pub const fn is_moving(self) -> bool {
+        !matches!(self, Action::Stationary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_round_trip_and_unknown_codes_are_errors() {
+        for c in ActorClass::ALL {
+            assert_eq!(ActorClass::from_code(c.code() as u32).unwrap(), *c);
+        }
+        for a in Action::ALL {
+            assert_eq!(Action::from_code(a.code() as u32).unwrap(), *a);
+        }
+        let err = ActorClass::from_code(3).unwrap_err();
+        assert_eq!(err.max, 2);
+        assert!(err.to_string().contains("actor class"), "{err}");
+        assert!(Action::from_code(5).is_err());
+    }
+
+    #[test]
+    fn serde_names_match_display_names() {
+        for a in Action::ALL {
+            let json = serde_json::to_string(a).unwrap();
+            assert_eq!(json, format!("\"{}\"", a.name()));
+        }
+    }
+}

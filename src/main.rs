@@ -1,0 +1,8 @@
+//! `tessera`: the command line. Glue only — every subcommand parses its arguments and calls
+//! a library crate.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    cli::run()
+}

@@ -1,0 +1,5 @@
+//! End-to-end tests of the `tessera` binary: one entry point, one module per area.
+//! Regression tests are named after the issue they pin (`issue_N_...`).
+
+mod schema_cli;
+mod util;

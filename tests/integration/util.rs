@@ -1,0 +1,24 @@
+//! Helpers shared by the integration tests.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The built `tessera` binary.
+pub fn tessera() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tessera"))
+}
+
+/// Runs `tessera` with arguments and returns its output.
+pub fn run(args: &[&str]) -> Output {
+    tessera().args(args).output().expect("tessera runs")
+}
+
+/// The repository root (for `schemas/`).
+pub fn repo_root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `schemas/tables/<name>.json`.
+pub fn table_spec_path(name: &str) -> PathBuf {
+    repo_root().join("schemas").join("tables").join(format!("{name}.json"))
+}
