@@ -20,6 +20,7 @@ mod decode;
 mod encode;
 mod header;
 mod layout;
+pub mod log;
 
 pub use decode::{
     DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, decode,
@@ -30,3 +31,4 @@ pub use header::{
     PredictionHeader, SCHEMA_VERSION,
 };
 pub use layout::{DETECTION_FIXED_SIZE, Layout, SECTION_ALIGN, SceneDims, Section};
+pub use log::{LogError, LogReader, LogWriter};

@@ -295,3 +295,30 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn logs_round_trip_and_report_a_torn_tail() {
+    let msgs: Vec<OwnedMessage> = (0..4).map(|n| message(small_dims(n, n as u16 % 2))).collect();
+    let mut w = LogWriter::new(Vec::new()).unwrap();
+    for m in &msgs {
+        w.append(&m.header, m.payload()).unwrap();
+    }
+    let bytes = w.finish().unwrap();
+    let back: Vec<OwnedMessage> = LogReader::new(&bytes[..]).unwrap().map(Result::unwrap).collect();
+    assert_eq!(back, msgs);
+    // Cut inside the last record: the first three stand, then a torn-record error.
+    let cut = &bytes[..bytes.len() - 10];
+    let results: Vec<_> = LogReader::new(cut).unwrap().collect();
+    assert_eq!(results.len(), 4);
+    assert!(results[..3].iter().all(Result::is_ok));
+    assert!(matches!(results[3], Err(LogError::TornRecord { .. })));
+    // Not a log at all.
+    assert!(matches!(LogReader::new(&b"PAR1...."[..]), Err(LogError::BadMagic { .. })));
+    let mut v2 = bytes.clone();
+    v2[8] = 2;
+    assert!(matches!(LogReader::new(&v2[..]), Err(LogError::UnsupportedVersion { found: 2 })));
+    // A corrupt length is refused, not allocated.
+    let mut bad = bytes.clone();
+    bad[16..24].copy_from_slice(&u64::MAX.to_le_bytes());
+    assert!(matches!(LogReader::new(&bad[..]).unwrap().next(), Some(Err(LogError::BadLength { .. }))));
+}
