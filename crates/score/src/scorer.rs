@@ -1,0 +1,260 @@
+//! The fast scorer.
+
+use tessera_core::entropy::{binary_entropy_into, reference::categorical_entropy};
+use tessera_core::geometry::GridShape;
+use tessera_core::{ActorClass, CostModel, Grid, ProbabilityError, RegionId};
+use tessera_message::SceneView;
+
+/// Why a scene could not be scored.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("scene {scene_id} from worker {worker_id} (sequence {sequence}): anchor class {class}: {source}")]
+pub struct ScoreError {
+    /// Scene.
+    pub scene_id: u64,
+    /// Worker.
+    pub worker_id: u32,
+    /// Sequence.
+    pub sequence: u64,
+    /// Anchor class whose map holds the invalid probability.
+    pub class: usize,
+    /// The invalid value and its index within the class map.
+    pub source: ProbabilityError,
+}
+
+impl tessera_core::ErrorDomain for ScoreError {
+    fn domain(&self) -> tessera_core::Domain {
+        tessera_core::Domain::User
+    }
+}
+
+/// Whole-scene totals; each detection counted once.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SceneTotals {
+    /// Σ H_D over every anchor of every class (nats).
+    pub det_entropy: f64,
+    /// Σ H_P over every detection (nats).
+    pub pred_entropy: f64,
+    /// Σ predicted loss over every detection.
+    pub predicted_loss: f64,
+    /// Cost model applied to every detection (actors only).
+    pub est_cost: f64,
+}
+
+/// One detection's scores and cells.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DetectionScore {
+    /// H_P of its mixture weights.
+    pub pred_entropy: f32,
+    /// Grid cell of its centre, `None` outside the extent.
+    pub centre: Option<RegionId>,
+    /// Range of its cells in [`SceneScores::cells`].
+    pub cells: std::ops::Range<usize>,
+}
+
+/// Every score of one scene. Per-region vectors are indexed row-major (`row · cols + col`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneScores {
+    /// The grid over the scene's extent.
+    pub grid: Grid,
+    /// Σ H_D per region, per anchor class.
+    pub det_entropy_by_class: [Vec<f32>; ActorClass::COUNT],
+    /// Σ H_D per region, all classes.
+    pub det_entropy: Vec<f32>,
+    /// Σ H_P over detections touching the region.
+    pub pred_entropy: Vec<f32>,
+    /// Detections touching the region.
+    pub est_actors: Vec<u32>,
+    /// Cost model applied to the detections touching the region.
+    pub est_cost: Vec<f32>,
+    /// Σ predicted loss over detections touching the region.
+    pub predicted_loss: Vec<f32>,
+    /// Scene totals.
+    pub totals: SceneTotals,
+    /// Per detection, in message order.
+    pub detections: Vec<DetectionScore>,
+    /// Row-major indices of the cells each detection touches (see [`DetectionScore::cells`]).
+    pub cells: Vec<u32>,
+}
+
+impl SceneScores {
+    fn reset(&mut self, grid: Grid) {
+        let n = grid.len();
+        self.grid = grid;
+        for v in self.det_entropy_by_class.iter_mut().chain([
+            &mut self.det_entropy,
+            &mut self.pred_entropy,
+            &mut self.est_cost,
+            &mut self.predicted_loss,
+        ]) {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.est_actors.clear();
+        self.est_actors.resize(n, 0);
+        self.totals = SceneTotals::default();
+        self.detections.clear();
+        self.cells.clear();
+    }
+
+    /// The cells of detection `i`, row-major indices.
+    pub fn detection_cells(&self, i: usize) -> &[u32] {
+        &self.cells[self.detections[i].cells.clone()]
+    }
+}
+
+/// The anchor→cell maps of one geometry, as runs of consecutive anchor columns.
+#[derive(Debug, Clone, PartialEq)]
+struct AnchorMap {
+    key: (u32, [u32; 4], u16, u16),
+    row_cells: Vec<u16>,
+    col_runs: Vec<(usize, usize, u16)>,
+}
+
+/// Scores scenes, reusing its buffers and the anchor maps of the last geometry seen.
+#[derive(Debug, Clone)]
+pub struct Scorer {
+    shape: GridShape,
+    cost: CostModel,
+    map: Option<AnchorMap>,
+    row: Vec<f32>,
+    touched: Vec<RegionId>,
+}
+
+impl Scorer {
+    /// A scorer for a grid shape and cost model (validate the model first).
+    pub fn new(shape: GridShape, cost: CostModel) -> Self {
+        Self { shape, cost, map: None, row: Vec::new(), touched: Vec::new() }
+    }
+
+    /// The grid shape.
+    pub fn shape(&self) -> GridShape {
+        self.shape
+    }
+
+    /// Scores a scene into fresh [`SceneScores`].
+    pub fn score(&mut self, view: &SceneView<'_>) -> Result<SceneScores, ScoreError> {
+        let grid = Grid::new(view.extent, self.shape);
+        let mut out = SceneScores {
+            grid,
+            det_entropy_by_class: Default::default(),
+            det_entropy: Vec::new(),
+            pred_entropy: Vec::new(),
+            est_actors: Vec::new(),
+            est_cost: Vec::new(),
+            predicted_loss: Vec::new(),
+            totals: SceneTotals::default(),
+            detections: Vec::new(),
+            cells: Vec::new(),
+        };
+        self.score_into(view, &mut out)?;
+        Ok(out)
+    }
+
+    /// Scores a scene into `out`, reusing its allocations.
+    pub fn score_into(&mut self, view: &SceneView<'_>, out: &mut SceneScores) -> Result<(), ScoreError> {
+        let grid = Grid::new(view.extent, self.shape);
+        out.reset(grid);
+        self.anchors(view, out)?;
+        self.detections(view, out);
+        Ok(())
+    }
+
+    fn anchor_map(&mut self, view: &SceneView<'_>, grid: &Grid) -> &AnchorMap {
+        let e = view.extent.rect();
+        let bits = [e.x_min as f32, e.x_max as f32, e.y_min as f32, e.y_max as f32].map(f32::to_bits);
+        let key = (
+            self.shape.rows() as u32 * 65536 + self.shape.cols() as u32,
+            bits,
+            view.dims.anchor_rows,
+            view.dims.anchor_cols,
+        );
+        if self.map.as_ref().is_none_or(|m| m.key != key) {
+            let (row_cells, col_cells) =
+                grid.anchor_cells(view.dims.anchor_rows as u32, view.dims.anchor_cols as u32);
+            let mut col_runs: Vec<(usize, usize, u16)> = Vec::new();
+            for (c, &cell) in col_cells.iter().enumerate() {
+                match col_runs.last_mut() {
+                    Some(run) if run.2 == cell => run.1 = c + 1,
+                    _ => col_runs.push((c, c + 1, cell)),
+                }
+            }
+            self.map = Some(AnchorMap { key, row_cells, col_runs });
+        }
+        self.map.as_ref().expect("just set")
+    }
+
+    fn anchors(&mut self, view: &SceneView<'_>, out: &mut SceneScores) -> Result<(), ScoreError> {
+        let grid = out.grid;
+        let cols = self.shape.cols() as usize;
+        let width = view.dims.anchor_cols as usize;
+        let mut row = std::mem::take(&mut self.row);
+        row.resize(width, 0.0);
+        let map = self.anchor_map(view, &grid).clone();
+        let mut total = 0.0f64;
+        for class in 0..view.dims.anchor_classes as usize {
+            let anchors = view.class_anchors(class);
+            let sums = &mut out.det_entropy_by_class[class];
+            for (r, cell_row) in map.row_cells.iter().enumerate() {
+                let probs = &anchors[r * width..(r + 1) * width];
+                binary_entropy_into(probs, &mut row).map_err(|source| {
+                    let source = match source {
+                        ProbabilityError::NotFinite { index, value } => {
+                            ProbabilityError::NotFinite { index: r * width + index, value }
+                        }
+                        ProbabilityError::OutOfRange { index, value } => {
+                            ProbabilityError::OutOfRange { index: r * width + index, value }
+                        }
+                        other => other,
+                    };
+                    ScoreError {
+                        scene_id: view.header.scene_id,
+                        worker_id: view.header.worker_id,
+                        sequence: view.header.sequence,
+                        class,
+                        source,
+                    }
+                })?;
+                let base = *cell_row as usize * cols;
+                for &(start, end, cell_col) in &map.col_runs {
+                    let s: f32 = row[start..end].iter().sum();
+                    sums[base + cell_col as usize] += s;
+                }
+            }
+            total += sums.iter().map(|&s| s as f64).sum::<f64>();
+        }
+        self.row = row;
+        for (i, d) in out.det_entropy.iter_mut().enumerate() {
+            *d = out.det_entropy_by_class.iter().map(|c| c[i]).sum();
+        }
+        out.totals.det_entropy = total;
+        Ok(())
+    }
+
+    fn detections(&mut self, view: &SceneView<'_>, out: &mut SceneScores) {
+        let grid = out.grid;
+        for d in view.detections.iter() {
+            let h = categorical_entropy(d.mixture_weights()) as f32;
+            let bbox = d.bbox();
+            let loss = d.predicted_loss();
+            let cost = self.cost.actor_cost(d.class());
+            grid.cells_touched(&bbox, &mut self.touched);
+            let start = out.cells.len();
+            for r in &self.touched {
+                let i = grid.index(*r).expect("cells_touched returns cells of the grid") as usize;
+                out.cells.push(i as u32);
+                out.pred_entropy[i] += h;
+                out.est_actors[i] += 1;
+                out.est_cost[i] += cost as f32;
+                out.predicted_loss[i] += loss;
+            }
+            out.detections.push(DetectionScore {
+                pred_entropy: h,
+                centre: grid.cell_of(bbox.x() as f64, bbox.y() as f64),
+                cells: start..out.cells.len(),
+            });
+            out.totals.pred_entropy += h as f64;
+            out.totals.predicted_loss += loss as f64;
+            out.totals.est_cost += cost;
+        }
+    }
+}
