@@ -169,7 +169,15 @@ impl ParquetFile {
 
     /// Finishes the file, makes it durable and renames it into place. Nothing is visible
     /// under the final name before this returns `Ok`.
-    pub fn commit(mut self) -> Result<CommittedFile, StoreError> {
+    pub fn commit(self) -> Result<CommittedFile, StoreError> {
+        self.stage()?.publish()
+    }
+
+    /// Finishes the file and makes it durable under its in-progress name, without
+    /// publishing it. A caller that must publish several files as one unit records the
+    /// staged files (in a commit log) and then publishes them: after a crash, a recorded
+    /// staged file is rolled forward with [`StagedFile::publish`], an unrecorded one deleted.
+    pub fn stage(mut self) -> Result<StagedFile, StoreError> {
         let writer = self.writer.take().expect("writer present until commit");
         let buffered =
             writer.into_inner().map_err(|source| StoreError::Parquet { path: self.temp.clone(), source })?;
@@ -180,13 +188,53 @@ impl ParquetFile {
         })?;
         file.sync_all().map_err(io("syncing", &self.temp))?;
         let bytes = file.metadata().map_err(io("reading metadata of", &self.temp))?.len();
-        drop(file);
+        Ok(StagedFile { temp: self.temp.clone(), dest: self.dest.clone(), rows: self.rows, bytes })
+    }
+
+    /// Like [`create`](Self::create), with the in-progress name chosen by the caller (it must
+    /// start with [`IN_PROGRESS_PREFIX`] and lie in the destination's directory), so that a
+    /// commit log can name it before it is published.
+    pub fn create_staged(
+        table: Table,
+        dest: impl Into<PathBuf>,
+        temp_name: &str,
+        options: WriteOptions,
+    ) -> Result<Self, StoreError> {
+        let mut f = Self::create(table, dest, options)?;
+        let temp = f.dest.with_file_name(temp_name);
+        debug_assert!(temp_name.starts_with(IN_PROGRESS_PREFIX));
+        fs::rename(&f.temp, &temp).map_err(io("renaming", &temp))?;
+        f.temp = temp;
+        Ok(f)
+    }
+}
+
+/// A complete, durable file under its in-progress name (see [`ParquetFile::stage`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StagedFile {
+    /// The in-progress path.
+    pub temp: PathBuf,
+    /// Where it will be published.
+    pub dest: PathBuf,
+    /// Rows.
+    pub rows: u64,
+    /// Bytes on disk.
+    pub bytes: u64,
+}
+
+impl StagedFile {
+    /// Renames the file into place and makes the rename durable. Idempotent: a file already
+    /// published (the temp gone, the destination present) is reported as published.
+    pub fn publish(self) -> Result<CommittedFile, StoreError> {
+        if !self.temp.exists() && self.dest.exists() {
+            return Ok(CommittedFile { path: self.dest, rows: self.rows, bytes: self.bytes });
+        }
         if self.dest.exists() {
-            return Err(StoreError::Exists(self.dest.clone()));
+            return Err(StoreError::Exists(self.dest));
         }
         fs::rename(&self.temp, &self.dest).map_err(io("renaming into place", &self.dest))?;
         sync_dir(self.dest.parent().unwrap_or(Path::new(".")))?;
-        Ok(CommittedFile { path: self.dest.clone(), rows: self.rows, bytes })
+        Ok(CommittedFile { path: self.dest, rows: self.rows, bytes: self.bytes })
     }
 }
 

@@ -106,3 +106,28 @@ fn invalid_label_rows_are_named() {
     assert_eq!(err.row, 0);
     assert!(err.problem.contains("actor class"), "{err}");
 }
+
+#[test]
+fn staged_files_are_invisible_until_published_and_publish_is_idempotent() {
+    let dir = temp_dir("staged");
+    let mut b = LabelsBuilder::new();
+    b.push(&row(3));
+    let temp_name = format!("{IN_PROGRESS_PREFIX}c7-labels.parquet");
+    let mut f = ParquetFile::create_staged(
+        Table::Labels,
+        dir.join("p/part-7.parquet"),
+        &temp_name,
+        WriteOptions::default(),
+    )
+    .unwrap();
+    f.write(&b.finish().unwrap()).unwrap();
+    let staged = f.stage().unwrap();
+    assert_eq!(staged.temp, dir.join("p").join(&temp_name));
+    assert!(staged.temp.exists() && !staged.dest.exists());
+    let again = staged.clone();
+    let committed = staged.publish().unwrap();
+    assert!(committed.path.exists() && !again.temp.exists());
+    // Rolling forward a second time (recovery after a crash mid-publish) is harmless.
+    assert_eq!(again.publish().unwrap().path, committed.path);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
