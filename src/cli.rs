@@ -1,11 +1,11 @@
-//! Argument parsing and dispatch to the library crates.
+//! Argument parsing and dispatch to the subcommands.
 
-use std::io::Write;
 use std::process::ExitCode;
 
-use anyhow::{Context, Result, bail};
-use clap::{Parser, Subcommand, ValueEnum};
-use tessera_schema::Table;
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+
+use crate::commands;
 
 /// Tessera decides what to label in perception-and-prediction datasets: it scores regions of
 /// scenes by model uncertainty and selects budgeted labeling batches (Segal et al., "Just
@@ -19,24 +19,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Print the schema of a table Tessera reads or writes (all tables without an argument).
-    Schema {
-        /// Table name: scenes, regions, detections, labels, ledger, batches.
-        table: Option<String>,
-        /// Output format.
-        #[arg(long, value_enum, default_value_t = SchemaFormat::Markdown)]
-        format: SchemaFormat,
-    },
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum SchemaFormat {
-    /// Human-readable field tables with units.
-    Markdown,
-    /// The machine-readable spec, as in `schemas/tables/`.
-    Json,
-    /// The Arrow schema the Rust side writes.
-    Arrow,
+    Schema(commands::schema::SchemaArgs),
+    Sim(commands::sim::SimArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and exit code 1.
@@ -53,33 +37,7 @@ pub fn run() -> ExitCode {
 
 fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Schema { table, format } => schema(table.as_deref(), format),
+        Command::Schema(args) => commands::schema::run(args),
+        Command::Sim(args) => commands::sim::run(args),
     }
-}
-
-fn schema(table: Option<&str>, format: SchemaFormat) -> Result<()> {
-    let tables = match table {
-        None => Table::ALL.to_vec(),
-        Some(name) => match Table::from_name(name) {
-            Some(t) => vec![t],
-            None => {
-                let known: Vec<&str> = Table::ALL.iter().map(|t| t.name()).collect();
-                bail!("unknown table {name:?}; tables are: {}", known.join(", "));
-            }
-        },
-    };
-    let mut out = std::io::stdout().lock();
-    for t in tables {
-        let text = match format {
-            SchemaFormat::Markdown => t.spec().to_markdown(),
-            SchemaFormat::Json => t.spec_json().to_owned(),
-            SchemaFormat::Arrow => format!("{:#?}\n", t.schema()),
-        };
-        match writeln!(out, "{text}") {
-            // A closed pipe (`tessera schema | head`) is the reader's choice, not an error.
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),
-            other => other.context("writing to stdout")?,
-        }
-    }
-    Ok(())
 }

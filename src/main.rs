@@ -2,6 +2,8 @@
 //! a library crate.
 
 mod cli;
+mod commands;
+mod progress;
 
 fn main() -> std::process::ExitCode {
     cli::run()

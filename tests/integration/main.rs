@@ -2,4 +2,5 @@
 //! Regression tests are named after the issue they pin (`issue_N_...`).
 
 mod schema_cli;
+mod sim_cli;
 mod util;

@@ -22,3 +22,10 @@ pub fn repo_root() -> &'static Path {
 pub fn table_spec_path(name: &str) -> PathBuf {
     repo_root().join("schemas").join("tables").join(format!("{name}.json"))
 }
+
+/// A fresh, empty temporary directory unique to this process and name.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tessera-it-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}

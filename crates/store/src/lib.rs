@@ -20,5 +20,6 @@ mod parquet_file;
 
 pub use labels::{LabelReadError, LabelRow, LabelsBuilder};
 pub use parquet_file::{
-    CommittedFile, IN_PROGRESS_PREFIX, ParquetFile, StoreError, WriteOptions, clean_in_progress,
+    CommittedFile, IN_PROGRESS_PREFIX, ParquetFile, StagedFile, StoreError, WriteOptions, clean_in_progress,
+    sync_dir,
 };

@@ -1,0 +1,240 @@
+//! `tessera sim`: the simulated pool written to disk — ground-truth labels as Parquet (the
+//! `labels` table), and on request the simulated predictions as prediction logs (`.tpl`).
+//!
+//! Anchor maps are rendered only when predictions are requested, one scene at a time, so a
+//! paper-scale pool (100,000 scenes) of labels takes seconds and constant memory.
+
+use std::fs::{self, File};
+use std::io::BufWriter;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use tessera_message::{LogError, LogWriter, OwnedMessage, SceneEncoder};
+use tessera_schema::Table;
+use tessera_store::{IN_PROGRESS_PREFIX, LabelRow, LabelsBuilder, ParquetFile, StoreError, WriteOptions};
+
+use crate::message::{SIM_MODEL_VERSION, SimMessageError};
+use crate::{SimScene, Simulator};
+
+/// What to export.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExportOptions {
+    /// Scene indices to export.
+    pub scenes: Range<u64>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Also write the simulated predictions as prediction logs.
+    pub predictions: bool,
+    /// Scenes per prediction-log file.
+    pub scenes_per_log_file: u64,
+    /// Label rows per Parquet file.
+    pub rows_per_file: u64,
+    /// Model version written into prediction messages.
+    pub model_version: String,
+}
+
+impl ExportOptions {
+    /// Labels only, defaults for everything else.
+    pub fn labels(scenes: Range<u64>, out: impl Into<PathBuf>) -> Self {
+        Self {
+            scenes,
+            out: out.into(),
+            predictions: false,
+            scenes_per_log_file: 1000,
+            rows_per_file: 4 << 20,
+            model_version: SIM_MODEL_VERSION.to_owned(),
+        }
+    }
+}
+
+/// What was written.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ExportSummary {
+    /// Scenes exported.
+    pub scenes: u64,
+    /// Ground-truth actors written.
+    pub actors: u64,
+    /// Label files.
+    pub label_files: Vec<PathBuf>,
+    /// Prediction-log files.
+    pub prediction_files: Vec<PathBuf>,
+}
+
+/// Why an export failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// Writing Parquet failed.
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// Writing a prediction log failed.
+    #[error("prediction log {path}: {source}")]
+    Log {
+        /// The log file.
+        path: PathBuf,
+        /// The error.
+        source: LogError,
+    },
+    /// A scene could not be encoded.
+    #[error("scene {scene}: {source}")]
+    Message {
+        /// Scene index.
+        scene: u64,
+        /// The error.
+        source: SimMessageError,
+    },
+    /// A file-system operation failed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+impl tessera_core::ErrorDomain for ExportError {
+    fn domain(&self) -> tessera_core::Domain {
+        match self {
+            ExportError::Store(e) => e.domain(),
+            ExportError::Message { .. } => tessera_core::Domain::User,
+            _ => tessera_core::Domain::External,
+        }
+    }
+}
+
+/// The label rows of one scene's ground truth (full-scene labels: no batch, no region).
+pub fn label_rows(scene: &SimScene) -> impl Iterator<Item = LabelRow> + '_ {
+    scene.actors.iter().map(|a| LabelRow {
+        scene_id: scene.scene_id.0,
+        log_id: Some(scene.log_id.0),
+        batch_id: None,
+        region: None,
+        track_id: a.track_id,
+        class: a.class,
+        bbox: a.bbox,
+        action: Some(a.action),
+        speed: Some(a.speed_mps),
+        distance: Some(a.distance_m),
+        lidar_points: Some(a.lidar_points),
+        future: Some(a.future.clone()),
+    })
+}
+
+/// Encodes one simulated scene as an owned prediction message.
+pub fn encode_scene(
+    sim: &Simulator,
+    scene: &SimScene,
+    worker_id: u32,
+    sequence: u64,
+    model_version: &str,
+) -> Result<OwnedMessage, SimMessageError> {
+    let config = sim.config();
+    let dims = scene.message_dims(config)?;
+    let meta = scene.message_meta(config, worker_id, sequence, model_version);
+    let mut out = OwnedMessage::zeroed(tessera_message::Layout::of(&dims).payload_len);
+    let mut enc = SceneEncoder::new(out.payload_mut(), &meta, dims)?;
+    scene.write_message(&mut enc)?;
+    out.header = enc.finish();
+    Ok(out)
+}
+
+const CHUNK: u64 = 512;
+
+/// Exports scenes; `progress` is called with the number of scenes done so far.
+pub fn export(
+    sim: &Simulator,
+    opts: &ExportOptions,
+    progress: &mut dyn FnMut(u64),
+) -> Result<ExportSummary, ExportError> {
+    let labels_dir = opts.out.join("labels");
+    tessera_store::clean_in_progress(&opts.out)?;
+    let mut summary = ExportSummary::default();
+    let mut builder = LabelsBuilder::new();
+    let mut file: Option<ParquetFile> = None;
+    let mut log: Option<(LogWriter<BufWriter<File>>, PathBuf, PathBuf)> = None;
+    let mut start = opts.scenes.start;
+    while start < opts.scenes.end {
+        let end = (start + CHUNK).min(opts.scenes.end);
+        let scenes: Vec<SimScene> = (start..end).into_par_iter().map(|i| sim.scene(i)).collect();
+        for scene in &scenes {
+            label_rows(scene).for_each(|r| builder.push(&r));
+            summary.actors += scene.actors.len() as u64;
+        }
+        if file.is_none() {
+            let name = format!("part-{:05}-{}.parquet", summary.label_files.len(), start);
+            file = Some(ParquetFile::create(Table::Labels, labels_dir.join(name), WriteOptions::default())?);
+        }
+        let f = file.as_mut().expect("just created");
+        f.write(&builder.finish()?)?;
+        if f.rows() >= opts.rows_per_file {
+            summary.label_files.push(file.take().expect("open").commit()?.path);
+        }
+        if opts.predictions {
+            let messages: Result<Vec<OwnedMessage>, ExportError> = scenes
+                .par_iter()
+                .map(|s| {
+                    encode_scene(sim, s, 0, s.scene_id.0, &opts.model_version)
+                        .map_err(|source| ExportError::Message { scene: s.scene_id.0, source })
+                })
+                .collect();
+            for (scene, m) in scenes.iter().zip(messages?) {
+                let i = scene.scene_id.0;
+                if log.is_none() || (i - opts.scenes.start).is_multiple_of(opts.scenes_per_log_file) {
+                    if let Some(done) = log.take() {
+                        summary.prediction_files.push(finish_log(done)?);
+                    }
+                    log = Some(open_log(&opts.out.join("predictions"), i)?);
+                }
+                let (w, temp, _) = log.as_mut().expect("open");
+                w.append(&m.header, m.payload())
+                    .map_err(|source| ExportError::Log { path: temp.clone(), source })?;
+            }
+        }
+        summary.scenes += end - start;
+        progress(summary.scenes);
+        start = end;
+    }
+    if let Some(f) = file.take() {
+        summary.label_files.push(f.commit()?.path);
+    }
+    if let Some(done) = log.take() {
+        summary.prediction_files.push(finish_log(done)?);
+    }
+    Ok(summary)
+}
+
+type OpenLog = (LogWriter<BufWriter<File>>, PathBuf, PathBuf);
+
+fn open_log(dir: &Path, first: u64) -> Result<OpenLog, ExportError> {
+    let io = |action, path: &Path| {
+        let path = path.to_owned();
+        move |source| ExportError::Io { action, path, source }
+    };
+    fs::create_dir_all(dir).map_err(io("creating", dir))?;
+    let dest = dir.join(format!("scenes-{first:010}.tpl"));
+    let temp = dir.join(format!("{IN_PROGRESS_PREFIX}{}-scenes-{first:010}.tpl", std::process::id()));
+    let f = File::create(&temp).map_err(io("creating", &temp))?;
+    let w = LogWriter::new(BufWriter::with_capacity(1 << 20, f))
+        .map_err(|source| ExportError::Log { path: temp.clone(), source })?;
+    Ok((w, temp, dest))
+}
+
+fn finish_log((w, temp, dest): OpenLog) -> Result<PathBuf, ExportError> {
+    let buffered = w.finish().map_err(|source| ExportError::Log { path: temp.clone(), source })?;
+    let f = buffered.into_inner().map_err(|e| ExportError::Io {
+        action: "flushing",
+        path: temp.clone(),
+        source: e.into_error(),
+    })?;
+    f.sync_all().map_err(|source| ExportError::Io { action: "syncing", path: temp.clone(), source })?;
+    fs::rename(&temp, &dest).map_err(|source| ExportError::Io {
+        action: "renaming",
+        path: dest.clone(),
+        source,
+    })?;
+    tessera_store::sync_dir(dest.parent().unwrap_or(Path::new(".")))?;
+    Ok(dest)
+}

@@ -1,0 +1,73 @@
+//! A small progress display on stderr: a bar redrawn in place on a terminal, a line every
+//! ten percent otherwise (logs, CI).
+
+use std::io::{IsTerminal, Write};
+use std::time::{Duration, Instant};
+
+/// Progress of a job counted in items.
+#[derive(Debug)]
+pub struct Progress {
+    what: &'static str,
+    total: u64,
+    started: Instant,
+    last_draw: Option<Instant>,
+    last_decile: u64,
+    tty: bool,
+}
+
+impl Progress {
+    /// A display for `total` items called `what` ("scenes").
+    pub fn new(what: &'static str, total: u64) -> Self {
+        Self {
+            what,
+            total,
+            started: Instant::now(),
+            last_draw: None,
+            last_decile: 0,
+            tty: std::io::stderr().is_terminal(),
+        }
+    }
+
+    fn line(&self, done: u64) -> String {
+        let secs = self.started.elapsed().as_secs_f64().max(1e-9);
+        let frac = if self.total == 0 { 1.0 } else { done as f64 / self.total as f64 };
+        let width = 30;
+        let filled = ((frac * width as f64) as usize).min(width);
+        format!(
+            "[{}{}] {:5.1}% {done}/{} {} {:.0}/s",
+            "#".repeat(filled),
+            "-".repeat(width - filled),
+            frac * 100.0,
+            self.total,
+            self.what,
+            done as f64 / secs
+        )
+    }
+
+    /// Reports `done` items so far (cheap to call often; draws at most 10 times a second).
+    pub fn update(&mut self, done: u64) {
+        let mut err = std::io::stderr().lock();
+        if self.tty {
+            if self.last_draw.is_none_or(|t| t.elapsed() >= Duration::from_millis(100)) || done == self.total
+            {
+                let _ = write!(err, "\r{}", self.line(done));
+                self.last_draw = Some(Instant::now());
+            }
+        } else {
+            let decile = (done * 10).checked_div(self.total).unwrap_or(10);
+            if decile > self.last_decile || self.last_draw.is_none() {
+                let _ = writeln!(err, "{}", self.line(done));
+                self.last_decile = decile;
+                self.last_draw = Some(Instant::now());
+            }
+        }
+    }
+
+    /// Ends the display (newline on a terminal) and returns the elapsed time.
+    pub fn finish(self) -> Duration {
+        if self.tty {
+            let _ = writeln!(std::io::stderr());
+        }
+        self.started.elapsed()
+    }
+}

@@ -1,0 +1,105 @@
+//! `tessera sim`: the files it writes hold exactly the simulator's scenes, deterministically,
+//! and bad input is refused with an error naming it.
+
+use std::fs::File;
+use std::path::Path;
+
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use tessera_message::{LogReader, decode};
+use tessera_sim::{SimConfig, Simulator};
+use tessera_store::LabelRow;
+
+use crate::util::{run, temp_dir};
+
+fn labels(dir: &Path) -> Vec<LabelRow> {
+    let mut files: Vec<_> =
+        std::fs::read_dir(dir.join("labels")).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let mut rows = Vec::new();
+    for f in files {
+        for batch in
+            ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
+        {
+            rows.extend(LabelRow::from_batch(&batch.unwrap()).unwrap());
+        }
+    }
+    rows
+}
+
+#[test]
+fn sim_writes_the_simulators_scenes_labels_and_predictions() {
+    let out = temp_dir("sim-cli");
+    let o = run(&[
+        "sim",
+        "--scenes",
+        "120",
+        "--first",
+        "1000",
+        "--seed",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--predictions",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The independent expectation: the library's own scenes for the same seed and range.
+    let sim = Simulator::new(SimConfig::default(), 5).unwrap();
+    let expected: Vec<LabelRow> = (1000..1120)
+        .flat_map(|i| tessera_sim::export::label_rows(&sim.scene(i)).collect::<Vec<_>>())
+        .collect();
+    assert!(!expected.is_empty());
+    assert_eq!(labels(&out), expected);
+    // Every prediction message decodes and carries the scene's detections.
+    let mut seen = Vec::new();
+    let mut logs: Vec<_> =
+        std::fs::read_dir(out.join("predictions")).unwrap().map(|e| e.unwrap().path()).collect();
+    logs.sort();
+    for path in logs {
+        for msg in LogReader::new(File::open(path).unwrap()).unwrap() {
+            let msg = msg.unwrap();
+            let v = decode(&msg.header, msg.payload()).unwrap();
+            v.check_anchors().unwrap();
+            let scene = sim.scene(v.header.scene_id);
+            assert_eq!(v.detections.len(), scene.outputs.detections.len());
+            assert_eq!(v.anchors, &scene.anchor_map()[..]);
+            seen.push(v.header.scene_id);
+        }
+    }
+    assert_eq!(seen, (1000..1120).collect::<Vec<_>>());
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sim.json")).unwrap()).unwrap();
+    assert_eq!(manifest["actors"].as_u64().unwrap() as usize, expected.len());
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn same_seed_same_labels_other_seed_other_labels() {
+    let (a, b, c) = (temp_dir("sim-a"), temp_dir("sim-b"), temp_dir("sim-c"));
+    for (dir, seed) in [(&a, "3"), (&b, "3"), (&c, "4")] {
+        let o = run(&["sim", "--scenes", "60", "--seed", seed, "--out", dir.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert_eq!(labels(&a), labels(&b));
+    assert_ne!(labels(&a), labels(&c));
+    for d in [a, b, c] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
+#[test]
+fn bad_simulator_input_is_named() {
+    let out = temp_dir("sim-bad");
+    let o = run(&["sim", "--scenes", "0", "--out", out.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--scenes must be at least 1"));
+    let o = run(&["sim", "--scenes", "5", "--out", out.to_str().unwrap(), "--informativeness", "NaN"]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("informativeness"), "{err}");
+    std::fs::create_dir_all(&out).unwrap();
+    let cfg = out.join("cfg.json");
+    std::fs::write(&cfg, r#"{"mean_actors_per_scene": 20, "colour": "red"}"#).unwrap();
+    let o = run(&["sim", "--scenes", "5", "--out", out.to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(err.contains("colour") && err.contains("cfg.json"), "{err}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
