@@ -11,7 +11,8 @@ use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use tessera_core::{Domain, ErrorDomain};
 use tessera_schema::Table;
 
-/// Prefix of files being written. Hidden from DuckDB, Polars, pyarrow and Spark readers.
+/// Prefix of files being written. Hidden from DuckDB, Polars, pyarrow and Spark readers (a
+/// leading dot), and in-progress names end in `.tmp`, so no `*.parquet` glob matches them.
 pub const IN_PROGRESS_PREFIX: &str = ".inprogress-";
 
 /// Why a file could not be written or committed.
@@ -124,7 +125,7 @@ impl ParquetFile {
             return Err(StoreError::Exists(dest));
         }
         let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let temp = dir.join(format!("{IN_PROGRESS_PREFIX}{}-{name}", std::process::id()));
+        let temp = dir.join(format!("{IN_PROGRESS_PREFIX}{}-{name}.tmp", std::process::id()));
         let file = File::create(&temp).map_err(io("creating", &temp))?;
         let zstd = ZstdLevel::try_new(options.zstd_level)
             .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;

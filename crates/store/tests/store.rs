@@ -112,7 +112,7 @@ fn staged_files_are_invisible_until_published_and_publish_is_idempotent() {
     let dir = temp_dir("staged");
     let mut b = LabelsBuilder::new();
     b.push(&row(3));
-    let temp_name = format!("{IN_PROGRESS_PREFIX}c7-labels.parquet");
+    let temp_name = format!("{IN_PROGRESS_PREFIX}c7-labels.parquet.tmp");
     let mut f = ParquetFile::create_staged(
         Table::Labels,
         dir.join("p/part-7.parquet"),

@@ -1,0 +1,147 @@
+//! The commit log: the aggregator's memory of what it has committed, and the commit point of
+//! every multi-file commit.
+//!
+//! `_tessera/commits.jsonl` holds one JSON record per commit, appended and `fsync`ed
+//! *after* the commit's files are durable under their in-progress names and *before* they are
+//! renamed into place. Recovery therefore rolls every recorded commit forward (renames are
+//! idempotent) and deletes every in-progress file no record names. A record torn by a crash
+//! (the last line, incomplete) never committed anything: it is truncated away.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File, OpenOptions};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// One file of a commit.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileRecord {
+    /// Table name.
+    pub table: String,
+    /// In-progress path, relative to the dataset root.
+    pub temp: String,
+    /// Final path, relative to the dataset root.
+    pub dest: String,
+    /// Rows.
+    pub rows: u64,
+}
+
+/// One commit: its files and the scenes they hold, by model version.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CommitRecord {
+    /// Commit number, from 0, consecutive.
+    pub commit: u64,
+    /// The files.
+    pub files: Vec<FileRecord>,
+    /// Scene ids per model version.
+    pub scenes: BTreeMap<String, Vec<u64>>,
+}
+
+/// Why the commit log could not be read or appended.
+#[derive(Debug, thiserror::Error)]
+pub enum CommitLogError {
+    /// The file system refused.
+    #[error("commit log {path}: {source}")]
+    Io {
+        /// The log.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A complete line in the middle of the log does not parse: the log was damaged by
+    /// something other than a crash (a crash can only tear the last line).
+    #[error("commit log {path} is damaged at line {line}: {problem}")]
+    Damaged {
+        /// The log.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// The parse error or the numbering problem.
+        problem: String,
+    },
+}
+
+impl tessera_core::ErrorDomain for CommitLogError {
+    fn domain(&self) -> tessera_core::Domain {
+        tessera_core::Domain::External
+    }
+}
+
+/// The open commit log.
+#[derive(Debug)]
+pub struct CommitLog {
+    path: PathBuf,
+    file: File,
+    next: u64,
+}
+
+/// The log's path inside a dataset root.
+pub fn log_path(root: &Path) -> PathBuf {
+    root.join("_tessera").join("commits.jsonl")
+}
+
+impl CommitLog {
+    /// Opens (or creates) the log of the dataset at `root`, returning every committed record.
+    /// A torn last line is truncated away; `torn` reports whether there was one.
+    pub fn open(root: &Path) -> Result<(CommitLog, Vec<CommitRecord>, bool), CommitLogError> {
+        let path = log_path(root);
+        let io = |source| CommitLogError::Io { path: path.clone(), source };
+        fs::create_dir_all(path.parent().expect("log has a parent")).map_err(io)?;
+        let mut file = OpenOptions::new().read(true).append(true).create(true).open(&path).map_err(io)?;
+        let mut text = Vec::new();
+        file.read_to_end(&mut text).map_err(io)?;
+        let mut records = Vec::new();
+        let mut good_end = 0usize;
+        let mut torn = false;
+        let mut start = 0usize;
+        let mut line_no = 0usize;
+        while start < text.len() {
+            line_no += 1;
+            let Some(nl) = text[start..].iter().position(|&b| b == b'\n') else {
+                torn = true; // no newline: the crash came mid-append
+                break;
+            };
+            let line = &text[start..start + nl];
+            let damaged =
+                |problem: String| CommitLogError::Damaged { path: path.clone(), line: line_no, problem };
+            let record: CommitRecord = serde_json::from_slice(line).map_err(|e| damaged(e.to_string()))?;
+            if record.commit != records.len() as u64 {
+                return Err(damaged(format!(
+                    "commit {} where {} was expected",
+                    record.commit,
+                    records.len()
+                )));
+            }
+            records.push(record);
+            start += nl + 1;
+            good_end = start;
+        }
+        if torn {
+            file.set_len(good_end as u64).map_err(io)?;
+            file.sync_all().map_err(io)?;
+        }
+        file.seek(SeekFrom::End(0)).map_err(io)?;
+        let next = records.len() as u64;
+        Ok((CommitLog { path, file, next }, records, torn))
+    }
+
+    /// The number the next commit gets.
+    pub fn next_commit(&self) -> u64 {
+        self.next
+    }
+
+    /// Appends a record and makes it durable: the commit point.
+    pub fn append(&mut self, record: &CommitRecord) -> Result<(), CommitLogError> {
+        debug_assert_eq!(record.commit, self.next);
+        let mut line = serde_json::to_vec(record).expect("commit records serialise");
+        line.push(b'\n');
+        let io = |source| CommitLogError::Io { path: self.path.clone(), source };
+        self.file.write_all(&line).map_err(io)?;
+        self.file.sync_data().map_err(io)?;
+        self.next += 1;
+        Ok(())
+    }
+}

@@ -1,0 +1,29 @@
+//! `tessera aggregate`: every scene message a worker publishes, scored into the `scenes`,
+//! `regions` and `detections` tables and committed as Parquet, exactly once.
+//!
+//! # Design
+//!
+//! The aggregator is a long-running service, so the design is about what survives: a crash
+//! at any instant must leave a dataset that every reader can open, and a restart followed by
+//! workers re-publishing must leave every scene in it exactly once.
+//!
+//! * **Scoring** is the pure [`tessera_score::Scorer`], run on the sample where it lies in
+//!   shared memory.
+//! * **Tables** ([`tables`]) turn a scored scene into rows of the three schemas of `schemas/`.
+//! * **The dataset** ([`dataset`]) keeps rows per hive partition (`model=<v>/date=<d>`,
+//!   [`partition`]) and rolls them into files by scene count and by age. A commit writes the
+//!   three tables' files under in-progress names, makes them durable, appends a record to the
+//!   **commit log** ([`commit_log`]) — the commit point — and only then renames them into
+//!   place. Opening the dataset rolls recorded commits forward and deletes unrecorded
+//!   in-progress files, so readers only ever see complete files of committed scenes.
+//! * **Exactly once**: the commit log is the memory of which (scene id, model version) pairs
+//!   are committed; a scene that arrives again — a restarted worker re-publishing, two workers
+//!   overlapping — is dropped, also across aggregator restarts.
+
+pub mod commit_log;
+pub mod dataset;
+pub mod partition;
+pub mod tables;
+
+pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
+pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -1,0 +1,223 @@
+//! The committed dataset: rows equal the scores, partitions are hive-style, every scene is
+//! written once across reopenings, and every crash state recovers to complete files.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, UInt32Type, UInt64Type};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use tessera_aggregate::commit_log::{CommitRecord, FileRecord, log_path};
+use tessera_aggregate::{Added, Dataset, DatasetConfig};
+use tessera_core::CostModel;
+use tessera_core::geometry::GridShape;
+use tessera_message::{OwnedMessage, decode};
+use tessera_schema::Table;
+use tessera_score::{Scorer, reference};
+use tessera_sim::{SimConfig, Simulator, export::encode_scene};
+
+fn messages(n: u64) -> Vec<OwnedMessage> {
+    let mut config = SimConfig::default();
+    (config.anchor_rows, config.anchor_cols) = (40, 40);
+    let sim = Simulator::new(config, 11).unwrap();
+    (0..n).map(|i| encode_scene(&sim, &sim.scene(i), 0, i, "sim-v1").unwrap()).collect()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("tessera-agg-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn add_all(ds: &mut Dataset, msgs: &[OwnedMessage]) -> Vec<Added> {
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    msgs.iter()
+        .map(|m| {
+            let v = decode(&m.header, m.payload()).unwrap();
+            let s = scorer.score(&v).unwrap();
+            ds.add(&v, &s, Instant::now())
+        })
+        .collect()
+}
+
+fn parquet_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(parquet_files(&p));
+        } else if p.extension().is_some_and(|x| x == "parquet") {
+            out.push(p);
+        }
+    }
+    out.sort();
+    out
+}
+
+fn read(root: &Path, table: Table) -> Vec<arrow_array::RecordBatch> {
+    parquet_files(&root.join(table.name()))
+        .into_iter()
+        .flat_map(|f| {
+            ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
+        })
+        .map(Result::unwrap)
+        .collect()
+}
+
+fn scene_ids(root: &Path) -> Vec<u64> {
+    let mut ids: Vec<u64> = read(root, Table::Scenes)
+        .iter()
+        .flat_map(|b| b.column_by_name("scene_id").unwrap().as_primitive::<UInt64Type>().values().to_vec())
+        .collect();
+    ids.sort();
+    ids
+}
+
+#[test]
+fn committed_rows_equal_the_reference_scores() {
+    let root = temp_dir("rows");
+    let msgs = messages(12);
+    let (mut ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!(rec.commits, 0);
+    assert!(add_all(&mut ds, &msgs).iter().all(|a| *a == Added::Accepted));
+    ds.commit_all().unwrap();
+    assert_eq!(scene_ids(&root), (0..12).collect::<Vec<_>>());
+    // Files live in hive partitions.
+    let f = &parquet_files(&root.join("regions"))[0];
+    let rel = f.strip_prefix(&root).unwrap().to_string_lossy().into_owned();
+    assert!(rel.starts_with("regions/model=sim-v1/date=2020-09-13/part-"), "{rel}");
+    // Region rows against the scalar reference scorer.
+    let regions = read(&root, Table::Regions);
+    let mut by_scene: BTreeMap<u64, Vec<(f32, f32, u32)>> = BTreeMap::new();
+    for b in &regions {
+        let s = b.column_by_name("scene_id").unwrap().as_primitive::<UInt64Type>();
+        let de = b.column_by_name("det_entropy").unwrap().as_primitive::<Float32Type>();
+        let pe = b.column_by_name("pred_entropy").unwrap().as_primitive::<Float32Type>();
+        let ea = b.column_by_name("est_actors").unwrap().as_primitive::<UInt32Type>();
+        for i in 0..b.num_rows() {
+            by_scene.entry(s.value(i)).or_default().push((de.value(i), pe.value(i), ea.value(i)));
+        }
+    }
+    for m in &msgs {
+        let v = decode(&m.header, m.payload()).unwrap();
+        let r = reference::score(&v, GridShape::PAPER, &CostModel::PAPER);
+        let rows = &by_scene[&v.header.scene_id];
+        assert_eq!(rows.len(), 400);
+        for (i, (de, pe, ea)) in rows.iter().enumerate() {
+            let det: f64 = (0..3).map(|c| r.det_entropy_by_class[c][i]).sum();
+            assert!((*de as f64 - det).abs() < 1e-3 + 1e-4 * det, "det entropy region {i}");
+            assert!((*pe as f64 - r.pred_entropy[i]).abs() < 1e-4);
+            assert_eq!(*ea, r.est_actors[i]);
+        }
+    }
+    let dets: usize = read(&root, Table::Detections).iter().map(|b| b.num_rows()).sum();
+    let expect: usize = msgs.iter().map(|m| m.header.num_detections as usize).sum();
+    assert_eq!(dets, expect);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn duplicates_are_dropped_within_a_run_and_across_reopening() {
+    let root = temp_dir("dups");
+    let msgs = messages(6);
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    add_all(&mut ds, &msgs[..4]);
+    assert_eq!(add_all(&mut ds, &msgs[2..4]), vec![Added::Duplicate; 2]); // pending duplicates
+    ds.commit_all().unwrap();
+    drop(ds);
+    let (mut ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!((rec.commits, rec.scenes), (1, 4));
+    let added = add_all(&mut ds, &msgs);
+    assert_eq!(added, [vec![Added::Duplicate; 4], vec![Added::Accepted; 2]].concat());
+    ds.commit_all().unwrap();
+    assert_eq!(scene_ids(&root), (0..6).collect::<Vec<_>>());
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn files_roll_by_scene_count_and_by_age() {
+    let root = temp_dir("roll");
+    let mut cfg = DatasetConfig::new(&root);
+    cfg.roll_scenes = 5;
+    cfg.roll_age = Duration::from_secs(3600);
+    let (mut ds, _) = Dataset::open(cfg).unwrap();
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let now = Instant::now();
+    let mut sizes = Vec::new();
+    for m in messages(12) {
+        let v = decode(&m.header, m.payload()).unwrap();
+        ds.add(&v, &scorer.score(&v).unwrap(), now);
+        sizes.extend(ds.commit_due(now).unwrap().iter().map(|c| c.scenes));
+    }
+    assert_eq!((sizes, ds.pending_scenes()), (vec![5, 5], 2));
+    assert!(ds.commit_due(now + Duration::from_secs(60)).unwrap().is_empty(), "not old enough yet");
+    let aged: Vec<u64> =
+        ds.commit_due(now + Duration::from_secs(3600)).unwrap().iter().map(|c| c.scenes).collect();
+    assert_eq!(aged, vec![2], "age rolls the rest");
+    assert_eq!(parquet_files(&root.join("regions")).len(), 3);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// The three crash states of a commit: before the record (temps only), after the record but
+/// before the renames, and a torn record.
+#[test]
+fn every_crash_state_recovers_to_complete_committed_files() {
+    let root = temp_dir("crash");
+    let msgs = messages(3);
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    add_all(&mut ds, &msgs[..1]);
+    ds.commit_all().unwrap();
+    drop(ds);
+    // State 1: staged files with no record (the crash came before the commit point).
+    let dir = root.join("scenes/model=sim-v1/date=2020-09-13");
+    let stray = dir.join(".inprogress-c00000001.parquet.tmp");
+    std::fs::write(&stray, b"PAR1 half a file").unwrap();
+    // State 3: a torn record after it.
+    let mut log = std::fs::read_to_string(log_path(&root)).unwrap();
+    log.push_str("{\"commit\":1,\"files\":[");
+    std::fs::write(log_path(&root), &log).unwrap();
+    let (ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert!(rec.torn_record);
+    assert_eq!((rec.commits, rec.removed_in_progress), (1, 1));
+    assert!(!stray.exists());
+    drop(ds);
+    // State 2: a record whose files were not yet renamed: they are rolled forward.
+    let temp = "scenes/model=sim-v1/date=2020-09-13/.inprogress-c00000001.parquet.tmp";
+    let dest = "scenes/model=sim-v1/date=2020-09-13/part-00000001.parquet";
+    let src = parquet_files(&root.join("scenes"))[0].clone();
+    std::fs::copy(&src, root.join(temp)).unwrap();
+    let record = CommitRecord {
+        commit: 1,
+        files: vec![FileRecord { table: "scenes".into(), temp: temp.into(), dest: dest.into(), rows: 1 }],
+        scenes: BTreeMap::from([("sim-v1".to_owned(), vec![99])]),
+    };
+    let mut log = std::fs::read_to_string(log_path(&root)).unwrap();
+    log.push_str(&serde_json::to_string(&record).unwrap());
+    log.push('\n');
+    std::fs::write(log_path(&root), &log).unwrap();
+    let (ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!((rec.commits, rec.rolled_forward), (2, 1));
+    assert!(root.join(dest).exists() && !root.join(temp).exists());
+    assert!(ds.contains(99, "sim-v1"));
+    // Every visible file opens.
+    for table in [Table::Scenes, Table::Regions, Table::Detections] {
+        assert!(!read(&root, table).is_empty());
+    }
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+#[test]
+fn a_damaged_log_is_an_error_not_a_guess() {
+    let root = temp_dir("damaged");
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    add_all(&mut ds, &messages(1));
+    ds.commit_all().unwrap();
+    drop(ds);
+    let log = std::fs::read_to_string(log_path(&root)).unwrap();
+    std::fs::write(log_path(&root), format!("garbage\n{log}")).unwrap();
+    let err = Dataset::open(DatasetConfig::new(&root)).unwrap_err();
+    assert!(err.to_string().contains("damaged at line 1"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
