@@ -1,6 +1,6 @@
 //! The fast scorer.
 
-use tessera_core::entropy::{binary_entropy_into, reference::categorical_entropy};
+use tessera_core::entropy::{binary_entropy_add_into, categorical_entropies_unchecked};
 use tessera_core::geometry::GridShape;
 use tessera_core::{ActorClass, CostModel, Grid, ProbabilityError, RegionId};
 use tessera_message::SceneView;
@@ -106,8 +106,36 @@ impl SceneScores {
 #[derive(Debug, Clone, PartialEq)]
 struct AnchorMap {
     key: (u32, [u32; 4], u16, u16),
-    row_cells: Vec<u16>,
+    row_runs: Vec<(usize, usize, u16)>,
     col_runs: Vec<(usize, usize, u16)>,
+}
+
+/// Runs of consecutive anchor rows (or columns) that fall in one grid row (or column):
+/// `(first, end, cell)`. The anchor→cell maps are monotone, so every cell is one run.
+fn runs(cells: &[u16]) -> Vec<(usize, usize, u16)> {
+    let mut runs: Vec<(usize, usize, u16)> = Vec::new();
+    for (i, &cell) in cells.iter().enumerate() {
+        match runs.last_mut() {
+            Some(run) if run.2 == cell => run.1 = i + 1,
+            _ => runs.push((i, i + 1, cell)),
+        }
+    }
+    runs
+}
+
+/// A kernel error with the index shifted from the anchor row to the class map.
+fn score_error(view: &SceneView<'_>, class: usize, offset: usize, source: ProbabilityError) -> ScoreError {
+    let source = match source {
+        ProbabilityError::NotFinite { index, value } => {
+            ProbabilityError::NotFinite { index: index + offset, value }
+        }
+        ProbabilityError::OutOfRange { index, value } => {
+            ProbabilityError::OutOfRange { index: index + offset, value }
+        }
+        other => other,
+    };
+    let h = view.header;
+    ScoreError { scene_id: h.scene_id, worker_id: h.worker_id, sequence: h.sequence, class, source }
 }
 
 /// Scores scenes, reusing its buffers and the anchor maps of the last geometry seen.
@@ -118,12 +146,24 @@ pub struct Scorer {
     map: Option<AnchorMap>,
     row: Vec<f32>,
     touched: Vec<RegionId>,
+    weights: Vec<f32>,
+    terms: Vec<f32>,
+    entropies: Vec<f32>,
 }
 
 impl Scorer {
     /// A scorer for a grid shape and cost model (validate the model first).
     pub fn new(shape: GridShape, cost: CostModel) -> Self {
-        Self { shape, cost, map: None, row: Vec::new(), touched: Vec::new() }
+        Self {
+            shape,
+            cost,
+            map: None,
+            row: Vec::new(),
+            touched: Vec::new(),
+            weights: Vec::new(),
+            terms: Vec::new(),
+            entropies: Vec::new(),
+        }
     }
 
     /// The grid shape.
@@ -171,58 +211,39 @@ impl Scorer {
         if self.map.as_ref().is_none_or(|m| m.key != key) {
             let (row_cells, col_cells) =
                 grid.anchor_cells(view.dims.anchor_rows as u32, view.dims.anchor_cols as u32);
-            let mut col_runs: Vec<(usize, usize, u16)> = Vec::new();
-            for (c, &cell) in col_cells.iter().enumerate() {
-                match col_runs.last_mut() {
-                    Some(run) if run.2 == cell => run.1 = c + 1,
-                    _ => col_runs.push((c, c + 1, cell)),
-                }
-            }
-            self.map = Some(AnchorMap { key, row_cells, col_runs });
+            self.map = Some(AnchorMap { key, row_runs: runs(&row_cells), col_runs: runs(&col_cells) });
         }
         self.map.as_ref().expect("just set")
     }
 
+    /// Per class and per grid row: the entropies of every anchor row in that grid row are
+    /// added into one accumulator row by the vectorised kernel (no intermediate buffer), then
+    /// the accumulator is summed over each grid column's run of anchors.
     fn anchors(&mut self, view: &SceneView<'_>, out: &mut SceneScores) -> Result<(), ScoreError> {
         let grid = out.grid;
         let cols = self.shape.cols() as usize;
         let width = view.dims.anchor_cols as usize;
-        let mut row = std::mem::take(&mut self.row);
-        row.resize(width, 0.0);
         let map = self.anchor_map(view, &grid).clone();
+        let mut acc = std::mem::take(&mut self.row);
+        acc.resize(width, 0.0);
         let mut total = 0.0f64;
         for class in 0..view.dims.anchor_classes as usize {
             let anchors = view.class_anchors(class);
             let sums = &mut out.det_entropy_by_class[class];
-            for (r, cell_row) in map.row_cells.iter().enumerate() {
-                let probs = &anchors[r * width..(r + 1) * width];
-                binary_entropy_into(probs, &mut row).map_err(|source| {
-                    let source = match source {
-                        ProbabilityError::NotFinite { index, value } => {
-                            ProbabilityError::NotFinite { index: r * width + index, value }
-                        }
-                        ProbabilityError::OutOfRange { index, value } => {
-                            ProbabilityError::OutOfRange { index: r * width + index, value }
-                        }
-                        other => other,
-                    };
-                    ScoreError {
-                        scene_id: view.header.scene_id,
-                        worker_id: view.header.worker_id,
-                        sequence: view.header.sequence,
-                        class,
-                        source,
-                    }
-                })?;
-                let base = *cell_row as usize * cols;
-                for &(start, end, cell_col) in &map.col_runs {
-                    let s: f32 = row[start..end].iter().sum();
-                    sums[base + cell_col as usize] += s;
+            for &(r0, r1, cell_row) in &map.row_runs {
+                acc.fill(0.0);
+                for r in r0..r1 {
+                    binary_entropy_add_into(&anchors[r * width..(r + 1) * width], &mut acc)
+                        .map_err(|source| score_error(view, class, r * width, source))?;
+                }
+                let base = cell_row as usize * cols;
+                for &(c0, c1, cell_col) in &map.col_runs {
+                    sums[base + cell_col as usize] += acc[c0..c1].iter().sum::<f32>();
                 }
             }
             total += sums.iter().map(|&s| s as f64).sum::<f64>();
         }
-        self.row = row;
+        self.row = acc;
         for (i, d) in out.det_entropy.iter_mut().enumerate() {
             *d = out.det_entropy_by_class.iter().map(|c| c[i]).sum();
         }
@@ -232,15 +253,25 @@ impl Scorer {
 
     fn detections(&mut self, view: &SceneView<'_>, out: &mut SceneScores) {
         let grid = out.grid;
-        for d in view.detections.iter() {
-            let h = categorical_entropy(d.mixture_weights()) as f32;
+        let cols = self.shape.cols() as usize;
+        let k = view.dims.mixture_modes as usize;
+        let n = view.detections.len();
+        // Every detection's H_P in one vectorised pass (weights were validated by `decode`).
+        self.weights.clear();
+        self.weights.extend(view.detections.iter().flat_map(|d| d.mixture_weights().iter().copied()));
+        self.terms.resize(n * k, 0.0);
+        self.entropies.resize(n, 0.0);
+        if n > 0 {
+            categorical_entropies_unchecked(&self.weights, k, &mut self.terms, &mut self.entropies);
+        }
+        for (d, &h) in view.detections.iter().zip(&self.entropies) {
             let bbox = d.bbox();
             let loss = d.predicted_loss();
             let cost = self.cost.actor_cost(d.class());
             grid.cells_touched(&bbox, &mut self.touched);
             let start = out.cells.len();
             for r in &self.touched {
-                let i = grid.index(*r).expect("cells_touched returns cells of the grid") as usize;
+                let i = r.row as usize * cols + r.col as usize;
                 out.cells.push(i as u32);
                 out.pred_entropy[i] += h;
                 out.est_actors[i] += 1;

@@ -25,8 +25,26 @@ pub fn binary_entropy_into(probs: &[f32], out: &mut [f32]) -> Result<(), Probabi
         return Err(ProbabilityError::LengthMismatch { probs: probs.len(), out: out.len() });
     }
     let kernel = selected().1;
-    // SAFETY: `selected` only returns a kernel whose target features the CPU has.
-    let all_valid = unsafe { kernel(probs, out) };
+    // SAFETY: `selected` only returns kernels whose target features the CPU has.
+    let all_valid = unsafe { (kernel.set)(probs, out) };
+    first_invalid(probs, all_valid)
+}
+
+/// `acc[i] += H_D(probs[i])` for a whole slice, validating every element in the same pass:
+/// the aggregator sums the rows of a region block into one accumulator row this way, with no
+/// intermediate buffer. On invalid input `acc` is unspecified and the error names the first
+/// offending index.
+pub fn binary_entropy_add_into(probs: &[f32], acc: &mut [f32]) -> Result<(), ProbabilityError> {
+    if probs.len() != acc.len() {
+        return Err(ProbabilityError::LengthMismatch { probs: probs.len(), out: acc.len() });
+    }
+    let kernel = selected().1;
+    // SAFETY: as in `binary_entropy_into`.
+    let all_valid = unsafe { (kernel.add)(probs, acc) };
+    first_invalid(probs, all_valid)
+}
+
+fn first_invalid(probs: &[f32], all_valid: bool) -> Result<(), ProbabilityError> {
     if all_valid {
         return Ok(());
     }
@@ -36,13 +54,41 @@ pub fn binary_entropy_into(probs: &[f32], out: &mut [f32]) -> Result<(), Probabi
     unreachable!("the kernel reported an invalid probability that the scalar check accepts")
 }
 
+/// `-Σ πₖ ln πₖ` with the kernel's polynomial `ln`, in f32, for weights already validated
+/// (`check_mixture`). Agrees with [`super::categorical_entropy`] to `K · KERNEL_MAX_ABS_ERROR`.
+pub fn categorical_entropy_unchecked(weights: &[f32]) -> f32 {
+    -weights.iter().map(|&w| w * ln_approx(w)).sum::<f32>()
+}
+
+/// The prediction entropies of many actors at once: `weights` holds `out.len()` mixtures of
+/// `k` validated weights each, back to back; `terms` is scratch of the same length as
+/// `weights`. One vectorised pass computes every `-π ln π`, then each mixture's `k` terms are
+/// summed — the aggregator's per-scene path, much faster than one call per actor.
+pub fn categorical_entropies_unchecked(weights: &[f32], k: usize, terms: &mut [f32], out: &mut [f32]) {
+    assert!(k > 0 && weights.len() == k * out.len() && terms.len() == weights.len(), "mixture batch shapes");
+    // SAFETY: as in `binary_entropy_into`.
+    unsafe { (selected().1.xlnx)(weights, terms) };
+    for (o, t) in out.iter_mut().zip(terms.chunks_exact(k)) {
+        *o = t.iter().sum();
+    }
+}
+
 /// The instruction set the kernel was dispatched to on this CPU (`"avx512f"`, `"avx2+fma"` or
 /// `"generic"`), for benchmark reports.
 pub fn kernel_isa() -> &'static str {
     selected().0
 }
 
-type Kernel = unsafe fn(&[f32], &mut [f32]) -> bool;
+type KernelFn = unsafe fn(&[f32], &mut [f32]) -> bool;
+
+/// One compiled variant: `set` writes `out[i] = H_D(p[i])`, `add` does `out[i] += H_D(p[i])`,
+/// `xlnx` writes `out[i] = -p[i] ln p[i]`.
+#[derive(Clone, Copy)]
+struct Kernel {
+    set: KernelFn,
+    add: KernelFn,
+    xlnx: KernelFn,
+}
 
 fn selected() -> (&'static str, Kernel) {
     static SELECTED: OnceLock<(&'static str, Kernel)> = OnceLock::new();
@@ -50,46 +96,78 @@ fn selected() -> (&'static str, Kernel) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512f") {
-                return ("avx512f", x86::avx512 as Kernel);
+                return (
+                    "avx512f",
+                    Kernel { set: x86::avx512::<false>, add: x86::avx512::<true>, xlnx: x86::avx512_xlnx },
+                );
             }
             if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                return ("avx2+fma", x86::avx2 as Kernel);
+                return (
+                    "avx2+fma",
+                    Kernel { set: x86::avx2::<false>, add: x86::avx2::<true>, xlnx: x86::avx2_xlnx },
+                );
             }
         }
-        ("generic", generic as Kernel)
+        ("generic", Kernel { set: generic::<false>, add: generic::<true>, xlnx: generic_xlnx })
     })
 }
 
 /// # Safety
 /// Always safe; `unsafe` only to share the kernel signature.
-unsafe fn generic(probs: &[f32], out: &mut [f32]) -> bool {
-    body(probs, out)
+unsafe fn generic<const ADD: bool>(probs: &[f32], out: &mut [f32]) -> bool {
+    body::<ADD>(probs, out)
+}
+
+/// # Safety
+/// Always safe; `unsafe` only to share the kernel signature.
+unsafe fn generic_xlnx(p: &[f32], out: &mut [f32]) -> bool {
+    xlnx_body(p, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn avx2(probs: &[f32], out: &mut [f32]) -> bool {
-        super::body(probs, out)
+    pub(super) unsafe fn avx2_xlnx(p: &[f32], out: &mut [f32]) -> bool {
+        super::xlnx_body(p, out)
     }
 
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn avx512(probs: &[f32], out: &mut [f32]) -> bool {
-        super::body(probs, out)
+    pub(super) unsafe fn avx512_xlnx(p: &[f32], out: &mut [f32]) -> bool {
+        super::xlnx_body(p, out)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn avx2<const ADD: bool>(probs: &[f32], out: &mut [f32]) -> bool {
+        super::body::<ADD>(probs, out)
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512<const ADD: bool>(probs: &[f32], out: &mut [f32]) -> bool {
+        super::body::<ADD>(probs, out)
     }
 }
 
 /// The loop every variant compiles. Returns whether every input was a valid probability.
 #[inline(always)]
-fn body(probs: &[f32], out: &mut [f32]) -> bool {
+fn body<const ADD: bool>(probs: &[f32], out: &mut [f32]) -> bool {
     let mut valid = true;
     for (o, &p) in out.iter_mut().zip(probs) {
         // `!(p >= 0 && p <= 1)` is also true for NaN.
         valid &= (0.0..=1.0).contains(&p);
         let q = 1.0 - p;
-        *o = -(p * ln_approx(p) + q * ln_approx(q));
+        let h = -(p * ln_approx(p) + q * ln_approx(q));
+        *o = if ADD { *o + h } else { h };
     }
     valid
+}
+
+/// `out[i] = -p[i] ln p[i]` for values already validated to lie in `[0, 1]`.
+#[inline(always)]
+fn xlnx_body(p: &[f32], out: &mut [f32]) -> bool {
+    for (o, &x) in out.iter_mut().zip(p) {
+        *o = -(x * ln_approx(x));
+    }
+    true
 }
 
 /// Natural log for `x` in `[0, 1]` (Cephes `logf` polynomial, relative error ~1e-7),
@@ -179,11 +257,69 @@ mod tests {
     }
 
     #[test]
+    fn add_into_accumulates_the_same_entropies() {
+        let probs: Vec<f32> = (0..5003).map(|i| (i as f32 * 0.377) % 1.0).collect();
+        let mut once = vec![0.0; probs.len()];
+        binary_entropy_into(&probs, &mut once).unwrap();
+        let mut acc = vec![1.5f32; probs.len()];
+        binary_entropy_add_into(&probs, &mut acc).unwrap();
+        binary_entropy_add_into(&probs, &mut acc).unwrap();
+        for (a, h) in acc.iter().zip(&once) {
+            assert!((a - (1.5 + 2.0 * h)).abs() < 1e-6);
+        }
+        let mut bad = probs.clone();
+        bad[4000] = -0.5;
+        assert!(matches!(
+            binary_entropy_add_into(&bad, &mut acc),
+            Err(ProbabilityError::OutOfRange { index: 4000, .. })
+        ));
+        assert!(binary_entropy_add_into(&probs, &mut acc[..3]).is_err());
+    }
+
+    #[test]
+    fn unchecked_mixture_entropy_matches_the_reference() {
+        for k in 1..=16usize {
+            let uniform = vec![1.0 / k as f32; k];
+            let h = categorical_entropy_unchecked(&uniform) as f64;
+            assert!((h - (k as f64).ln()).abs() <= k as f64 * KERNEL_MAX_ABS_ERROR as f64, "K={k}");
+            let mut peaked = vec![0.0f32; k];
+            peaked[0] = 1.0;
+            assert_eq!(categorical_entropy_unchecked(&peaked), 0.0);
+            let raw: Vec<f32> = (0..k).map(|i| 1.0 + (i * 7 % 5) as f32).collect();
+            let sum: f32 = raw.iter().sum();
+            let w: Vec<f32> = raw.iter().map(|x| x / sum).collect();
+            let r = reference::categorical_entropy(&w);
+            assert!(
+                (categorical_entropy_unchecked(&w) as f64 - r).abs()
+                    <= k as f64 * KERNEL_MAX_ABS_ERROR as f64
+            );
+        }
+    }
+
+    #[test]
+    fn batched_mixture_entropies_match_one_at_a_time() {
+        let k = 6;
+        let weights: Vec<f32> = (0..50)
+            .flat_map(|d| {
+                let raw: Vec<f32> = (0..k).map(|i| ((d * 13 + i * 7) % 11) as f32 + 0.5).collect();
+                let sum: f32 = raw.iter().sum();
+                raw.into_iter().map(move |x| x / sum)
+            })
+            .collect();
+        let mut terms = vec![0.0; weights.len()];
+        let mut out = vec![0.0; 50];
+        categorical_entropies_unchecked(&weights, k, &mut terms, &mut out);
+        for (h, w) in out.iter().zip(weights.chunks_exact(k)) {
+            assert!((h - categorical_entropy_unchecked(w)).abs() < 1e-6);
+        }
+    }
+
+    #[test]
     fn every_compiled_variant_agrees_with_the_generic_one() {
         let probs: Vec<f32> = (0..10_007).map(|i| (i as f32 * 0.618_034) % 1.0).collect();
         let mut expect = vec![0.0; probs.len()];
         // SAFETY: the generic kernel has no feature requirement.
-        assert!(unsafe { generic(&probs, &mut expect) });
+        assert!(unsafe { generic::<false>(&probs, &mut expect) });
         let mut got = vec![0.0; probs.len()];
         binary_entropy_into(&probs, &mut got).unwrap();
         // Same operations in the same order: FMA is never used, so results are bit-identical.

@@ -19,7 +19,10 @@
 
 mod kernel;
 
-pub use kernel::{KERNEL_MAX_ABS_ERROR, binary_entropy_into, kernel_isa};
+pub use kernel::{
+    KERNEL_MAX_ABS_ERROR, binary_entropy_add_into, binary_entropy_into, categorical_entropies_unchecked,
+    categorical_entropy_unchecked, kernel_isa,
+};
 
 use crate::{Domain, ErrorDomain};
 

@@ -177,6 +177,12 @@ impl Grid {
         }
         let (c0, c1) = (self.col_of(lo_x), self.col_of(hi_x));
         let (r0, r1) = (self.row_of(lo_y), self.row_of(hi_y));
+        let inside_extent = ax0 >= e.x_min && ax1 <= e.x_max && ay0 >= e.y_min && ay1 <= e.y_max;
+        if c0 == c1 && r0 == r1 && inside_extent {
+            // The whole box lies inside one cell (its bounding box does): a touch, no SAT.
+            out.push(RegionId { row: r0 as u16, col: c0 as u16 });
+            return;
+        }
         let (u, v) = b.axes();
         let (cx, cy) = (b.x() as f64, b.y() as f64);
         let (hl, hw) = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
