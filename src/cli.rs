@@ -21,6 +21,8 @@ struct Cli {
 enum Command {
     Schema(commands::schema::SchemaArgs),
     Sim(commands::sim::SimArgs),
+    Worker(commands::worker::WorkerArgs),
+    Aggregate(commands::aggregate::AggregateArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and exit code 1.
@@ -39,5 +41,7 @@ fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Schema(args) => commands::schema::run(args),
         Command::Sim(args) => commands::sim::run(args),
+        Command::Worker(args) => commands::worker::run(args),
+        Command::Aggregate(args) => commands::aggregate::run(args),
     }
 }

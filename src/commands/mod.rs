@@ -1,4 +1,6 @@
 //! One module per subcommand: argument structs and the call into the library crates.
 
+pub mod aggregate;
 pub mod schema;
 pub mod sim;
+pub mod worker;

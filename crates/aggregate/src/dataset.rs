@@ -14,7 +14,7 @@ use tessera_store::{
 
 use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord};
 use crate::partition::Partition;
-use crate::tables::ScoreTablesBuilder;
+use crate::tables::{ScoreBatches, ScoreTablesBuilder};
 
 /// When files roll, and how they are encoded.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,10 +97,38 @@ pub struct Committed {
 }
 
 struct Pending {
-    builder: ScoreTablesBuilder,
+    batches: Vec<ScoreBatches>,
     keys: Vec<u64>,
     model_version: String,
     since: Instant,
+}
+
+/// One scene's rows, built wherever the scene was scored (so its shared-memory sample can be
+/// released there), ready for [`Dataset::add_rows`].
+#[derive(Debug, Clone)]
+pub struct SceneRows {
+    /// Scene id.
+    pub scene_id: u64,
+    /// Model version.
+    pub model_version: String,
+    /// Capture time (µs, UTC), for the date partition.
+    pub timestamp_us: i64,
+    /// The rows of the three tables.
+    pub batches: ScoreBatches,
+}
+
+impl SceneRows {
+    /// The rows of one scored scene.
+    pub fn build(view: &SceneView<'_>, scores: &SceneScores) -> Result<Self, StoreError> {
+        let mut b = ScoreTablesBuilder::new();
+        b.push(view, scores);
+        Ok(Self {
+            scene_id: view.header.scene_id,
+            model_version: view.model_version.to_owned(),
+            timestamp_us: view.header.timestamp_us,
+            batches: b.finish()?,
+        })
+    }
 }
 
 /// The dataset being written.
@@ -179,20 +207,32 @@ impl Dataset {
     }
 
     /// Adds a scored scene unless it is already committed or pending.
-    pub fn add(&mut self, view: &SceneView<'_>, scores: &SceneScores, now: Instant) -> Added {
-        let key = (view.header.scene_id, view.model_version.to_owned());
-        if !self.seen.insert(key) {
+    pub fn add(
+        &mut self,
+        view: &SceneView<'_>,
+        scores: &SceneScores,
+        now: Instant,
+    ) -> Result<Added, DatasetError> {
+        if self.contains(view.header.scene_id, view.model_version) {
+            return Ok(Added::Duplicate);
+        }
+        Ok(self.add_rows(SceneRows::build(view, scores)?, now))
+    }
+
+    /// Adds one scene's rows unless the scene is already committed or pending.
+    pub fn add_rows(&mut self, rows: SceneRows, now: Instant) -> Added {
+        if !self.seen.insert((rows.scene_id, rows.model_version.clone())) {
             return Added::Duplicate;
         }
-        let partition = Partition::of(view.model_version, view.header.timestamp_us);
+        let partition = Partition::of(&rows.model_version, rows.timestamp_us);
         let p = self.pending.entry(partition).or_insert_with(|| Pending {
-            builder: ScoreTablesBuilder::new(),
+            batches: Vec::new(),
             keys: Vec::new(),
-            model_version: view.model_version.to_owned(),
+            model_version: rows.model_version.clone(),
             since: now,
         });
-        p.builder.push(view, scores);
-        p.keys.push(view.header.scene_id);
+        p.batches.push(rows.batches);
+        p.keys.push(rows.scene_id);
         Added::Accepted
     }
 
@@ -217,15 +257,10 @@ impl Dataset {
 
     fn commit_partition(&mut self, partition: Partition) -> Result<Committed, DatasetError> {
         let mut p = self.pending.remove(&partition).expect("partition is pending");
-        let batches = p.builder.finish()?;
         let commit = self.log.next_commit();
         let mut staged = Vec::new();
         let mut files = Vec::new();
-        for (table, batch) in [
-            (Table::Scenes, &batches.scenes),
-            (Table::Regions, &batches.regions),
-            (Table::Detections, &batches.detections),
-        ] {
+        for table in [Table::Scenes, Table::Regions, Table::Detections] {
             let rel_dir = format!("{}/{}", table_dir(table), partition.dir());
             let dest = format!("{rel_dir}/part-{commit:08}.parquet");
             let temp = format!("{rel_dir}/{IN_PROGRESS_PREFIX}c{commit:08}.parquet.tmp");
@@ -236,7 +271,9 @@ impl Dataset {
                 temp_name,
                 self.config.write,
             )?;
-            f.write(batch)?;
+            for b in &p.batches {
+                f.write(b.of(table))?;
+            }
             let s = f.stage()?;
             files.push(FileRecord { table: table.name().to_owned(), temp, dest, rows: s.rows });
             staged.push(s);

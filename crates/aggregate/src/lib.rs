@@ -23,7 +23,9 @@
 pub mod commit_log;
 pub mod dataset;
 pub mod partition;
+pub mod service;
 pub mod tables;
 
-pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
+pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery, SceneRows};
+pub use service::{AggregateConfig, AggregateError, Report, Status, StopReason, run};
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -24,6 +24,18 @@ pub struct ScoreBatches {
     pub detections: RecordBatch,
 }
 
+impl ScoreBatches {
+    /// The batch of one of the three score tables (`scenes`, `regions`, `detections`).
+    pub fn of(&self, table: Table) -> &RecordBatch {
+        match table {
+            Table::Scenes => &self.scenes,
+            Table::Regions => &self.regions,
+            Table::Detections => &self.detections,
+            other => panic!("{} is not a score table", other.name()),
+        }
+    }
+}
+
 fn list<T: arrow_array::builder::ArrayBuilder + Default>(item: DataType) -> ListBuilder<T> {
     ListBuilder::new(T::default()).with_field(Arc::new(Field::new_list_field(item, false)))
 }

@@ -37,7 +37,7 @@ fn add_all(ds: &mut Dataset, msgs: &[OwnedMessage]) -> Vec<Added> {
         .map(|m| {
             let v = decode(&m.header, m.payload()).unwrap();
             let s = scorer.score(&v).unwrap();
-            ds.add(&v, &s, Instant::now())
+            ds.add(&v, &s, Instant::now()).unwrap()
         })
         .collect()
 }
@@ -148,7 +148,7 @@ fn files_roll_by_scene_count_and_by_age() {
     let mut sizes = Vec::new();
     for m in messages(12) {
         let v = decode(&m.header, m.payload()).unwrap();
-        ds.add(&v, &scorer.score(&v).unwrap(), now);
+        ds.add(&v, &scorer.score(&v).unwrap(), now).unwrap();
         sizes.extend(ds.commit_due(now).unwrap().iter().map(|c| c.scenes));
     }
     assert_eq!((sizes, ds.pending_scenes()), (vec![5, 5], 2));

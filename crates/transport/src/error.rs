@@ -1,0 +1,209 @@
+//! One error type per fallible operation: validating a config, opening a port, loaning,
+//! sending, receiving. Each names what it was working on and carries a [`Domain`].
+
+use std::time::Duration;
+
+use tessera_core::{Domain, ErrorDomain};
+use tessera_message::EncodeError;
+
+/// A boxed iceoryx2 error (they are small `Copy` enums; boxing keeps our enums small and
+/// is only paid on failure).
+pub type Source = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// A [`crate::TransportConfig`] field is invalid.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ConfigError {
+    /// The pipeline name is empty, longer than 48 bytes, or not `[A-Za-z0-9_-]`.
+    #[error("service {0:?} must be 1 to 48 characters of [A-Za-z0-9_-]")]
+    Service(String),
+    /// A count or duration that must be positive is 0.
+    #[error("{field} must be positive")]
+    Zero {
+        /// The field.
+        field: &'static str,
+    },
+    /// `max_slice_len` cannot hold even one section.
+    #[error("max_slice_len {max_slice_len} is smaller than one 64-byte section")]
+    SliceTooSmall {
+        /// The value given.
+        max_slice_len: usize,
+    },
+}
+
+impl ErrorDomain for ConfigError {
+    fn domain(&self) -> Domain {
+        Domain::User
+    }
+}
+
+/// Opening a publisher or subscriber failed.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The config is invalid.
+    #[error("transport config: {0}")]
+    Config(#[from] ConfigError),
+    /// An iceoryx2 step failed: creating the node, opening a service (for example because
+    /// a running process opened it with other options: `IncompatibleTypes`,
+    /// `DoesNotSupportRequestedAmountOfPublishers`, `IncompatibleOverflowBehavior`), or
+    /// creating a port (all publisher or subscriber slots taken).
+    #[error("opening service {service:?}: {step} failed: {source}")]
+    Iceoryx {
+        /// The iceoryx2 service name.
+        service: String,
+        /// What was being done (`"node"`, `"publish-subscribe service"`, `"listener"` ...).
+        step: &'static str,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+}
+
+impl ErrorDomain for OpenError {
+    fn domain(&self) -> Domain {
+        match self {
+            OpenError::Config(_) => Domain::User,
+            OpenError::Iceoryx { .. } => Domain::External,
+        }
+    }
+}
+
+/// Loaning a sample for a scene failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LoanError {
+    /// The metadata cannot be encoded (an invalid model version).
+    #[error("scene {scene_id}: {source}")]
+    Encode {
+        /// The scene.
+        scene_id: u64,
+        /// Why.
+        #[source]
+        source: EncodeError,
+    },
+    /// The scene's payload is larger than the configured `max_slice_len`.
+    #[error("scene {scene_id} needs {need} payload bytes, more than max_slice_len = {max_slice_len}")]
+    TooLarge {
+        /// The scene.
+        scene_id: u64,
+        /// Bytes the scene's dimensions need.
+        need: usize,
+        /// The configured limit.
+        max_slice_len: usize,
+    },
+    /// All loans are taken: the caller holds too many unsent scenes (at most 2).
+    #[error("scene {scene_id}: every loan of this publisher is taken (send or drop a scene first)")]
+    ExceedsMaxLoans {
+        /// The scene.
+        scene_id: u64,
+    },
+    /// Shared memory is exhausted or iceoryx2 failed internally.
+    #[error("scene {scene_id}: shared-memory loan failed: {source}")]
+    SharedMemory {
+        /// The scene.
+        scene_id: u64,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+}
+
+impl ErrorDomain for LoanError {
+    fn domain(&self) -> Domain {
+        match self {
+            LoanError::Encode { .. } | LoanError::TooLarge { .. } | LoanError::ExceedsMaxLoans { .. } => {
+                Domain::User
+            }
+            LoanError::SharedMemory { .. } => Domain::External,
+        }
+    }
+}
+
+/// Sending a scene failed: it did not reach every subscriber. Never silent.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    /// No subscriber connected (and confirmed it) within the publish timeout; the scene was
+    /// not sent.
+    #[error("scene {scene_id} (sequence {sequence}): no subscriber connected within {waited:?}")]
+    NoSubscriber {
+        /// The scene.
+        scene_id: u64,
+        /// The sequence number it was given.
+        sequence: u64,
+        /// How long the publisher waited.
+        waited: Duration,
+    },
+    /// A subscriber's buffer stayed full for the whole publish timeout (a stalled or killed
+    /// aggregator). Dead nodes were cleaned up, so the next send does not wait on a dead one.
+    #[error(
+        "scene {scene_id} (sequence {sequence}): subscriber buffer full for {waited:?}, scene not delivered"
+    )]
+    Timeout {
+        /// The scene.
+        scene_id: u64,
+        /// The sequence number it was given.
+        sequence: u64,
+        /// How long the send waited.
+        waited: Duration,
+    },
+    /// The scene reached fewer subscribers than the service has (a subscriber that has not
+    /// connected yet, or one that disappeared during the send).
+    #[error(
+        "scene {scene_id} (sequence {sequence}): delivered to {delivered} of {subscribers} subscriber(s)"
+    )]
+    NotDelivered {
+        /// The scene.
+        scene_id: u64,
+        /// The sequence number it was given.
+        sequence: u64,
+        /// Subscribers that received it.
+        delivered: usize,
+        /// Subscribers of the service at the time of the send.
+        subscribers: usize,
+    },
+    /// iceoryx2 failed (a corrupted connection, an internal error).
+    #[error("scene {scene_id} (sequence {sequence}): send failed: {source}")]
+    Iceoryx {
+        /// The scene.
+        scene_id: u64,
+        /// The sequence number it was given.
+        sequence: u64,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+}
+
+impl ErrorDomain for SendError {
+    fn domain(&self) -> Domain {
+        Domain::External
+    }
+}
+
+/// The subscriber's receive loop failed (a failure of the transport itself; a bad
+/// *message* is not an error of the loop but a [`crate::SceneEvent::Rejected`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReceiveError {
+    /// Setting up or running the WaitSet failed.
+    #[error("service {service:?}: waitset: {source}")]
+    WaitSet {
+        /// The iceoryx2 service name.
+        service: String,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+    /// Receiving from the subscriber port failed.
+    #[error("service {service:?}: receive failed: {source}")]
+    Receive {
+        /// The iceoryx2 service name.
+        service: String,
+        /// The iceoryx2 error.
+        #[source]
+        source: Source,
+    },
+}
+
+impl ErrorDomain for ReceiveError {
+    fn domain(&self) -> Domain {
+        Domain::External
+    }
+}

@@ -1,0 +1,47 @@
+//! Tessera's zero-copy transport: inference workers publish per-scene prediction messages
+//! to the aggregator over iceoryx2 shared memory.
+//!
+//! # Design
+//!
+//! **The model writes into shared memory, and the aggregator scores it there.** A worker
+//! loans a sample sized for the scene ([`ScenePublisher::loan`]), the model writes its anchor
+//! map, detections and embeddings into it through the message crate's
+//! [`tessera_message::SceneEncoder`], and [`FilledScene::send`] passes only an offset to the
+//! aggregator. The aggregator's [`SceneSubscriber`] validates each message once
+//! ([`tessera_message::decode`]) and hands out a [`ReceivedScene`] that still lives in shared
+//! memory and is `Send`, so scoring happens on a thread pool without a copy.
+//!
+//! **No silent loss.** iceoryx2's default is to overwrite the oldest unread sample; Tessera
+//! turns that off ([`Overflow::Backpressure`]): a slow aggregator makes workers wait, bounded
+//! by [`TransportConfig::publish_timeout_ms`], after which the send fails with a typed
+//! [`SendError`]. A send that reaches no subscriber, or fewer than exist, is an error too.
+//! Every header carries a per-worker sequence number, and the subscriber's
+//! [`SequenceTracker`] reports gaps, duplicates and restarts.
+//!
+//! **One way to open the service.** iceoryx2 lets the first opener of a service decide its
+//! options, so every process — Rust and the Python worker (`python/tessera_worker`) — derives
+//! them from [`TransportConfig::service_options`]; the tests check that Python's mirror
+//! agrees.
+//!
+//! **Crashes are expected.** A killed worker leaves its resources behind; the subscriber
+//! removes dead nodes on every tick and keeps serving the others. A publisher blocked on a
+//! killed subscriber gives up after the timeout and cleans up, so the next send does not
+//! wait on the dead one.
+//!
+//! The typestate `LoanedScene` → `FilledScene` makes "send a sample whose header was never
+//! written" a compile error (see [`publisher`]).
+
+mod config;
+mod error;
+pub mod publisher;
+mod sequence;
+mod service;
+mod subscriber;
+pub mod synthetic;
+
+pub use config::{Overflow, ServiceOptions, TransportConfig, event_ids};
+pub use error::{ConfigError, LoanError, OpenError, ReceiveError, SendError, Source};
+pub use publisher::{FilledScene, LoanedScene, ScenePublisher, SendReport};
+pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
+pub use service::Ipc;
+pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};

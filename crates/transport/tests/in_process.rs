@@ -1,0 +1,231 @@
+//! Publisher and subscriber in one process: timeouts, refusals, restarts, the config.
+
+mod common;
+
+use std::ops::ControlFlow;
+use std::time::Duration;
+
+use common::*;
+use tessera_message::{Detection, SceneDims};
+use tessera_transport::synthetic::{self, Preset};
+use tessera_transport::*;
+
+fn publish(p: &ScenePublisher, seed: u64, index: u64) -> Result<SendReport, SendError> {
+    let m = synthetic::meta(seed, p.worker_id(), index);
+    let mut loaned = p.loan(&m, Preset::Small.dims(index)).unwrap();
+    synthetic::fill(&mut loaned.encoder(), seed, synthetic::scene_id(p.worker_id(), index)).unwrap();
+    loaned.finish().send()
+}
+
+/// Runs the subscriber until `n` events other than ticks arrived (or `ticks` ticks passed).
+fn events(sub: &mut SceneSubscriber, n: usize, ticks: usize) -> Vec<SceneEvent> {
+    let (mut out, mut seen_ticks) = (Vec::new(), 0);
+    sub.run(|e| {
+        match e {
+            SceneEvent::Tick => seen_ticks += 1,
+            e => out.push(e),
+        }
+        if out.len() >= n || seen_ticks >= ticks { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    })
+    .unwrap();
+    out
+}
+
+#[test]
+fn no_subscriber_is_a_typed_error_after_the_timeout() {
+    let _w = Watchdog::new("no_subscriber");
+    let config = TransportConfig { publish_timeout_ms: 200, ..unique_config() };
+    let p = ScenePublisher::open(&config, 1).unwrap();
+    match publish(&p, 1, 0) {
+        Err(SendError::NoSubscriber { sequence: 0, waited, .. }) => {
+            assert!(waited >= Duration::from_millis(200))
+        }
+        other => panic!("expected NoSubscriber, got {other:?}"),
+    }
+    assert_eq!(p.next_sequence(), 1, "the failed scene used its number: the receiver sees the gap");
+}
+
+#[test]
+fn a_stalled_subscriber_times_the_publisher_out() {
+    let _w = Watchdog::new("stalled_subscriber");
+    let config = TransportConfig { publish_timeout_ms: 300, subscriber_buffer: 2, ..unique_config() };
+    let mut sub = SceneSubscriber::open(&config, "stalled").unwrap();
+    let p = ScenePublisher::open(&config, 2).unwrap();
+    // Connect the subscriber (it connects when it receives), then stop receiving.
+    events(&mut sub, 0, 1);
+    let mut outcome = None;
+    for i in 0..10 {
+        match publish(&p, 2, i) {
+            Ok(_) => continue,
+            Err(e) => {
+                outcome = Some((i, e));
+                break;
+            }
+        }
+    }
+    match outcome {
+        Some((2, SendError::Timeout { sequence: 2, waited, .. })) => {
+            assert!(waited >= Duration::from_millis(300))
+        }
+        other => panic!("expected a timeout on the third scene, got {other:?}"),
+    }
+    let got = events(&mut sub, 2, 20);
+    assert_eq!(got.len(), 2, "the two buffered scenes are still there: {got:?}");
+}
+
+#[test]
+fn a_bad_message_is_rejected_and_the_subscriber_carries_on() {
+    let _w = Watchdog::new("bad_message");
+    let config = unique_config();
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 3).unwrap();
+    events(&mut sub, 0, 1);
+    let dims = Preset::Small.dims(0);
+    let m = synthetic::meta(1, 3, 0);
+    let mut loaned = p.loan(&m, dims).unwrap();
+    synthetic::fill(&mut loaned.encoder(), 1, synthetic::scene_id(3, 0)).unwrap();
+    let bad = Detection {
+        class: tessera_core::ActorClass::Vehicle,
+        score: 2.0, // not a probability
+        bbox: tessera_core::RotatedBox::new(0.0, 0.0, 4.0, 2.0, 0.0).unwrap(),
+        predicted_loss: 0.0,
+        mixture_weights: vec![1.0 / 6.0; 6],
+    };
+    loaned.encoder().set_detection(5, &bad).unwrap();
+    loaned.finish().send().unwrap();
+    publish(&p, 1, 1).unwrap();
+    let got = events(&mut sub, 2, 50);
+    match &got[..] {
+        [SceneEvent::Rejected(e), SceneEvent::Scene(s)] => {
+            assert_eq!((e.worker_id, e.sequence), (3, 0));
+            assert!(e.to_string().contains("detection 5"), "{e}");
+            assert_eq!(s.header().sequence, 1);
+        }
+        other => panic!("expected a rejection then a scene, got {other:?}"),
+    }
+    let s = sub.stats();
+    assert_eq!((s.received, s.rejected, s.gaps), (2, 1, 0), "a rejected scene is not also a gap: {s:?}");
+}
+
+#[test]
+fn finish_checked_refuses_a_bad_anchor_at_the_source() {
+    let config = unique_config();
+    let p = ScenePublisher::open(&config, 4).unwrap();
+    let m = synthetic::meta(1, 4, 0);
+    let mut loaned = p.loan(&m, Preset::Small.dims(0)).unwrap();
+    synthetic::fill(&mut loaned.encoder(), 1, synthetic::scene_id(4, 0)).unwrap();
+    loaned.encoder().anchors_mut()[7] = f32::NAN;
+    let err = loaned.finish_checked().unwrap_err();
+    assert!(err.to_string().contains("anchors"), "{err}");
+}
+
+#[test]
+fn a_restarted_worker_is_one_restart_event() {
+    let _w = Watchdog::new("restart");
+    let config = unique_config();
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    for _run in 0..2 {
+        let p = ScenePublisher::open(&config, 5).unwrap();
+        events(&mut sub, 0, 1);
+        for i in 0..3 {
+            publish(&p, 1, i).unwrap();
+        }
+        let got = events(&mut sub, 3 + _run, 50);
+        assert!(got.iter().all(|e| !matches!(e, SceneEvent::Rejected(_))), "{got:?}");
+    }
+    let s = sub.stats();
+    assert_eq!((s.received, s.restarts, s.duplicates, s.gaps), (6, 1, 0, 0), "{s:?}");
+}
+
+#[test]
+fn loans_refuse_oversized_scenes_and_bad_metadata() {
+    let config = TransportConfig { max_slice_len: 4096, ..unique_config() };
+    let p = ScenePublisher::open(&config, 6).unwrap();
+    let m = synthetic::meta(1, 6, 0);
+    match p.loan(&m, SceneDims::STANDARD) {
+        Err(LoanError::TooLarge { need: 489_536, max_slice_len: 4096, .. }) => {}
+        other => panic!("{other:?}"),
+    }
+    let bad = tessera_message::SceneMeta { model_version: String::new(), ..m };
+    let tiny = SceneDims { anchor_rows: 2, anchor_cols: 2, num_detections: 1, ..Preset::Small.dims(0) };
+    assert!(matches!(p.loan(&bad, tiny), Err(LoanError::Encode { .. })));
+}
+
+#[test]
+fn mismatched_options_fail_to_open_with_the_service_named() {
+    let config = unique_config();
+    let _p = ScenePublisher::open(&config, 7).unwrap();
+    let other = TransportConfig { overflow: Overflow::DropOldest, ..config.clone() };
+    let err = SceneSubscriber::open(&other, "agg").unwrap_err();
+    assert!(err.to_string().contains(&config.service), "{err}");
+    assert!(matches!(err, OpenError::Iceoryx { step: "publish-subscribe service", .. }), "{err}");
+    let err = ScenePublisher::open(&TransportConfig::for_service("a/b"), 1).unwrap_err();
+    assert!(matches!(err, OpenError::Config(ConfigError::Service(_))), "{err}");
+}
+
+#[test]
+fn received_scenes_are_send_and_can_be_scored_on_another_thread() {
+    fn assert_send<T: Send>() {}
+    assert_send::<ReceivedScene>();
+    assert_send::<ScenePublisher>();
+    let _w = Watchdog::new("threads");
+    let config = TransportConfig { max_in_flight: 2, ..unique_config() };
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 8).unwrap();
+    events(&mut sub, 0, 1);
+    let sender =
+        std::thread::spawn(move || (0..6).map(|i| publish(&p, 9, i).unwrap().sequence).collect::<Vec<_>>());
+    let (tx, rx) = std::sync::mpsc::channel::<ReceivedScene>();
+    let scorer = std::thread::spawn(move || {
+        rx.iter()
+            .map(|s| {
+                std::thread::sleep(Duration::from_millis(20));
+                synthetic::check(&s.view(), 9, Preset::Small).map(|_| s.header().sequence)
+            })
+            .collect::<Result<Vec<_>, _>>()
+    });
+    let mut n = 0;
+    sub.run(|e| {
+        if let SceneEvent::Scene(s) = e {
+            tx.send(s).unwrap();
+            n += 1;
+        }
+        if n == 6 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    })
+    .unwrap();
+    drop(tx);
+    assert_eq!(scorer.join().unwrap().unwrap(), vec![0, 1, 2, 3, 4, 5]);
+    assert_eq!(sender.join().unwrap(), vec![0, 1, 2, 3, 4, 5]);
+    assert_eq!(sub.in_flight(), 0);
+}
+
+#[test]
+fn config_json_has_defaults_and_refuses_unknown_fields() {
+    let c: TransportConfig = serde_json::from_str("{}").unwrap();
+    assert_eq!(c, TransportConfig::default());
+    let c: TransportConfig = serde_json::from_str(r#"{"service": "p2", "overflow": "drop_oldest"}"#).unwrap();
+    assert_eq!((c.service.as_str(), c.overflow), ("p2", Overflow::DropOldest));
+    let err = serde_json::from_str::<TransportConfig>(r#"{"max_publisher": 3}"#).unwrap_err();
+    assert!(err.to_string().contains("max_publisher"), "{err}");
+}
+
+#[test]
+fn a_restarted_subscriber_picks_up_a_running_worker() {
+    let _w = Watchdog::new("subscriber_restart");
+    let config = unique_config();
+    let p = ScenePublisher::open(&config, 9).unwrap();
+    let mut first = SceneSubscriber::open(&config, "agg-1").unwrap();
+    for i in 0..3 {
+        publish(&p, 4, i).unwrap();
+    }
+    assert_eq!(events(&mut first, 3, 50).len(), 3);
+    drop(first);
+    let mut second = SceneSubscriber::open(&config, "agg-2").unwrap();
+    for i in 3..6 {
+        publish(&p, 4, i).unwrap();
+    }
+    let got = events(&mut second, 4, 50);
+    assert!(matches!(got[0], SceneEvent::Sequence(SequenceEvent::Joined { worker: 9, first: 3 })), "{got:?}");
+    assert_eq!(got.iter().filter(|e| matches!(e, SceneEvent::Scene(_))).count(), 3, "{got:?}");
+    assert_eq!(second.stats().gaps, 0);
+}

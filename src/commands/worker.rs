@@ -1,0 +1,150 @@
+//! `tessera worker sim|replay`: built-in workers publishing scenes over shared memory.
+
+use std::fs::File;
+use std::io::BufReader;
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use tessera_message::{Detection, LogReader, SceneMeta, decode};
+use tessera_sim::{SIM_MODEL_VERSION, Simulator};
+use tessera_transport::{ScenePublisher, TransportConfig};
+
+use crate::commands::sim::load_config;
+use crate::progress::Progress;
+
+/// Publish scenes to the aggregator over shared memory.
+#[derive(Debug, Args)]
+pub struct WorkerArgs {
+    #[command(subcommand)]
+    kind: WorkerKind,
+    /// Pipeline name (iceoryx2 prefix and service name).
+    #[arg(long, global = true, default_value = "tessera")]
+    service: String,
+    /// This worker's id (unique among the pipeline's workers).
+    #[arg(long, global = true, default_value_t = 0)]
+    worker_id: u32,
+}
+
+#[derive(Debug, Subcommand)]
+enum WorkerKind {
+    /// Publish the simulator's scenes first..first+N of the seeded pool (simulated outputs,
+    /// not a trained model). Several can run at once with disjoint ranges.
+    Sim {
+        /// Number of scenes.
+        #[arg(long)]
+        scenes: u64,
+        /// Seed of the simulated pool.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// First scene index.
+        #[arg(long, default_value_t = 0)]
+        first: u64,
+        /// Simulator configuration (JSON).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override the config's informativeness.
+        #[arg(long)]
+        informativeness: Option<f64>,
+        /// Model version to publish.
+        #[arg(long, default_value = SIM_MODEL_VERSION)]
+        model_version: String,
+    },
+    /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
+    Replay {
+        /// Directory of prediction logs.
+        dir: PathBuf,
+    },
+}
+
+/// Runs `tessera worker`.
+pub fn run(args: WorkerArgs) -> Result<()> {
+    let transport = TransportConfig::for_service(&args.service);
+    transport.validate().context("invalid --service")?;
+    let publisher =
+        ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
+    match args.kind {
+        WorkerKind::Sim { scenes, seed, first, config, informativeness, model_version } => {
+            let Some(end) = first.checked_add(scenes) else { bail!("--first + --scenes overflows") };
+            let config = load_config(config.as_ref(), informativeness)?;
+            let sim = Simulator::new(config, seed).context("invalid simulator configuration")?;
+            let mut progress = Progress::new("scenes", scenes);
+            for (n, i) in (first..end).enumerate() {
+                let scene = sim.scene(i);
+                let dims = scene.message_dims(sim.config())?;
+                let meta = scene.message_meta(sim.config(), args.worker_id, 0, &model_version);
+                let mut loaned = publisher.loan(&meta, dims).with_context(|| format!("scene {i}"))?;
+                scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
+                loaned.finish().send().with_context(|| format!("sending scene {i}"))?;
+                progress.update(n as u64 + 1);
+            }
+            progress.finish();
+            eprintln!("worker {}: published simulated scenes {first}..{end}", args.worker_id);
+        }
+        WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
+    }
+    Ok(())
+}
+
+fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "tpl"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("{} holds no prediction logs (*.tpl)", dir.display());
+    }
+    let (mut sent, mut refused) = (0u64, 0u64);
+    for path in &files {
+        let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
+        let reader = LogReader::new(BufReader::with_capacity(1 << 20, file))
+            .with_context(|| path.display().to_string())?;
+        for record in reader {
+            let msg = match record {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("worker: {}: {e}; continuing with the next file", path.display());
+                    break;
+                }
+            };
+            let view = match decode(&msg.header, msg.payload()) {
+                Ok(v) => v,
+                Err(e) => {
+                    refused += 1;
+                    eprintln!("worker: {}: {e}; skipped", path.display());
+                    continue;
+                }
+            };
+            let meta = SceneMeta {
+                worker_id: 0,
+                sequence: 0,
+                scene_id: tessera_core::SceneId(view.header.scene_id),
+                log_id: tessera_core::LogId(view.header.log_id),
+                timestamp_us: view.header.timestamp_us,
+                model_version: view.model_version.to_owned(),
+                extent: view.extent,
+            };
+            let mut loaned = publisher.loan(&meta, view.dims)?;
+            let mut enc = loaned.encoder();
+            enc.anchors_mut().copy_from_slice(view.anchors);
+            for d in view.detections.iter() {
+                let det = Detection {
+                    class: d.class(),
+                    score: d.score(),
+                    bbox: d.bbox(),
+                    predicted_loss: d.predicted_loss(),
+                    mixture_weights: d.mixture_weights().to_vec(),
+                };
+                enc.set_detection(d.det_id(), &det)?;
+            }
+            enc.det_embeddings_mut().copy_from_slice(view.det_embeddings);
+            enc.scene_embedding_mut().copy_from_slice(view.scene_embedding);
+            loaned.finish().send().with_context(|| format!("sending scene {}", view.header.scene_id))?;
+            sent += 1;
+        }
+    }
+    eprintln!("worker: replayed {sent} scenes from {} logs ({refused} refused)", files.len());
+    Ok(())
+}

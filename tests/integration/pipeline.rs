@@ -1,0 +1,204 @@
+//! The pipeline as real processes: simulated workers publish over iceoryx2, the aggregator
+//! commits Parquet. Every wait has a watchdog, so a deadlock fails instead of hanging; no
+//! test asserts a maximum runtime.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::UInt64Type;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use crate::util::{temp_dir, tessera};
+
+/// Generous: a watchdog, not a performance bound.
+const WATCHDOG: Duration = Duration::from_secs(240);
+
+fn service(name: &str) -> String {
+    format!("it{}{name}", std::process::id())
+}
+
+/// A small simulated configuration (50 × 50 anchors) so debug builds stay quick.
+fn sim_config(dir: &Path) -> PathBuf {
+    let path = dir.join("sim-config.json");
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(&path, r#"{"anchor_rows": 50, "anchor_cols": 50}"#).unwrap();
+    path
+}
+
+/// An aggregator that stops at `expect` committed scenes, or else `idle` seconds after the
+/// last scene.
+fn aggregator(out: &Path, service: &str, expect: Option<u64>, idle: u64) -> Child {
+    let expect: Vec<String> = expect.map(|n| vec!["--expect".into(), n.to_string()]).unwrap_or_default();
+    tessera()
+        .args(["aggregate", "--out", out.to_str().unwrap(), "--service", service])
+        .args(["--roll-scenes", "16", "--idle-exit", &idle.to_string()])
+        .args(expect)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("aggregator starts")
+}
+
+fn worker(service: &str, id: u32, first: u64, scenes: u64, config: &Path) -> Child {
+    tessera()
+        .args(["worker", "sim", "--service", service, "--worker-id", &id.to_string()])
+        .args(["--first", &first.to_string(), "--scenes", &scenes.to_string(), "--seed", "9"])
+        .args(["--config", config.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("worker starts")
+}
+
+/// Waits for a child under the watchdog; panics (after killing it) if it does not finish.
+fn wait(mut child: Child, what: &str) -> std::process::Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!("watchdog: {what} did not finish; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn parquet_files(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(parquet_files(&p));
+        } else if p.extension().is_some_and(|x| x == "parquet") {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// Scene id → how many times it appears in the committed `table`. Opens every file (an
+/// unreadable one fails the test).
+fn scene_counts(root: &Path, table: &str) -> BTreeMap<u64, usize> {
+    let mut counts = BTreeMap::new();
+    for f in parquet_files(&root.join(table)) {
+        let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&f).unwrap())
+            .unwrap_or_else(|e| panic!("{} is unreadable: {e}", f.display()));
+        for b in reader.build().unwrap() {
+            let b = b.unwrap();
+            for &id in b.column_by_name("scene_id").unwrap().as_primitive::<UInt64Type>().values() {
+                *counts.entry(id).or_insert(0) += 1;
+            }
+        }
+    }
+    counts
+}
+
+fn assert_exactly_once(root: &Path, scenes: std::ops::Range<u64>) {
+    let counts = scene_counts(root, "scenes");
+    let expected: BTreeMap<u64, usize> = scenes.clone().map(|i| (i, 1)).collect();
+    assert_eq!(counts, expected, "scenes table");
+    let regions = scene_counts(root, "regions");
+    assert!(scenes.clone().all(|i| regions.get(&i) == Some(&400)), "400 regions per scene exactly once");
+}
+
+#[test]
+fn issue_5_several_workers_deliver_every_scene_exactly_once() {
+    let dir = temp_dir("pipeline-many");
+    let config = sim_config(&dir);
+    let svc = service("many");
+    let out = dir.join("dataset");
+    // Stops 5 s after the last scene: an `--expect` would stop it while the overlapping
+    // worker is still sending duplicates, and fail that worker's sends (correctly).
+    let agg = aggregator(&out, &svc, None, 5);
+    // Four workers with disjoint ranges, and a fifth overlapping two of them (duplicates).
+    let workers: Vec<Child> = (0..4)
+        .map(|w| worker(&svc, w, w as u64 * 30, 30, &config))
+        .chain([worker(&svc, 9, 15, 30, &config)])
+        .collect();
+    for (i, w) in workers.into_iter().enumerate() {
+        let o = wait(w, "worker");
+        assert!(o.status.success(), "worker {i}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = wait(agg, "aggregator");
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    assert!(log.contains("120 scenes committed"), "{log}");
+    assert!(log.contains("30 duplicates"), "the overlap is dropped, not written: {log}");
+    assert_exactly_once(&out, 0..120);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn issue_5_aggregator_killed_mid_stream_recovers_exactly_once() {
+    let dir = temp_dir("pipeline-kill");
+    let config = sim_config(&dir);
+    let svc = service("kill");
+    let out = dir.join("dataset");
+    let mut agg = aggregator(&out, &svc, None, 120);
+    let w = worker(&svc, 1, 0, 200, &config);
+    // Let some commits happen, then SIGKILL the aggregator mid-stream.
+    let start = Instant::now();
+    while scene_counts(&out, "scenes").len() < 32 {
+        assert!(start.elapsed() < WATCHDOG, "watchdog: no commits");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    agg.kill().unwrap();
+    agg.wait().unwrap();
+    let _ = wait(w, "worker"); // it fails or finishes; either way the stream was cut
+    let before = scene_counts(&out, "scenes");
+    assert!(before.values().all(|&n| n == 1), "no duplicate even before recovery");
+    // Restart and re-publish everything: the dataset ends with every scene exactly once.
+    let agg = aggregator(&out, &svc, Some(200), 120);
+    let w = worker(&svc, 1, 0, 200, &config);
+    let wo = wait(w, "worker");
+    assert!(wo.status.success(), "{}", String::from_utf8_lossy(&wo.stderr));
+    let o = wait(agg, "aggregator");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_exactly_once(&out, 0..200);
+    // No in-progress leftovers are visible to a reader.
+    let hidden: Vec<_> =
+        walk(&out).into_iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn issue_5_sigterm_drains_and_commits() {
+    let dir = temp_dir("pipeline-term");
+    let config = sim_config(&dir);
+    let svc = service("term");
+    let out = dir.join("dataset");
+    let agg = tessera()
+        .args(["aggregate", "--out", out.to_str().unwrap(), "--service", &svc, "--roll-secs", "3600"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let w = wait(worker(&svc, 3, 0, 25, &config), "worker");
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    // Nothing has rolled yet (one hour); SIGTERM must commit the 25 pending scenes.
+    std::thread::sleep(Duration::from_millis(300));
+    let pid = agg.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let o = wait(agg, "aggregator");
+    assert!(o.status.success(), "exit 0 after SIGTERM: {}", String::from_utf8_lossy(&o.stderr));
+    assert_exactly_once(&out, 0..25);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
