@@ -23,6 +23,7 @@ enum Command {
     Sim(commands::sim::SimArgs),
     Worker(commands::worker::WorkerArgs),
     Aggregate(commands::aggregate::AggregateArgs),
+    Select(commands::select::SelectArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and exit code 1.
@@ -43,5 +44,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Sim(args) => commands::sim::run(args),
         Command::Worker(args) => commands::worker::run(args),
         Command::Aggregate(args) => commands::aggregate::run(args),
+        Command::Select(args) => commands::select::run(args),
     }
 }

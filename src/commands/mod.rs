@@ -2,5 +2,6 @@
 
 pub mod aggregate;
 pub mod schema;
+pub mod select;
 pub mod sim;
 pub mod worker;

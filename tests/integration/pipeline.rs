@@ -12,7 +12,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::UInt64Type;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use crate::util::{temp_dir, tessera};
+use crate::util::{python, repo_root, temp_dir, tessera};
 
 /// Generous: a watchdog, not a performance bound.
 const WATCHDOG: Duration = Duration::from_secs(240);
@@ -130,6 +130,27 @@ fn issue_5_several_workers_deliver_every_scene_exactly_once() {
     assert!(log.contains("120 scenes committed"), "{log}");
     assert!(log.contains("30 duplicates"), "the overlap is dropped, not written: {log}");
     assert_exactly_once(&out, 0..120);
+    // The selector spends a budget on it; analysts' tools read everything as it is.
+    let batches = dir.join("batches");
+    let o = tessera()
+        .args(["select", "--data", out.to_str().unwrap(), "--budget", "60", "--strategy", "fine"])
+        .args(["--out", batches.to_str().unwrap(), "--batch-id", "it-batch"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("estimated spend 60.00") || text.contains("remaining"), "{text}");
+    let o = python()
+        .arg(repo_root().join("tests/python/check_tables.py"))
+        .args([repo_root().join("schemas"), out.clone(), batches.join("it-batch.parquet")])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "python readers: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

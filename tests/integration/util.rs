@@ -29,3 +29,17 @@ pub fn temp_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     d
 }
+
+/// The Python interpreter of the test environment (`TESSERA_PYTHON`, else `.venv/bin/python`).
+/// Missing is a failure with instructions, never a skip.
+pub fn python() -> Command {
+    let path = std::env::var_os("TESSERA_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
+    assert!(
+        path.exists(),
+        "no Python at {} — run ./scripts/test (it creates .venv) or set TESSERA_PYTHON",
+        path.display()
+    );
+    Command::new(path)
+}

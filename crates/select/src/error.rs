@@ -1,0 +1,378 @@
+//! The errors of the selector: one enum per fallible operation, each naming its input.
+//!
+//! | operation | error |
+//! |---|---|
+//! | checking a [`SelectConfig`](crate::SelectConfig) | [`ConfigError`] |
+//! | loading the pool from Parquet ([`Pool::load`](crate::Pool::load)) | [`ReadError`] |
+//! | reading and applying the ledger ([`Ledger`](crate::Ledger)) | [`LedgerError`] |
+//! | running a strategy ([`Strategy::select`](crate::Strategy::select)) | [`StrategyError`] |
+//! | writing a batch ([`Batch::write`](crate::Batch::write)) | [`OutputError`] |
+//! | the whole job ([`run`](crate::run)) | [`SelectError`] |
+
+use std::path::PathBuf;
+
+use tessera_core::geometry::GridShape;
+use tessera_core::{CostModelError, Domain, ErrorDomain};
+use tessera_store::StoreError;
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A strategy or criterion parameter is outside its range.
+    #[error("parameter {name} = {value} is out of range: must be {requirement}")]
+    OutOfRange {
+        /// Parameter name as in configuration (`"density"`, `"criterion.mix"`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The allowed range, in words.
+        requirement: &'static str,
+    },
+    /// The cost model or the budget is invalid.
+    #[error("cost model: {0}")]
+    Cost(#[from] CostModelError),
+    /// The batch id given is empty or contains a character unsafe in a file name.
+    #[error("batch id {0:?} must be non-empty and use only [A-Za-z0-9._-], not starting with '.' or '_'")]
+    BatchId(String),
+}
+
+impl ErrorDomain for ConfigError {
+    fn domain(&self) -> Domain {
+        Domain::User
+    }
+}
+
+/// Why the pool could not be loaded from the dataset directory.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// A directory or file could not be listed or opened.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The Parquet decoder failed on a file.
+    #[error("reading parquet {path}: {source}")]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        source: parquet::errors::ParquetError,
+    },
+    /// A table directory (`scenes/`, `regions/`, `detections/`) holds no committed file.
+    #[error("no committed {table} files under {dir}")]
+    NoFiles {
+        /// The table.
+        table: &'static str,
+        /// The directory searched.
+        dir: PathBuf,
+    },
+    /// The requested model version has no scenes.
+    #[error("model version {requested:?} not found; versions present: {available:?}")]
+    UnknownModel {
+        /// The version asked for.
+        requested: String,
+        /// The versions found in `scenes/model=<v>` partitions.
+        available: Vec<String>,
+    },
+    /// Several model versions are present and none was chosen.
+    #[error("several model versions are present, choose one: {available:?}")]
+    AmbiguousModel {
+        /// The versions found.
+        available: Vec<String>,
+    },
+    /// A column the strategy needs is absent from a file.
+    #[error("{path}: column {column} is missing")]
+    MissingColumn {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+    },
+    /// A column has another type than the table's schema says.
+    #[error("{path}: column {column} has type {found}, expected {expected}")]
+    WrongType {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+        /// The type found.
+        found: String,
+        /// The schema's type.
+        expected: String,
+    },
+    /// A score, extent or embedding value is NaN or infinite.
+    #[error("{path}: column {column}, row {row}: value {value} is not finite")]
+    NotFinite {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+        /// Row index within the file (0-based).
+        row: u64,
+        /// The value.
+        value: f64,
+    },
+    /// A value is outside its domain (a class code, a cell index, a region row/col, an extent,
+    /// a model-version column disagreeing with its partition, a null in a required column).
+    #[error("{path}: column {column}, row {row}: {detail}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+        /// Row index within the file (0-based).
+        row: u64,
+        /// What is wrong.
+        detail: String,
+    },
+    /// Scenes of the chosen model use different grid shapes.
+    #[error("scenes use different grid shapes: {first} ({first_path}) and {second} ({second_path})")]
+    MixedGrids {
+        /// One shape.
+        first: GridShape,
+        /// A file using it.
+        first_path: PathBuf,
+        /// Another shape.
+        second: GridShape,
+        /// A file using that one.
+        second_path: PathBuf,
+    },
+    /// A scene id appears twice in the scenes table.
+    #[error("{path}: row {row}: scene {scene_id} appears twice in the scenes table")]
+    DuplicateScene {
+        /// The file of the second occurrence.
+        path: PathBuf,
+        /// Its row.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+    },
+    /// A region or detection row names a scene absent from the scenes table.
+    #[error("{path}: row {row}: scene {scene_id} is not in the scenes table")]
+    UnknownScene {
+        /// The file.
+        path: PathBuf,
+        /// Its row.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+    },
+    /// A region of a scene appears twice in the regions table.
+    #[error("{path}: row {row}: region ({region_row}, {region_col}) of scene {scene_id} appears twice")]
+    DuplicateRegion {
+        /// The file of the second occurrence.
+        path: PathBuf,
+        /// Its row.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+        /// Region row.
+        region_row: u16,
+        /// Region column.
+        region_col: u16,
+    },
+    /// A scene lacks some of its H×W region rows.
+    #[error("scene {scene_id}: region ({region_row}, {region_col}) has no row in the regions table")]
+    MissingRegion {
+        /// The scene.
+        scene_id: u64,
+        /// Region row.
+        region_row: u16,
+        /// Region column.
+        region_col: u16,
+    },
+    /// Embeddings are needed (Core-Set) but a scene has none or a different length.
+    #[error(
+        "{path}: row {row}: embedding of scene {scene_id} has {found} values, expected {expected} (every scene needs one, of one length)"
+    )]
+    Embedding {
+        /// The file.
+        path: PathBuf,
+        /// Its row.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+        /// Length found.
+        found: usize,
+        /// Length expected (that of the first scene read; at least 1).
+        expected: usize,
+    },
+}
+
+impl ErrorDomain for ReadError {
+    fn domain(&self) -> Domain {
+        match self {
+            ReadError::Io { .. } => Domain::External,
+            _ => Domain::User,
+        }
+    }
+}
+
+/// Why the ledger could not be read or applied.
+#[derive(Debug, thiserror::Error)]
+pub enum LedgerError {
+    /// The ledger directory or a file in it could not be listed or opened.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The Parquet decoder failed.
+    #[error("reading ledger {path}: {source}")]
+    Parquet {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's error.
+        source: parquet::errors::ParquetError,
+    },
+    /// A ledger column is absent or has the wrong type.
+    #[error("ledger {path}: column {column}: {detail}")]
+    Column {
+        /// The file.
+        path: PathBuf,
+        /// The column.
+        column: &'static str,
+        /// Missing, or the type found.
+        detail: String,
+    },
+    /// A ledger row was recorded on another grid shape than the pool's.
+    #[error("ledger {path}: row {row}: scene {scene_id} was labeled on a {found} grid, the pool uses {pool}")]
+    GridMismatch {
+        /// The file.
+        path: PathBuf,
+        /// Row in the file.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+        /// The ledger row's shape.
+        found: String,
+        /// The pool's shape.
+        pool: GridShape,
+    },
+    /// A ledger row's region lies outside its own grid.
+    #[error("ledger {path}: row {row}: region ({region_row}, {region_col}) is outside the {grid} grid")]
+    OutsideGrid {
+        /// The file.
+        path: PathBuf,
+        /// Row in the file.
+        row: u64,
+        /// Region row.
+        region_row: u16,
+        /// Region column.
+        region_col: u16,
+        /// The row's grid.
+        grid: String,
+    },
+}
+
+impl ErrorDomain for LedgerError {
+    fn domain(&self) -> Domain {
+        match self {
+            LedgerError::Io { .. } => Domain::External,
+            _ => Domain::User,
+        }
+    }
+}
+
+/// Why a strategy could not select.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StrategyError {
+    /// The pool was loaded without data the strategy needs (see [`Needs`](crate::Needs)).
+    #[error("strategy {strategy} needs {what}, which the pool was loaded without")]
+    MissingData {
+        /// The strategy.
+        strategy: &'static str,
+        /// `"region scores of its criterion"` or `"scene embeddings"`.
+        what: &'static str,
+    },
+    /// The selection broke an invariant (estimated spend over budget, a labeled region
+    /// reselected, marginal costs not adding up): a bug.
+    #[error("internal error in strategy {strategy}: {detail}")]
+    Internal {
+        /// The strategy.
+        strategy: &'static str,
+        /// What broke.
+        detail: String,
+    },
+}
+
+impl ErrorDomain for StrategyError {
+    fn domain(&self) -> Domain {
+        match self {
+            StrategyError::MissingData { .. } => Domain::User,
+            StrategyError::Internal { .. } => Domain::Internal,
+        }
+    }
+}
+
+/// Why a batch could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    /// Writing or committing the Parquet file failed (including: it already exists).
+    #[error("batch parquet: {0}")]
+    Store(#[from] StoreError),
+    /// Writing the JSONL or summary file failed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A JSONL or summary file of this batch already exists; batches are never overwritten.
+    #[error("{0} already exists; batches are never overwritten")]
+    Exists(PathBuf),
+}
+
+impl ErrorDomain for OutputError {
+    fn domain(&self) -> Domain {
+        match self {
+            OutputError::Store(e) => e.domain(),
+            OutputError::Io { .. } => Domain::External,
+            OutputError::Exists(_) => Domain::User,
+        }
+    }
+}
+
+/// Why a selection job ([`run`](crate::run)) failed: the error of the step that failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SelectError {
+    /// The configuration is invalid.
+    #[error("configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// The pool could not be loaded.
+    #[error("pool: {0}")]
+    Read(#[from] ReadError),
+    /// The ledger could not be read or applied.
+    #[error("ledger: {0}")]
+    Ledger(#[from] LedgerError),
+    /// The strategy failed.
+    #[error("selection: {0}")]
+    Strategy(#[from] StrategyError),
+    /// The batch could not be written.
+    #[error("output: {0}")]
+    Output(#[from] OutputError),
+}
+
+impl ErrorDomain for SelectError {
+    fn domain(&self) -> Domain {
+        match self {
+            SelectError::Config(e) => e.domain(),
+            SelectError::Read(e) => e.domain(),
+            SelectError::Ledger(e) => e.domain(),
+            SelectError::Strategy(e) => e.domain(),
+            SelectError::Output(e) => e.domain(),
+        }
+    }
+}

@@ -1,0 +1,332 @@
+//! Finding committed Parquet files and reading projected columns from them in parallel.
+//!
+//! Files and directories whose names start with `.` or `_` are never read: in-progress files
+//! of the store (`.inprogress-…`) and metadata (`_tessera/`). A table is read as one task per
+//! (file, row group), run on the rayon pool, each task reading only the projected columns;
+//! the tasks' results come back in (file path, row group) order, so what a reader builds from
+//! them does not depend on the scheduling.
+
+use std::fs::{self, File};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use arrow_array::{Array, ArrowPrimitiveType, PrimitiveArray, RecordBatch};
+use arrow_schema::DataType;
+use parquet::arrow::ProjectionMask;
+use parquet::arrow::arrow_reader::{ArrowReaderMetadata, ParquetRecordBatchReaderBuilder};
+use rayon::prelude::*;
+use tessera_schema::Table;
+
+use crate::error::ReadError;
+
+/// What the loader reports while it reads, for a progress bar.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ProgressEvent {
+    /// Reading of a table starts.
+    Start {
+        /// The table.
+        table: &'static str,
+        /// Committed files found.
+        files: usize,
+        /// Rows in them (from the footers).
+        rows: u64,
+    },
+    /// Some rows of a table have been read (sent after every row group).
+    Rows {
+        /// The table.
+        table: &'static str,
+        /// Rows read so far.
+        done: u64,
+        /// All rows of the table.
+        total: u64,
+    },
+    /// The ledger was applied.
+    Ledger {
+        /// Ledger rows read.
+        rows: u64,
+        /// Regions of this pool newly excluded.
+        excluded: u64,
+    },
+    /// The strategy starts.
+    Selecting {
+        /// The strategy.
+        strategy: &'static str,
+    },
+}
+
+/// The progress callback type: called from reader threads, so `Sync`.
+pub type Progress<'a> = &'a (dyn Fn(ProgressEvent) + Sync);
+
+/// A progress callback that ignores everything.
+pub fn no_progress(_: ProgressEvent) {}
+
+pub(crate) fn hidden(name: &str) -> bool {
+    name.starts_with('.') || name.starts_with('_')
+}
+
+fn io<'p>(action: &'static str, path: &'p Path) -> impl FnOnce(std::io::Error) -> ReadError + 'p {
+    move |source| ReadError::Io { action, path: path.to_owned(), source }
+}
+
+/// Decodes `%XX` escapes of a hive partition value.
+pub(crate) fn decode_partition(v: &str) -> String {
+    let b = v.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%'
+            && i + 2 < b.len()
+            && let Some(x) =
+                std::str::from_utf8(&b[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok())
+        {
+            out.push(x);
+            i += 3;
+            continue;
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Visible sub-directories `key=value` of `dir`, as (decoded value, path), sorted by value.
+/// A missing `dir` gives nothing.
+pub(crate) fn partitions(dir: &Path, key: &str) -> Result<Vec<(String, PathBuf)>, ReadError> {
+    let entries = match fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(ReadError::Io { action: "listing", path: dir.to_owned(), source: e }),
+    };
+    let mut out = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(io("listing", dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if hidden(&name) || !entry.path().is_dir() {
+            continue;
+        }
+        if let Some(v) = name.strip_prefix(key).and_then(|r| r.strip_prefix('=')) {
+            out.push((decode_partition(v), entry.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Every visible `*.parquet` file under `dir`, recursively, sorted by path.
+pub(crate) fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>, ReadError> {
+    let mut out = Vec::new();
+    walk(dir, &mut out)?;
+    out.sort();
+    Ok(out)
+}
+
+fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), ReadError> {
+    for entry in fs::read_dir(dir).map_err(io("listing", dir))? {
+        let entry = entry.map_err(io("listing", dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if hidden(&name) {
+            continue;
+        }
+        let path = entry.path();
+        if entry.file_type().map_err(io("inspecting", &path))?.is_dir() {
+            walk(&path, out)?;
+        } else if name.ends_with(".parquet") {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+/// Whether a file's column type matches the table's (list item names and nullability aside).
+fn same_type(found: &DataType, expected: &DataType) -> bool {
+    match (found, expected) {
+        (DataType::List(a), DataType::List(b)) => a.data_type() == b.data_type(),
+        _ => found == expected,
+    }
+}
+
+/// One committed file opened for reading: its footer and the projection of the columns.
+pub(crate) struct OpenFile {
+    pub path: PathBuf,
+    meta: ArrowReaderMetadata,
+    mask: ProjectionMask,
+}
+
+/// A unit of parallel reading: one row group of one file.
+struct Task {
+    file: usize,
+    row_group: usize,
+    first_row: u64,
+}
+
+/// Where a batch came from, for error messages.
+pub(crate) struct BatchOrigin<'a> {
+    /// The file.
+    pub path: &'a Path,
+    /// Index of the file among the table's files.
+    pub file: usize,
+    /// Row index within the file of the batch's first row.
+    pub first_row: u64,
+}
+
+/// Opens the footers of `files` and checks that each has `columns` with the table's types.
+pub(crate) fn open(
+    table: Table,
+    files: &[PathBuf],
+    columns: &[&'static str],
+) -> Result<Vec<OpenFile>, ReadError> {
+    let schema = table.schema();
+    files
+        .par_iter()
+        .map(|path| {
+            let file = File::open(path).map_err(io("opening", path))?;
+            let meta = ArrowReaderMetadata::load(&file, Default::default())
+                .map_err(|source| ReadError::Parquet { path: path.clone(), source })?;
+            let mut roots = Vec::with_capacity(columns.len());
+            for &column in columns {
+                let expected = schema.field_with_name(column).expect("column of the table").data_type();
+                let (i, field) = meta
+                    .schema()
+                    .column_with_name(column)
+                    .ok_or_else(|| ReadError::MissingColumn { path: path.clone(), column })?;
+                if !same_type(field.data_type(), expected) {
+                    return Err(ReadError::WrongType {
+                        path: path.clone(),
+                        column,
+                        found: field.data_type().to_string(),
+                        expected: expected.to_string(),
+                    });
+                }
+                roots.push(i);
+            }
+            let mask = ProjectionMask::roots(meta.metadata().file_metadata().schema_descr(), roots);
+            Ok(OpenFile { path: path.clone(), meta, mask })
+        })
+        .collect()
+}
+
+/// Total rows of the files, from their footers.
+pub(crate) fn total_rows(files: &[OpenFile]) -> u64 {
+    files.iter().map(|f| f.meta.metadata().file_metadata().num_rows() as u64).sum()
+}
+
+/// Reads every row group of `files` in parallel: `fold` sees each record batch (projected to
+/// the opened columns) with its origin and accumulates into one `A` per row group. Results
+/// come back in (file, row group) order.
+pub(crate) fn scan<A, I, F>(
+    table: &'static str,
+    files: &[OpenFile],
+    progress: Progress<'_>,
+    init: I,
+    fold: F,
+) -> Result<Vec<A>, ReadError>
+where
+    A: Send,
+    I: Fn() -> A + Sync,
+    F: Fn(&mut A, &BatchOrigin<'_>, &RecordBatch) -> Result<(), ReadError> + Sync,
+{
+    let mut tasks = Vec::new();
+    for (fi, f) in files.iter().enumerate() {
+        let mut first_row = 0u64;
+        for (rg, g) in f.meta.metadata().row_groups().iter().enumerate() {
+            tasks.push(Task { file: fi, row_group: rg, first_row });
+            first_row += g.num_rows() as u64;
+        }
+    }
+    let total = total_rows(files);
+    progress(ProgressEvent::Start { table, files: files.len(), rows: total });
+    let done = AtomicU64::new(0);
+    tasks
+        .par_iter()
+        .map(|t| {
+            let f = &files[t.file];
+            let parquet_err = |source| ReadError::Parquet { path: f.path.clone(), source };
+            let file = File::open(&f.path).map_err(io("opening", &f.path))?;
+            let reader = ParquetRecordBatchReaderBuilder::new_with_metadata(file, f.meta.clone())
+                .with_projection(f.mask.clone())
+                .with_row_groups(vec![t.row_group])
+                .with_batch_size(64 * 1024)
+                .build()
+                .map_err(parquet_err)?;
+            let mut acc = init();
+            let mut row = t.first_row;
+            for batch in reader {
+                let batch =
+                    batch.map_err(|e| ReadError::Parquet { path: f.path.clone(), source: e.into() })?;
+                fold(&mut acc, &BatchOrigin { path: &f.path, file: t.file, first_row: row }, &batch)?;
+                row += batch.num_rows() as u64;
+                let n = done.fetch_add(batch.num_rows() as u64, Ordering::Relaxed) + batch.num_rows() as u64;
+                progress(ProgressEvent::Rows { table, done: n, total });
+            }
+            Ok(acc)
+        })
+        .collect()
+}
+
+/// A required primitive column of a batch, with no nulls.
+pub(crate) fn column<'b, T: ArrowPrimitiveType>(
+    batch: &'b RecordBatch,
+    origin: &BatchOrigin<'_>,
+    name: &'static str,
+) -> Result<&'b PrimitiveArray<T>, ReadError> {
+    let array = batch
+        .column_by_name(name)
+        .ok_or_else(|| ReadError::MissingColumn { path: origin.path.to_owned(), column: name })?;
+    let typed = array.as_any().downcast_ref::<PrimitiveArray<T>>().ok_or_else(|| ReadError::WrongType {
+        path: origin.path.to_owned(),
+        column: name,
+        found: array.data_type().to_string(),
+        expected: T::DATA_TYPE.to_string(),
+    })?;
+    no_nulls(typed, origin, name)?;
+    Ok(typed)
+}
+
+/// Errors on the first null of a required column.
+pub(crate) fn no_nulls(
+    array: &dyn Array,
+    origin: &BatchOrigin<'_>,
+    name: &'static str,
+) -> Result<(), ReadError> {
+    if array.null_count() > 0 {
+        let i = (0..array.len()).find(|&i| array.is_null(i)).unwrap_or(0);
+        return Err(ReadError::Invalid {
+            path: origin.path.to_owned(),
+            column: name,
+            row: origin.first_row + i as u64,
+            detail: "null in a required column".into(),
+        });
+    }
+    Ok(())
+}
+
+/// Errors on the first non-finite value.
+pub(crate) fn finite(
+    values: &[f32],
+    origin: &BatchOrigin<'_>,
+    column: &'static str,
+) -> Result<(), ReadError> {
+    if values.iter().all(|v| v.is_finite()) {
+        return Ok(());
+    }
+    let i = values.iter().position(|v| !v.is_finite()).unwrap_or(0);
+    Err(ReadError::NotFinite {
+        path: origin.path.to_owned(),
+        column,
+        row: origin.first_row + i as u64,
+        value: values[i] as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partition_values_are_decoded() {
+        assert_eq!(decode_partition("v1%2F2"), "v1/2");
+        assert_eq!(decode_partition("plain"), "plain");
+        assert_eq!(decode_partition("bad%zz"), "bad%zz");
+        assert_eq!(decode_partition("end%2"), "end%2");
+    }
+}

@@ -1,0 +1,63 @@
+//! Tessera's selector: reads the committed score tables and the ledger, and spends a labeling
+//! budget on regions of scenes with the strategies of Segal et al., "Just Label What You
+//! Need" (§3.2 and the §4 baselines).
+//!
+//! # Design
+//!
+//! A selection job is a batch computation over three Parquet tables (`scenes`, `regions`,
+//! `detections`, hive-partitioned by `model=<v>/date=<d>`) and the append-only ledger. It
+//! runs in four steps, each its own module:
+//!
+//! 1. **Read** ([`Pool::load`], modules `files` and `read`). Only the columns the strategy
+//!    [`Needs`] are projected, one parallel task per (file, row group). The pool is columnar
+//!    and compact: scenes sorted by id; region scores in one dense `f32` array indexed
+//!    `scene · H·W + cell` (the grid is uniform, so no region keys are stored); detections in
+//!    CSR form with their class and touched cells. A strategy that needs no region scores
+//!    never reads the regions table; only Core-Set loads embeddings. Every value used is
+//!    validated (NaN or inf is a [`ReadError::NotFinite`] naming file, column and row).
+//! 2. **Exclude** ([`Ledger`], [`Pool::exclude`]). Labeled regions are never selected again,
+//!    their detections cost nothing again, their scenes are opened already; a fully labeled
+//!    scene drops out.
+//! 3. **Select** ([`Strategy`]: [`Fine`], [`Coarse`], [`RandomScenes`], [`RandomRegions`],
+//!    [`LearnLoss`], [`CoreSet`]). Costs are estimated per set of regions of a scene, each
+//!    detection counted once ([`cost`]); every strategy spends within the budget by the
+//!    estimate, breaks ties by scene id then region index, and is deterministic for a seed.
+//!    Budget cutoffs never sort all regions: the region greedy loads candidates in value
+//!    bands found by a radix histogram, scene rankings are consumed through a partial sort.
+//!    The result is checked independently ([`verify`]) before anything is written.
+//! 4. **Write** ([`Batch`], [`Summary`]). Parquet (`batches` table, atomic via
+//!    tessera-store), JSONL with the same fields, and a JSON summary.
+//!
+//! [`run`] does all four from a [`SelectConfig`]. A top-up after labels returned with true
+//! costs (`--continue`) is the same call with the remaining budget: the ledger then holds
+//! the first part of the batch, so it is excluded and its actors cost nothing.
+//!
+//! The selection itself is a pure function of the pool, budget, cost model and seed, so the
+//! strategies are tested in memory ([`PoolBuilder`]) against brute force and reference
+//! implementations, and end to end through Parquet.
+
+pub mod config;
+pub mod cost;
+pub mod error;
+mod files;
+pub mod ledger;
+pub mod output;
+pub mod pool;
+mod read;
+pub mod rng;
+mod run;
+pub mod strategies;
+pub mod testing;
+
+pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig};
+pub use error::{ConfigError, LedgerError, OutputError, ReadError, SelectError, StrategyError};
+pub use files::{Progress, ProgressEvent, no_progress};
+pub use ledger::{Exclusion, Ledger, LedgerRow};
+pub use output::{Batch, BatchFiles, BatchRow, Summary};
+pub use pool::{Needs, Pool, PoolBuilder, SceneSpec};
+pub use read::model_versions;
+pub use run::{SelectOutcome, default_batch_id, load_pool, run, select};
+pub use strategies::{
+    Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
+    from_config, verify,
+};

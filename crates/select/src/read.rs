@@ -1,0 +1,548 @@
+//! Loading a [`Pool`] from the aggregator's committed Parquet: `DIR/<table>/model=<v>/date=<d>/`.
+//!
+//! Three passes, each parallel over (file, row group) and each reading only the columns the
+//! strategy needs:
+//!
+//! 1. **scenes** — identity, grid shape (must be uniform), extent (validated), and the
+//!    embedding for Core-Set; sorted by `scene_id` (duplicates are an error);
+//! 2. **detections** — `scene_id`, `class`, `cells` (validated: a known class, cells strictly
+//!    ascending inside the grid), regrouped by scene;
+//! 3. **regions** (only when a score is needed) — `scene_id`, `region_row`, `region_col` and
+//!    the criterion's columns, scattered straight into the dense per-region score array.
+//!    Every value is checked finite (NaN or inf → [`ReadError::NotFinite`] naming the file,
+//!    column and row). Completeness (every scene has every region exactly once) is checked
+//!    from the row count and an unwritten-slot sentinel; only when that fails is the table
+//!    read again, sequentially, to name the offending row.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+
+use arrow_array::types::{Float32Type, TimestampMicrosecondType, UInt8Type, UInt16Type, UInt64Type};
+use arrow_array::{Array, ListArray, RecordBatch, StringArray};
+use tessera_core::geometry::GridShape;
+use tessera_core::{ActorClass, Extent};
+use tessera_schema::Table;
+
+use crate::config::Criterion;
+use crate::error::ReadError;
+use crate::files::{self, BatchOrigin, OpenFile, Progress, column, finite, no_nulls};
+use crate::pool::{Detections, Embeddings, Labeled, Needs, Pool, Scenes};
+
+/// The model versions present in `data_dir/scenes/model=<v>` partitions, sorted.
+pub fn model_versions(data_dir: &Path) -> Result<Vec<String>, ReadError> {
+    Ok(files::partitions(&data_dir.join("scenes"), "model")?.into_iter().map(|(v, _)| v).collect())
+}
+
+fn table_files(data_dir: &Path, table: Table, model: &str) -> Result<Vec<PathBuf>, ReadError> {
+    let dir = data_dir.join(table.name());
+    let mut out = Vec::new();
+    for (v, path) in files::partitions(&dir, "model")? {
+        if v == model {
+            out.extend(files::parquet_files(&path)?);
+        }
+    }
+    if out.is_empty() {
+        return Err(ReadError::NoFiles { table: table.name(), dir: dir.join(format!("model={model}")) });
+    }
+    Ok(out)
+}
+
+fn invalid(origin: &BatchOrigin<'_>, column: &'static str, i: usize, detail: String) -> ReadError {
+    ReadError::Invalid { path: origin.path.to_owned(), column, row: origin.first_row + i as u64, detail }
+}
+
+impl Pool {
+    /// Loads the pool of one model version (`None`: the only one present) with what `needs`
+    /// asks for. The ledger is applied afterwards with [`Pool::exclude`].
+    pub fn load(
+        data_dir: &Path,
+        model_version: Option<&str>,
+        needs: Needs,
+        progress: Progress<'_>,
+    ) -> Result<Pool, ReadError> {
+        let available = model_versions(data_dir)?;
+        let model = match model_version {
+            Some(m) if available.iter().any(|v| v == m) => m.to_owned(),
+            Some(m) => return Err(ReadError::UnknownModel { requested: m.into(), available }),
+            None if available.len() == 1 => available[0].clone(),
+            None if available.is_empty() => {
+                return Err(ReadError::NoFiles { table: "scenes", dir: data_dir.join("scenes") });
+            }
+            None => return Err(ReadError::AmbiguousModel { available }),
+        };
+        let (mut pool, origins) = read_scenes(data_dir, &model, needs.embeddings, progress)?;
+        pool.dets = read_detections(data_dir, &pool, progress)?;
+        if let Some(criterion) = needs.scores {
+            pool.scores = Some(read_regions(data_dir, &pool, criterion, progress)?);
+            pool.criterion = Some(criterion);
+        }
+        drop(origins);
+        pool.labeled = Labeled::new(pool.len(), pool.hw(), pool.dets.class.len());
+        Ok(pool)
+    }
+}
+
+#[derive(Default)]
+struct SceneChunk {
+    id: Vec<u64>,
+    log: Vec<u64>,
+    ts: Vec<i64>,
+    extent: Vec<[f32; 4]>,
+    origin: Vec<(u32, u64)>,
+    grid: Option<(GridShape, usize)>,
+    emb: Vec<f32>,
+    emb_dim: Option<usize>,
+}
+
+const EXTENT: [&str; 4] = ["extent_x_min", "extent_x_max", "extent_y_min", "extent_y_max"];
+
+fn read_scenes(
+    data_dir: &Path,
+    model: &str,
+    embeddings: bool,
+    progress: Progress<'_>,
+) -> Result<(Pool, Vec<(u32, u64)>), ReadError> {
+    let paths = table_files(data_dir, Table::Scenes, model)?;
+    let mut cols = vec!["scene_id", "model_version", "log_id", "timestamp", "grid_rows", "grid_cols"];
+    cols.extend(EXTENT);
+    if embeddings {
+        cols.push("embedding");
+    }
+    let files = files::open(Table::Scenes, &paths, &cols)?;
+    let chunks = files::scan("scenes", &files, progress, SceneChunk::default, |acc, o, b| {
+        scene_batch(acc, o, b, model, embeddings)
+    })?;
+    merge_scenes(model, &files, chunks)
+}
+
+fn scene_batch(
+    acc: &mut SceneChunk,
+    o: &BatchOrigin<'_>,
+    b: &RecordBatch,
+    model: &str,
+    embeddings: bool,
+) -> Result<(), ReadError> {
+    let id = column::<UInt64Type>(b, o, "scene_id")?;
+    let mv = b.column_by_name("model_version").and_then(|a| a.as_any().downcast_ref::<StringArray>());
+    let mv =
+        mv.ok_or_else(|| ReadError::MissingColumn { path: o.path.to_owned(), column: "model_version" })?;
+    no_nulls(mv, o, "model_version")?;
+    let log = column::<UInt64Type>(b, o, "log_id")?;
+    let ts = column::<TimestampMicrosecondType>(b, o, "timestamp")?;
+    let rows = column::<UInt16Type>(b, o, "grid_rows")?;
+    let gcols = column::<UInt16Type>(b, o, "grid_cols")?;
+    let mut ext = Vec::with_capacity(4);
+    for name in EXTENT {
+        let a = column::<Float32Type>(b, o, name)?;
+        finite(a.values(), o, name)?;
+        ext.push(a.values());
+    }
+    let [x0, x1, y0, y1] = [ext[0], ext[1], ext[2], ext[3]];
+    for i in 0..b.num_rows() {
+        if mv.value(i) != model {
+            let detail =
+                format!("model_version {:?} disagrees with its partition model={model}", mv.value(i));
+            return Err(invalid(o, "model_version", i, detail));
+        }
+        let shape = GridShape::new(rows.value(i) as u64, gcols.value(i) as u64)
+            .map_err(|e| invalid(o, "grid_rows", i, e.to_string()))?;
+        match acc.grid {
+            None => acc.grid = Some((shape, o.file)),
+            Some((g, _)) if g != shape => {
+                return Err(ReadError::MixedGrids {
+                    first: g,
+                    first_path: o.path.to_owned(),
+                    second: shape,
+                    second_path: o.path.to_owned(),
+                });
+            }
+            _ => {}
+        }
+        let e = [x0[i], x1[i], y0[i], y1[i]];
+        Extent::new(e[0] as f64, e[1] as f64, e[2] as f64, e[3] as f64)
+            .map_err(|err| invalid(o, "extent_x_min", i, err.to_string()))?;
+        acc.id.push(id.value(i));
+        acc.log.push(log.value(i));
+        acc.ts.push(ts.value(i));
+        acc.extent.push(e);
+        acc.origin.push((o.file as u32, o.first_row + i as u64));
+    }
+    if embeddings {
+        let list = b.column_by_name("embedding").and_then(|a| a.as_any().downcast_ref::<ListArray>());
+        let list =
+            list.ok_or_else(|| ReadError::MissingColumn { path: o.path.to_owned(), column: "embedding" })?;
+        no_nulls(list, o, "embedding")?;
+        let values = list.values().as_any().downcast_ref::<arrow_array::Float32Array>().ok_or_else(|| {
+            ReadError::WrongType {
+                path: o.path.to_owned(),
+                column: "embedding",
+                found: list.values().data_type().to_string(),
+                expected: "Float32".into(),
+            }
+        })?;
+        let offsets = list.value_offsets();
+        for i in 0..b.num_rows() {
+            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+            let dim = *acc.emb_dim.get_or_insert(e - s);
+            if e - s != dim || dim == 0 {
+                return Err(ReadError::Embedding {
+                    path: o.path.to_owned(),
+                    row: o.first_row + i as u64,
+                    scene_id: id.value(i),
+                    found: e - s,
+                    expected: dim.max(1),
+                });
+            }
+            let v = &values.values()[s..e];
+            if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+                return Err(ReadError::NotFinite {
+                    path: o.path.to_owned(),
+                    column: "embedding",
+                    row: o.first_row + i as u64,
+                    value: v[j] as f64,
+                });
+            }
+            acc.emb.extend_from_slice(v);
+        }
+    }
+    Ok(())
+}
+
+fn merge_scenes(
+    model: &str,
+    files: &[OpenFile],
+    chunks: Vec<SceneChunk>,
+) -> Result<(Pool, Vec<(u32, u64)>), ReadError> {
+    let mut grid: Option<(GridShape, usize)> = None;
+    let mut dim: Option<(usize, usize)> = None; // (dim, chunk)
+    for (ci, c) in chunks.iter().enumerate() {
+        if let Some((g, f)) = c.grid {
+            match grid {
+                None => grid = Some((g, f)),
+                Some((g0, f0)) if g0 != g => {
+                    return Err(ReadError::MixedGrids {
+                        first: g0,
+                        first_path: files[f0].path.clone(),
+                        second: g,
+                        second_path: files[f].path.clone(),
+                    });
+                }
+                _ => {}
+            }
+        }
+        if let Some(d) = c.emb_dim {
+            match dim {
+                None => dim = Some((d, ci)),
+                Some((d0, _)) if d0 != d => {
+                    let (f, row) = c.origin[0];
+                    return Err(ReadError::Embedding {
+                        path: files[f as usize].path.clone(),
+                        row,
+                        scene_id: c.id[0],
+                        found: d,
+                        expected: d0,
+                    });
+                }
+                _ => {}
+            }
+        }
+    }
+    let grid = grid.map(|(g, _)| g).unwrap_or(GridShape::WHOLE_SCENE);
+    let n: usize = chunks.iter().map(|c| c.id.len()).sum();
+    let mut keyed: Vec<(u64, u32, u32)> = Vec::with_capacity(n); // (id, chunk, row in chunk)
+    for (ci, c) in chunks.iter().enumerate() {
+        keyed.extend(c.id.iter().enumerate().map(|(i, &id)| (id, ci as u32, i as u32)));
+    }
+    keyed.sort_unstable();
+    let mut scenes = Scenes::default();
+    let mut index = HashMap::with_capacity(n);
+    let mut origins = Vec::with_capacity(n);
+    let mut emb = dim.map(|(d, _)| Embeddings { dim: d, data: Vec::with_capacity(n * d) });
+    for (k, &(id, ci, i)) in keyed.iter().enumerate() {
+        let c = &chunks[ci as usize];
+        let i = i as usize;
+        if k > 0 && keyed[k - 1].0 == id {
+            let (f, row) = c.origin[i];
+            return Err(ReadError::DuplicateScene {
+                path: files[f as usize].path.clone(),
+                row,
+                scene_id: id,
+            });
+        }
+        index.insert(id, k as u32);
+        scenes.id.push(id);
+        scenes.log.push(c.log[i]);
+        scenes.timestamp.push(c.ts[i]);
+        scenes.extent.push(c.extent[i]);
+        origins.push(c.origin[i]);
+        if let Some(e) = &mut emb {
+            e.data.extend_from_slice(&c.emb[i * e.dim..(i + 1) * e.dim]);
+        }
+    }
+    let pool = Pool {
+        model_version: model.to_owned(),
+        grid,
+        scenes,
+        index,
+        criterion: None,
+        scores: None,
+        dets: Detections::default(),
+        embeddings: emb,
+        labeled: Labeled::default(),
+    };
+    Ok((pool, origins))
+}
+
+/// Run-length cached scene lookup: rows of one scene are usually consecutive.
+struct SceneLookup<'p> {
+    index: &'p HashMap<u64, u32>,
+    last: Option<(u64, u32)>,
+}
+
+impl<'p> SceneLookup<'p> {
+    fn new(index: &'p HashMap<u64, u32>) -> Self {
+        Self { index, last: None }
+    }
+
+    fn get(&mut self, id: u64, o: &BatchOrigin<'_>, i: usize) -> Result<u32, ReadError> {
+        if let Some((l, s)) = self.last
+            && l == id
+        {
+            return Ok(s);
+        }
+        let s = *self.index.get(&id).ok_or_else(|| ReadError::UnknownScene {
+            path: o.path.to_owned(),
+            row: o.first_row + i as u64,
+            scene_id: id,
+        })?;
+        self.last = Some((id, s));
+        Ok(s)
+    }
+}
+
+#[derive(Default)]
+struct DetChunk {
+    scene: Vec<u32>,
+    class: Vec<ActorClass>,
+    cell_len: Vec<u32>,
+    cells: Vec<u32>,
+}
+
+fn read_detections(data_dir: &Path, pool: &Pool, progress: Progress<'_>) -> Result<Detections, ReadError> {
+    let paths = table_files(data_dir, Table::Detections, &pool.model_version)?;
+    let files = files::open(Table::Detections, &paths, &["scene_id", "class", "cells"])?;
+    let hw = pool.hw() as u32;
+    let chunks = files::scan("detections", &files, progress, DetChunk::default, |acc, o, b| {
+        let id = column::<UInt64Type>(b, o, "scene_id")?;
+        let class = column::<UInt8Type>(b, o, "class")?;
+        let list = b.column_by_name("cells").and_then(|a| a.as_any().downcast_ref::<ListArray>());
+        let list =
+            list.ok_or_else(|| ReadError::MissingColumn { path: o.path.to_owned(), column: "cells" })?;
+        no_nulls(list, o, "cells")?;
+        let values = list.values().as_any().downcast_ref::<arrow_array::UInt32Array>();
+        let values = values.ok_or_else(|| ReadError::WrongType {
+            path: o.path.to_owned(),
+            column: "cells",
+            found: list.values().data_type().to_string(),
+            expected: "UInt32".into(),
+        })?;
+        let offsets = list.value_offsets();
+        let mut lookup = SceneLookup::new(&pool.index);
+        for i in 0..b.num_rows() {
+            acc.scene.push(lookup.get(id.value(i), o, i)?);
+            let c = ActorClass::from_code(class.value(i) as u32)
+                .map_err(|e| invalid(o, "class", i, e.to_string()))?;
+            acc.class.push(c);
+            let cells = &values.values()[offsets[i] as usize..offsets[i + 1] as usize];
+            if cells.iter().any(|&c| c >= hw) || cells.windows(2).any(|w| w[0] >= w[1]) {
+                let detail = format!("cells {cells:?} must be strictly ascending and below H·W = {hw}");
+                return Err(invalid(o, "cells", i, detail));
+            }
+            acc.cell_len.push(cells.len() as u32);
+            acc.cells.extend_from_slice(cells);
+        }
+        Ok(())
+    })?;
+    // Regroup by scene (counting sort, stable in file order).
+    let n = pool.len();
+    let mut count = vec![0u32; n + 1];
+    for c in &chunks {
+        for &s in &c.scene {
+            count[s as usize + 1] += 1;
+        }
+    }
+    for s in 0..n {
+        count[s + 1] += count[s];
+    }
+    let total = count[n] as usize;
+    let mut slot = count.clone();
+    let mut order = vec![(0u32, 0u32); total]; // (chunk, index in chunk) per final position
+    let mut chunk_cell_start: Vec<Vec<u32>> = Vec::with_capacity(chunks.len());
+    for (ci, c) in chunks.iter().enumerate() {
+        let mut starts = Vec::with_capacity(c.cell_len.len());
+        let mut acc = 0u32;
+        for (j, &s) in c.scene.iter().enumerate() {
+            order[slot[s as usize] as usize] = (ci as u32, j as u32);
+            slot[s as usize] += 1;
+            starts.push(acc);
+            acc += c.cell_len[j];
+        }
+        chunk_cell_start.push(starts);
+    }
+    let mut dets = Detections {
+        scene_off: count,
+        class: Vec::with_capacity(total),
+        cell_off: Vec::with_capacity(total + 1),
+        cells: Vec::with_capacity(chunks.iter().map(|c| c.cells.len()).sum()),
+    };
+    dets.cell_off.push(0);
+    for &(ci, j) in &order {
+        let c = &chunks[ci as usize];
+        let start = chunk_cell_start[ci as usize][j as usize] as usize;
+        dets.class.push(c.class[j as usize]);
+        dets.cells.extend_from_slice(&c.cells[start..start + c.cell_len[j as usize] as usize]);
+        dets.cell_off.push(dets.cells.len() as u32);
+    }
+    Ok(dets)
+}
+
+/// Sentinel of an unwritten score slot: a NaN pattern, never a stored value (NaNs are refused).
+const UNSET: u32 = u32::MAX;
+
+fn score_columns(c: Criterion) -> Vec<&'static str> {
+    match c {
+        Criterion::Prediction => vec!["pred_entropy"],
+        Criterion::Detection => vec!["det_entropy"],
+        Criterion::Mix(_) => vec!["pred_entropy", "det_entropy"],
+        Criterion::PredictedLoss => vec!["predicted_loss"],
+    }
+}
+
+fn read_regions(
+    data_dir: &Path,
+    pool: &Pool,
+    criterion: Criterion,
+    progress: Progress<'_>,
+) -> Result<Vec<f32>, ReadError> {
+    let paths = table_files(data_dir, Table::Regions, &pool.model_version)?;
+    let score_cols = score_columns(criterion);
+    let mut cols = vec!["scene_id", "region_row", "region_col"];
+    cols.extend(&score_cols);
+    let files = files::open(Table::Regions, &paths, &cols)?;
+    let hw = pool.hw();
+    let (h, w) = (pool.grid.rows(), pool.grid.cols());
+    let slots: Vec<AtomicU32> = (0..pool.len() * hw).map(|_| AtomicU32::new(UNSET)).collect();
+    let weight = match criterion {
+        Criterion::Mix(w) => w as f32,
+        _ => 1.0,
+    };
+    let written = AtomicU64::new(0);
+    files::scan(
+        "regions",
+        &files,
+        progress,
+        || (),
+        |_, o, b| {
+            let id = column::<UInt64Type>(b, o, "scene_id")?;
+            let row = column::<UInt16Type>(b, o, "region_row")?;
+            let col = column::<UInt16Type>(b, o, "region_col")?;
+            let mut score_arrays = Vec::with_capacity(2);
+            for &name in &score_cols {
+                let a = column::<Float32Type>(b, o, name)?;
+                finite(a.values(), o, name)?;
+                score_arrays.push(a.values());
+            }
+            let mut lookup = SceneLookup::new(&pool.index);
+            for i in 0..b.num_rows() {
+                let s = lookup.get(id.value(i), o, i)? as usize;
+                let (r, c) = (row.value(i), col.value(i));
+                if r >= h || c >= w {
+                    let detail = format!("region ({r}, {c}) is outside the {h}x{w} grid");
+                    return Err(invalid(o, "region_row", i, detail));
+                }
+                let v = match score_arrays.as_slice() {
+                    [p, d] => weight * p[i] + (1.0 - weight) * d[i],
+                    [x] => x[i],
+                    _ => unreachable!("one or two score columns"),
+                };
+                slots[s * hw + r as usize * w as usize + c as usize].store(v.to_bits(), Ordering::Relaxed);
+            }
+            written.fetch_add(b.num_rows() as u64, Ordering::Relaxed);
+            Ok(())
+        },
+    )?;
+    let scores: Vec<u32> = slots.into_iter().map(AtomicU32::into_inner).collect();
+    if let Some(pos) = scores.iter().position(|&b| b == UNSET) {
+        let cell = pos % hw;
+        return Err(ReadError::MissingRegion {
+            scene_id: pool.scenes.id[pos / hw],
+            region_row: (cell / w as usize) as u16,
+            region_col: (cell % w as usize) as u16,
+        });
+    }
+    if written.into_inner() != (pool.len() * hw) as u64 {
+        return Err(find_duplicate_region(&files, pool));
+    }
+    Ok(scores.into_iter().map(f32::from_bits).collect())
+}
+
+/// The slow path of an incomplete regions table: reads the keys again, in file order, and
+/// names the first duplicate.
+fn find_duplicate_region(files: &[OpenFile], pool: &Pool) -> ReadError {
+    let hw = pool.hw();
+    let w = pool.grid.cols() as usize;
+    let seen = std::sync::Mutex::new(vec![false; pool.len() * hw]);
+    let found = std::sync::Mutex::new(None);
+    let _ = files::scan(
+        "regions",
+        files,
+        &files::no_progress,
+        || (),
+        |_, o, b| {
+            let id = column::<UInt64Type>(b, o, "scene_id")?;
+            let row = column::<UInt16Type>(b, o, "region_row")?;
+            let col = column::<UInt16Type>(b, o, "region_col")?;
+            let mut seen = seen.lock().unwrap_or_else(|e| e.into_inner());
+            for i in 0..b.num_rows() {
+                let s = pool.index[&id.value(i)] as usize;
+                let pos = s * hw + row.value(i) as usize * w + col.value(i) as usize;
+                if std::mem::replace(&mut seen[pos], true) {
+                    let mut f = found.lock().unwrap_or_else(|e| e.into_inner());
+                    let key = (o.file, o.first_row + i as u64);
+                    if f.as_ref().is_none_or(|(k, _): &((usize, u64), ReadError)| key < *k) {
+                        *f = Some((
+                            key,
+                            ReadError::DuplicateRegion {
+                                path: o.path.to_owned(),
+                                row: key.1,
+                                scene_id: id.value(i),
+                                region_row: row.value(i),
+                                region_col: col.value(i),
+                            },
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        },
+    );
+    let found = found.into_inner().unwrap_or_else(|e| e.into_inner());
+    found.map(|(_, e)| e).unwrap_or_else(|| ReadError::Invalid {
+        path: files.first().map(|f| f.path.clone()).unwrap_or_default(),
+        column: "scene_id",
+        row: 0,
+        detail: "the regions table's row count does not match scenes × H·W".into(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn criterion_columns() {
+        assert_eq!(score_columns(Criterion::Mix(0.5)), ["pred_entropy", "det_entropy"]);
+        assert_eq!(score_columns(Criterion::PredictedLoss), ["predicted_loss"]);
+    }
+}

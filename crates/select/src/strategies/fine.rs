@@ -1,0 +1,271 @@
+//! The paper's fine-grained, cost-aware greedy with the sparsity regularizer M (§3.2, eq. 8).
+//!
+//! **M = 0** (unconstrained): pure greedy on region value across all scenes: repeatedly the
+//! region of highest current `score / max(marginal cost, min_cost)` that fits the budget
+//! (a lazy max-heap loaded in value bands found by a radix histogram, so the regions are
+//! never sorted; see the crate's `strategies/greedy.rs`).
+//!
+//! **M > 0**: scenes are taken one at a time, each with its *M-chunk*:
+//!
+//! 1. Rank the scenes that still have an unlabeled region: by scene score (the paper's
+//!    "highest scoring scene": the sum of its unlabeled region scores, [`SceneRanking::Score`])
+//!    or by the value of the M-chunk ([`SceneRanking::ChunkValue`]); ties by scene id.
+//! 2. A scene's M-chunk: starting from nothing, repeatedly add the scene's region of highest
+//!    marginal value (recomputed after every addition: a detection counted by one region
+//!    makes its neighbours cheaper; ties by region index) until the chunk covers at least
+//!    `min(M, U)` new estimated actors, where `U` is the number of the scene's detections
+//!    that were not returned before and touch some region. (A scene with fewer than M
+//!    unlabeled actors may thus be selected, with all of them; a scene with none gets a
+//!    one-region chunk.) Candidates are the regions with a positive score or with a new
+//!    actor; a chunk has at least one region.
+//! 3. Walk the scenes in rank order: a chunk whose score is ≤ 0 is skipped; a chunk that
+//!    fits the remaining budget is taken whole; one that does not fit is skipped and the walk
+//!    continues with the next scene, until every scene was tried.
+//! 4. **Fill** (option, default on): with what is left, run the region greedy over the
+//!    scenes this batch opened (they meet M already, so any further region keeps the
+//!    constraint).
+//!
+//! Scenes are independent, so every scene's chunk is computed once in parallel; the walk only
+//! recomputes the chunks it takes. The scene ranking is consumed through a partial sort.
+
+use std::collections::HashMap;
+
+use rayon::prelude::*;
+use tessera_core::CostModel;
+
+use super::greedy::RegionGreedy;
+use super::ranked::Ranked;
+use super::{Pick, SelectContext, Selection, Strategy, require_scores};
+use crate::config::{Criterion, SceneRanking};
+use crate::cost::{SceneCoster, Spend, overhead};
+use crate::error::StrategyError;
+use crate::pool::{Needs, Pool};
+
+/// The fine-grained strategy. See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Fine {
+    /// Region score.
+    pub criterion: Criterion,
+    /// Sparsity regularizer: minimum new estimated actors per selected scene (0 = none).
+    pub m: u32,
+    /// Scene order for `m > 0`.
+    pub ranking: SceneRanking,
+    /// Spend what is left on more regions of the opened scenes.
+    pub fill: bool,
+}
+
+impl Default for Fine {
+    fn default() -> Self {
+        Self { criterion: Criterion::Prediction, m: 5, ranking: SceneRanking::Score, fill: true }
+    }
+}
+
+/// A scene's M-chunk: its cells in selection order with their marginal costs.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Chunk {
+    pub cells: Vec<u32>,
+    pub costs: Vec<f64>,
+    pub score: f64,
+}
+
+/// Scratch buffers of chunk building (one per thread).
+#[derive(Default)]
+pub(crate) struct Scratch {
+    cost: Vec<f64>,
+    uncounted: Vec<u32>,
+    affected: Vec<u32>,
+    dynamic: Vec<u32>,
+}
+
+/// The best "static" cell: unlabeled, unselected, touched by no detection, positive score
+/// (highest score, then lowest index). Static cells all cost the same overhead, so their
+/// order by value is their order by score.
+fn best_static(
+    coster: &SceneCoster,
+    pool: &Pool,
+    scores: &[f32],
+    has_dets: impl Fn(usize) -> bool,
+) -> Option<u32> {
+    let s = coster.scene();
+    let mut best: Option<(f32, u32)> = None;
+    for (c, &sc) in scores.iter().enumerate() {
+        if sc > 0.0
+            && best.is_none_or(|(b, _)| sc > b)
+            && !has_dets(c)
+            && !pool.is_labeled(s, c)
+            && !coster.is_selected(c as u32)
+        {
+            best = Some((sc, c as u32));
+        }
+    }
+    best.map(|(_, c)| c)
+}
+
+/// Builds the M-chunk of the coster's scene (see the module docs), leaving it selected in
+/// the coster.
+///
+/// Only the cells touched by a detection change value as the chunk grows; they are
+/// evaluated at every step, together with the best static cell (recomputed only when it is
+/// taken), instead of scanning all H·W cells per step.
+pub(crate) fn build_chunk(
+    coster: &mut SceneCoster,
+    pool: &Pool,
+    cm: &CostModel,
+    scores: &[f32],
+    m: u32,
+    scratch: &mut Scratch,
+) -> Chunk {
+    let hw = coster.hw() as usize;
+    let s = coster.scene();
+    let target = m.min(coster.unlabeled_actors());
+    scratch.cost.resize(hw, 0.0);
+    scratch.uncounted.resize(hw, 0);
+    coster.actor_costs_into(&mut scratch.cost);
+    coster.uncounted_into(&mut scratch.uncounted);
+    scratch.dynamic.clear();
+    scratch.dynamic.extend(coster.touched_cells());
+    scratch.dynamic.retain(|&c| !pool.is_labeled(s, c as usize));
+    let touched = |c: usize, dynamic: &[u32]| dynamic.binary_search(&(c as u32)).is_ok();
+    let mut stat = best_static(coster, pool, scores, |c| touched(c, &scratch.dynamic));
+    let mut chunk = Chunk::default();
+    while chunk.cells.is_empty() || coster.new_actors() < target {
+        let ov = overhead(cm, coster.opened());
+        let mut best: Option<(f64, u32)> = None;
+        let candidates = scratch.dynamic.iter().copied().chain(stat);
+        for c in candidates {
+            let cu = c as usize;
+            let sc = scores[cu];
+            if (sc <= 0.0 && scratch.uncounted[cu] == 0) || coster.is_selected(c) {
+                continue;
+            }
+            let v = cm.value(sc as f64, ov + scratch.cost[cu]);
+            if best.is_none_or(|(bv, bc)| v > bv || (v == bv && c < bc)) {
+                best = Some((v, c));
+            }
+        }
+        let Some((_, c)) = best else { break };
+        scratch.affected.clear();
+        let marginal = coster.select(cm, c, |a| scratch.affected.push(a));
+        for &a in &scratch.affected {
+            scratch.cost[a as usize] = coster.actor_cost(a);
+            scratch.uncounted[a as usize] = coster.uncounted(a);
+        }
+        if stat == Some(c) {
+            stat = best_static(coster, pool, scores, |c| touched(c, &scratch.dynamic));
+        }
+        chunk.cells.push(c);
+        chunk.costs.push(marginal);
+        chunk.score += scores[c as usize] as f64;
+    }
+    chunk
+}
+
+#[derive(Debug, Clone, Copy)]
+struct SceneKey {
+    scene: u32,
+    key: f64,
+    chunk_cost: f64,
+    chunk_score: f64,
+    chunk_len: u32,
+}
+
+impl Fine {
+    fn unconstrained(&self, pool: &Pool, ctx: &SelectContext, scores: &[f32]) -> Selection {
+        let mut sel = Selection::default();
+        let mut spend = Spend::new(ctx.budget.get());
+        let scope: Vec<u32> = (0..pool.len() as u32).collect();
+        let mut greedy = RegionGreedy { pool, cm: &ctx.cost_model, scores, states: HashMap::new() };
+        greedy.run(&scope, &mut spend, &mut sel);
+        sel
+    }
+
+    fn keys(&self, pool: &Pool, cm: &CostModel, scores: &[f32]) -> Vec<SceneKey> {
+        let hw = pool.hw();
+        let eligible: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
+        eligible
+            .par_iter()
+            .map_init(Scratch::default, |scratch, &s| {
+                let s = s as usize;
+                let sc = &scores[s * hw..(s + 1) * hw];
+                let mut coster = SceneCoster::new(pool, cm, s);
+                let chunk = build_chunk(&mut coster, pool, cm, sc, self.m, scratch);
+                let chunk_cost = chunk.costs.iter().sum::<f64>();
+                let key = match self.ranking {
+                    SceneRanking::Score if !pool.is_opened(s) => sc.iter().map(|&x| x as f64).sum::<f64>(),
+                    SceneRanking::Score => {
+                        (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>()
+                    }
+                    SceneRanking::ChunkValue => cm.value(chunk.score, chunk_cost),
+                };
+                SceneKey {
+                    scene: s as u32,
+                    key,
+                    chunk_cost,
+                    chunk_score: chunk.score,
+                    chunk_len: chunk.cells.len() as u32,
+                }
+            })
+            .collect()
+    }
+}
+
+impl Strategy for Fine {
+    fn name(&self) -> &'static str {
+        "fine"
+    }
+
+    fn needs(&self) -> Needs {
+        Needs { scores: Some(self.criterion), embeddings: false }
+    }
+
+    fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
+        let scores = require_scores(pool, "fine", self.criterion)?;
+        if self.m == 0 {
+            return Ok(self.unconstrained(pool, ctx, scores));
+        }
+        let cm = &ctx.cost_model;
+        let hw = pool.hw();
+        let keys = self.keys(pool, cm, scores);
+        let first_block = 1024;
+        let ranked = Ranked::new(keys, first_block, |a: &SceneKey, b: &SceneKey| {
+            b.key.total_cmp(&a.key).then(a.scene.cmp(&b.scene))
+        });
+        let mut sel = Selection::default();
+        let mut spend = Spend::new(ctx.budget.get());
+        let mut states = HashMap::new();
+        let mut opened = Vec::new();
+        let mut scratch = Scratch::default();
+        let slack = 1e-9 * spend.budget.abs().max(1.0);
+        for k in ranked {
+            if k.chunk_len == 0 || k.chunk_score <= 0.0 {
+                continue;
+            }
+            if spend.spent + k.chunk_cost > spend.budget + slack {
+                sel.skipped += 1;
+                continue;
+            }
+            let s = k.scene as usize;
+            let mut coster = SceneCoster::new(pool, cm, s);
+            let chunk =
+                build_chunk(&mut coster, pool, cm, &scores[s * hw..(s + 1) * hw], self.m, &mut scratch);
+            match spend.try_spend(chunk.costs.iter().copied()) {
+                Some(total) => {
+                    spend.spent = total;
+                    for (&cell, &est_cost) in chunk.cells.iter().zip(&chunk.costs) {
+                        let score = scores[s * hw + cell as usize] as f64;
+                        sel.picks.push(Pick { scene: k.scene, cell, est_cost, score });
+                    }
+                    states.insert(k.scene, coster);
+                    opened.push(k.scene);
+                }
+                None => sel.skipped += 1,
+            }
+        }
+        if self.fill && !opened.is_empty() {
+            opened.sort_unstable();
+            let mut greedy = RegionGreedy { pool, cm, scores, states };
+            greedy.run(&opened, &mut spend, &mut sel);
+        }
+        Ok(sel)
+    }
+}

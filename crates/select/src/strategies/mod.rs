@@ -1,0 +1,211 @@
+//! The selection strategies of the paper (§3 and §4's baselines), behind one trait.
+//!
+//! Every strategy is a [`Strategy`]: a pure function of the pool (with the ledger applied),
+//! the budget, the cost model and the seed, returning the regions to label in selection
+//! order with their marginal estimated cost. Common rules:
+//!
+//! * **Budget.** An item (a region, a scene's chunk, a whole scene) is taken only if the
+//!   running spend plus its cost stays within the budget ([`Spend`]); an item that does not
+//!   fit is skipped and the walk goes on with the next, until every candidate was tried. The
+//!   estimate therefore never exceeds the budget, and what is left is smaller than the cost
+//!   of every candidate skipped at the end.
+//! * **Objective.** The value-driven strategies (fine, coarse, learnloss) never take an item
+//!   whose score is ≤ 0: it cannot raise the objective and would only spend budget.
+//! * **Ties** are broken by scene id ascending, then region index (`row · W + col`)
+//!   ascending; scene order is the pool's index order, which is sorted by scene id.
+//! * **Randomness** comes only from the seed (SplitMix64 streams keyed by purpose and
+//!   scene id), so a strategy is deterministic for a seed.
+
+pub mod coarse;
+pub mod coreset;
+pub mod fine;
+mod greedy;
+pub mod learnloss;
+pub mod random;
+mod ranked;
+
+pub use coarse::Coarse;
+pub use coreset::{CoreSet, sq_dist};
+pub use fine::Fine;
+pub use learnloss::LearnLoss;
+pub use random::{RandomRegions, RandomScenes};
+
+use tessera_core::{Budget, CostModel};
+
+use crate::config::{Criterion, StrategyConfig};
+use crate::cost::{SceneCoster, Spend};
+use crate::error::StrategyError;
+use crate::pool::{Needs, Pool};
+
+/// What every strategy is given besides the pool.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelectContext {
+    /// Budget to spend (for a top-up: what remains).
+    pub budget: Budget,
+    /// Cost model of the estimate.
+    pub cost_model: CostModel,
+    /// Seed of every random choice.
+    pub seed: u64,
+}
+
+/// One region chosen for labeling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pick {
+    /// Scene index in the pool.
+    pub scene: u32,
+    /// Row-major cell index.
+    pub cell: u32,
+    /// Marginal estimated cost when it was added.
+    pub est_cost: f64,
+    /// The strategy's score of the region (0 for the random strategies; the scene's distance
+    /// to its nearest centre for Core-Set).
+    pub score: f64,
+}
+
+/// A strategy's answer: the regions in selection order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Selection {
+    /// The picks, in selection order.
+    pub picks: Vec<Pick>,
+    /// Candidates (scenes or chunks) that were tried and did not fit the budget.
+    pub skipped: u64,
+}
+
+impl Selection {
+    /// Estimated spend: the marginal costs summed in selection order.
+    pub fn spend(&self) -> f64 {
+        self.picks.iter().fold(0.0, |s, p| s + p.est_cost)
+    }
+
+    /// Total score.
+    pub fn score(&self) -> f64 {
+        self.picks.iter().map(|p| p.score).sum()
+    }
+}
+
+/// A selection strategy. Only [`select`](Strategy::select) is required.
+pub trait Strategy: Send + Sync {
+    /// Chooses regions of `pool` within `ctx.budget`.
+    fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError>;
+
+    /// The name written in batches and the ledger.
+    fn name(&self) -> &'static str {
+        "custom"
+    }
+
+    /// What the pool must be loaded with.
+    fn needs(&self) -> Needs {
+        Needs::default()
+    }
+}
+
+/// The strategy a configuration names.
+pub fn from_config(config: &StrategyConfig) -> Box<dyn Strategy> {
+    match *config {
+        StrategyConfig::Fine { criterion, m, ranking, fill } => {
+            Box::new(Fine { criterion, m, ranking, fill })
+        }
+        StrategyConfig::Coarse { criterion } => Box::new(Coarse { criterion }),
+        StrategyConfig::RandomScenes => Box::new(RandomScenes),
+        StrategyConfig::RandomRegions { density } => Box::new(RandomRegions { density }),
+        StrategyConfig::Learnloss { level, m } => Box::new(LearnLoss { level, m }),
+        StrategyConfig::Coreset => Box::new(CoreSet),
+    }
+}
+
+/// The pool's region scores, which must have been loaded for `criterion`.
+pub(crate) fn require_scores<'p>(
+    pool: &'p Pool,
+    strategy: &'static str,
+    criterion: Criterion,
+) -> Result<&'p [f32], StrategyError> {
+    match (&pool.scores, pool.criterion) {
+        (Some(s), Some(c)) if c == criterion => Ok(s),
+        _ => Err(StrategyError::MissingData { strategy, what: "region scores of its criterion" }),
+    }
+}
+
+/// Adds `cells` (ascending) of scene `s` to a fresh coster: their marginal costs in order.
+pub(crate) fn cost_cells(pool: &Pool, cm: &CostModel, s: usize, cells: &[u32]) -> Vec<f64> {
+    let mut coster = SceneCoster::new(pool, cm, s);
+    cells.iter().map(|&c| coster.select(cm, c, |_| {})).collect()
+}
+
+/// The unlabeled cells of scene `s`, ascending.
+pub(crate) fn unlabeled_cells(pool: &Pool, s: usize) -> Vec<u32> {
+    (0..pool.hw() as u32).filter(|&c| !pool.is_labeled(s, c as usize)).collect()
+}
+
+/// Takes `cells` of scene `s` if their marginal costs fit: appends picks, returns whether.
+pub(crate) fn take_set(
+    sel: &mut Selection,
+    spend: &mut Spend,
+    s: usize,
+    cells: &[u32],
+    costs: &[f64],
+    score: impl Fn(u32) -> f64,
+) -> bool {
+    match spend.try_spend(costs.iter().copied()) {
+        Some(total) => {
+            spend.spent = total;
+            for (&cell, &est_cost) in cells.iter().zip(costs) {
+                sel.picks.push(Pick { scene: s as u32, cell, est_cost, score: score(cell) });
+            }
+            true
+        }
+        None => {
+            sel.skipped += 1;
+            false
+        }
+    }
+}
+
+/// Checks a selection's invariants independently of the strategy: no region twice, none
+/// labeled before, every scene's marginal costs summing to its set cost recomputed from the
+/// detections, and the total within the budget.
+pub fn verify(
+    pool: &Pool,
+    ctx: &SelectContext,
+    strategy: &'static str,
+    sel: &Selection,
+) -> Result<(), StrategyError> {
+    let fail = |detail: String| Err(StrategyError::Internal { strategy, detail });
+    let spend = sel.spend();
+    if spend > ctx.budget.get() {
+        return fail(format!("estimated spend {spend} exceeds the budget {}", ctx.budget.get()));
+    }
+    let mut by_scene: std::collections::BTreeMap<u32, (Vec<u32>, f64)> = Default::default();
+    for p in &sel.picks {
+        let e = by_scene.entry(p.scene).or_default();
+        e.0.push(p.cell);
+        e.1 += p.est_cost;
+    }
+    let cm = &ctx.cost_model;
+    for (s, (mut cells, marginal_sum)) in by_scene {
+        let s = s as usize;
+        let n = cells.len();
+        cells.sort_unstable();
+        cells.dedup();
+        if cells.len() != n {
+            return fail(format!("scene {} has a region selected twice", pool.scenes.id[s]));
+        }
+        if let Some(&c) = cells.iter().find(|&&c| pool.is_labeled(s, c as usize)) {
+            return fail(format!("scene {} region {c} was labeled already", pool.scenes.id[s]));
+        }
+        let dets = pool.detections();
+        let mut cost = n as f64 * cm.per_region + if pool.is_opened(s) { 0.0 } else { cm.per_scene };
+        for d in dets.of_scene(s) {
+            if !pool.labeled().detection(d) && dets.cells_of(d).iter().any(|c| cells.binary_search(c).is_ok())
+            {
+                cost += cm.actor_cost(dets.class[d]);
+            }
+        }
+        if (cost - marginal_sum).abs() > 1e-9 * cost.abs().max(1.0) {
+            return fail(format!(
+                "scene {}: marginal costs sum to {marginal_sum}, the set costs {cost}",
+                pool.scenes.id[s]
+            ));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! Random baselines: `random-scenes` (whole scenes) and `random-regions` (density r).
+//!
+//! Both draw one seeded random order of the scenes that still have an unlabeled region
+//! (a uniform shuffle, stream `"random-scenes"` of the seed) and walk it, taking each scene's
+//! set if it fits the budget and skipping it otherwise, until every scene was tried — so both
+//! spend the same budget, and what is left is less than the cost of any scene skipped.
+//! `random-scenes` takes every unlabeled region of a scene; `random-regions` takes a uniform
+//! random `k = max(1, round(r · U))` of its `U` unlabeled regions (stream `"random-regions"`
+//! keyed by the scene id, so a scene's sample does not depend on the walk). With `r = 1`
+//! the two are identical. Rows are in region order within a scene and carry score 0.
+
+use super::coarse::scene_totals;
+use super::{SelectContext, Selection, Strategy, cost_cells, take_set, unlabeled_cells};
+use crate::cost::Spend;
+use crate::error::StrategyError;
+use crate::pool::Pool;
+use crate::rng::Rng;
+
+/// Random whole scenes. See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RandomScenes;
+
+/// Random scenes, a random fraction `density` of each. See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RandomRegions {
+    /// Fraction `r` of each scene's unlabeled regions, in `(0, 1]`.
+    pub density: f64,
+}
+
+impl Default for RandomRegions {
+    fn default() -> Self {
+        Self { density: 0.25 }
+    }
+}
+
+/// Regions drawn from a scene with `unlabeled` free regions at density `r`.
+pub fn regions_at_density(unlabeled: usize, r: f64) -> usize {
+    ((r * unlabeled as f64).round() as usize).clamp(1, unlabeled.max(1))
+}
+
+fn walk(pool: &Pool, ctx: &SelectContext, density: f64) -> Selection {
+    let cm = &ctx.cost_model;
+    let mut order: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
+    let n = order.len();
+    Rng::new(ctx.seed, "random-scenes", 0).partial_shuffle(&mut order, n);
+    let mut sel = Selection::default();
+    let mut spend = Spend::new(ctx.budget.get());
+    let slack = 1e-9 * spend.budget.abs().max(1.0);
+    for s in order {
+        let s = s as usize;
+        let mut cells = unlabeled_cells(pool, s);
+        if density < 1.0 {
+            let k = regions_at_density(cells.len(), density);
+            Rng::new(ctx.seed, "random-regions", pool.scenes.id[s]).partial_shuffle(&mut cells, k);
+            cells.truncate(k);
+            cells.sort_unstable();
+        } else if spend.spent + scene_totals(pool, ctx, None, s).1 > spend.budget + slack {
+            sel.skipped += 1;
+            continue;
+        }
+        let costs = cost_cells(pool, cm, s, &cells);
+        take_set(&mut sel, &mut spend, s, &cells, &costs, |_| 0.0);
+    }
+    sel
+}
+
+impl Strategy for RandomScenes {
+    fn name(&self) -> &'static str {
+        "random-scenes"
+    }
+
+    fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
+        Ok(walk(pool, ctx, 1.0))
+    }
+}
+
+impl Strategy for RandomRegions {
+    fn name(&self) -> &'static str {
+        "random-regions"
+    }
+
+    fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
+        Ok(walk(pool, ctx, self.density))
+    }
+}

@@ -1,0 +1,7 @@
+//! Tests of the selector crate.
+
+mod common;
+mod exhaustive;
+mod parquet;
+mod properties;
+mod strategies;

@@ -1,0 +1,182 @@
+//! `tessera select`: the batch job that spends a labeling budget.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use tessera_core::Budget;
+use tessera_select::{Criterion, Level, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig};
+
+use crate::commands::aggregate::load_cost_model;
+use crate::progress::Progress;
+
+/// Select the next labeling batch from committed score tables, under a budget.
+///
+/// Writes <batch_id>.parquet, <batch_id>.jsonl and <batch_id>.summary.json into --out and
+/// prints the summary.
+#[derive(Debug, Args)]
+pub struct SelectArgs {
+    /// Dataset directory written by `tessera aggregate`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Budget in cost units (paper: actors).
+    #[arg(long)]
+    budget: f64,
+    /// Selection strategy.
+    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
+    strategy: StrategyName,
+    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
+    /// at region level); 0 = unconstrained region-level selection.
+    #[arg(long, default_value_t = 5)]
+    min_actors: u32,
+    /// Fraction of each scene's regions (random-regions).
+    #[arg(long, default_value_t = 0.25)]
+    density: f64,
+    /// Score for fine and coarse.
+    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
+    criterion: CriterionName,
+    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
+    #[arg(long, default_value_t = 0.5)]
+    mix_weight: f64,
+    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
+    #[arg(long, value_enum, default_value_t = RankingName::Score)]
+    ranking: RankingName,
+    /// LearnLoss at scene level (the paper's baseline) or region level.
+    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
+    level: LevelName,
+    /// Ledger directory of already-labeled regions (never selected again).
+    #[arg(long)]
+    ledger: Option<PathBuf>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Active-learning iteration of the batch.
+    #[arg(long, default_value_t = 1)]
+    iteration: u32,
+    /// Model version to select over (default: the only one in the dataset).
+    #[arg(long)]
+    model_version: Option<String>,
+    /// Batch id (default: derived from strategy, parameters, iteration, seed, model).
+    #[arg(long)]
+    batch_id: Option<String>,
+    /// Cost model (JSON, unknown fields refused); default: 1 per actor.
+    #[arg(long)]
+    cost_model: Option<PathBuf>,
+    /// Output directory for the batch files.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum StrategyName {
+    Fine,
+    Coarse,
+    RandomScenes,
+    RandomRegions,
+    Learnloss,
+    Coreset,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum CriterionName {
+    Prediction,
+    Detection,
+    Mix,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum RankingName {
+    Score,
+    ChunkValue,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum LevelName {
+    Scene,
+    Region,
+}
+
+impl SelectArgs {
+    fn config(&self) -> Result<SelectConfig> {
+        let criterion = match self.criterion {
+            CriterionName::Prediction => Criterion::Prediction,
+            CriterionName::Detection => Criterion::Detection,
+            CriterionName::Mix => Criterion::Mix(self.mix_weight),
+        };
+        let strategy = match self.strategy {
+            StrategyName::Fine => StrategyConfig::Fine {
+                criterion,
+                m: self.min_actors,
+                ranking: match self.ranking {
+                    RankingName::Score => SceneRanking::Score,
+                    RankingName::ChunkValue => SceneRanking::ChunkValue,
+                },
+                fill: true,
+            },
+            StrategyName::Coarse => StrategyConfig::Coarse { criterion },
+            StrategyName::RandomScenes => StrategyConfig::RandomScenes,
+            StrategyName::RandomRegions => StrategyConfig::RandomRegions { density: self.density },
+            StrategyName::Learnloss => StrategyConfig::Learnloss {
+                level: match self.level {
+                    LevelName::Scene => Level::Scene,
+                    LevelName::Region => Level::Region,
+                },
+                m: self.min_actors,
+            },
+            StrategyName::Coreset => StrategyConfig::Coreset,
+        };
+        Ok(SelectConfig {
+            data_dir: self.data.clone(),
+            ledger_dir: self.ledger.clone(),
+            out_dir: self.out.clone(),
+            model_version: self.model_version.clone(),
+            budget: Budget::new(self.budget).context("invalid --budget")?,
+            strategy,
+            seed: self.seed,
+            iteration: self.iteration,
+            batch_id: self.batch_id.clone(),
+            cost_model: load_cost_model(self.cost_model.as_ref())?,
+        })
+    }
+}
+
+/// Runs `tessera select`.
+pub fn run(args: SelectArgs) -> Result<()> {
+    let config = args.config()?;
+    let bar: Mutex<Option<Progress>> = Mutex::new(None);
+    let progress = |event: ProgressEvent| {
+        let mut bar = bar.lock().unwrap_or_else(|e| e.into_inner());
+        match event {
+            ProgressEvent::Start { table, rows, .. } => {
+                if let Some(done) = bar.take() {
+                    done.finish();
+                }
+                eprintln!("select: reading {table}");
+                *bar = Some(Progress::new("rows", rows));
+            }
+            ProgressEvent::Rows { done, .. } => {
+                if let Some(b) = bar.as_mut() {
+                    b.update(done);
+                }
+            }
+            ProgressEvent::Selecting { strategy } => {
+                if let Some(done) = bar.take() {
+                    done.finish();
+                }
+                eprintln!("select: selecting with {strategy}");
+            }
+            _ => {}
+        }
+    };
+    let outcome = tessera_select::run(&config, &progress)
+        .with_context(|| format!("selecting from {}", args.data.display()))?;
+    if let Some(done) = bar.lock().unwrap_or_else(|e| e.into_inner()).take() {
+        done.finish();
+    }
+    // The summary is this command's output (stdout); progress and notes go to stderr.
+    writeln!(std::io::stdout(), "{}", outcome.summary).context("writing the summary to stdout")?;
+    eprintln!("select: batch {} written: {}", outcome.batch.batch_id, outcome.files.parquet.display());
+    Ok(())
+}
