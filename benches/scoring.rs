@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use tessera_core::CostModel;
 use tessera_core::entropy::{binary_entropy_into, kernel_isa};
 use tessera_core::geometry::GridShape;
-use tessera_message::{Detection, OwnedMessage, SceneDims, decode};
+use tessera_message::{OwnedMessage, SceneDims, decode};
 use tessera_score::Scorer;
 use tessera_sim::{SimConfig, Simulator};
 
@@ -33,14 +33,7 @@ fn standard_scenes(n: usize) -> Vec<OwnedMessage> {
                 scene.fill_anchor_map(enc.anchors_mut()).unwrap();
                 let dets = &scene.outputs.detections;
                 for i in 0..150u32 {
-                    let d = &dets[i as usize % dets.len()];
-                    let det = Detection {
-                        class: d.class,
-                        score: d.score,
-                        bbox: d.bbox,
-                        predicted_loss: d.predicted_loss,
-                        mixture_weights: d.mixture_weights.clone(),
-                    };
+                    let det = dets[i as usize % dets.len()].to_message();
                     enc.set_detection(i, &det)?;
                 }
                 enc.scene_embedding_mut().copy_from_slice(&scene.outputs.scene_embedding);

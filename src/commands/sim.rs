@@ -17,36 +17,70 @@ use crate::progress::Progress;
 /// manifest of seed and configuration to OUT/sim.json.
 #[derive(Debug, Args)]
 pub struct SimArgs {
-    /// Number of scenes.
-    #[arg(long)]
-    scenes: u64,
-    /// Seed of the simulated pool (same seed, same bytes).
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// First scene index (scenes first..first+N of the seeded pool).
-    #[arg(long, default_value_t = 0)]
-    first: u64,
+    #[command(flatten)]
+    range: SceneRange,
+    #[command(flatten)]
+    pool: SimPool,
     /// Output directory (labels/ and predictions/ are created inside).
     #[arg(long)]
     out: PathBuf,
     /// Also write the simulated predictions (with anchor maps: ~0.5 MB per scene).
     #[arg(long)]
     predictions: bool,
+}
+
+/// Which scenes of the seeded pool: `first..first + scenes`.
+#[derive(Debug, Args)]
+pub struct SceneRange {
+    /// Number of scenes.
+    #[arg(long)]
+    pub scenes: u64,
+    /// First scene index (scenes first..first+N of the seeded pool).
+    #[arg(long, default_value_t = 0)]
+    pub first: u64,
+}
+
+impl SceneRange {
+    /// The index range, refusing an empty or overflowing one.
+    pub fn range(&self) -> Result<std::ops::Range<u64>> {
+        if self.scenes == 0 {
+            bail!("--scenes must be at least 1");
+        }
+        let Some(end) = self.first.checked_add(self.scenes) else { bail!("--first + --scenes overflows") };
+        Ok(self.first..end)
+    }
+}
+
+/// Which simulated pool: its seed and configuration, and the model version its simulated
+/// outputs carry.
+#[derive(Debug, Args)]
+pub struct SimPool {
+    /// Seed of the simulated pool (same seed, same bytes).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
     /// Simulator configuration (JSON; unknown fields are refused; defaults documented in
     /// `tessera_sim::SimConfig`).
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
     /// Override the config's informativeness (1 = uncertainty follows difficulty, 0 = an
     /// uninformative simulated model).
     #[arg(long)]
-    informativeness: Option<f64>,
+    pub informativeness: Option<f64>,
     /// Model version written into the prediction messages.
     #[arg(long, default_value = SIM_MODEL_VERSION)]
-    model_version: String,
+    pub model_version: String,
+}
+
+impl SimPool {
+    /// The configured simulator.
+    pub fn simulator(&self) -> Result<Simulator> {
+        let config = load_config(self.config.as_ref(), self.informativeness)?;
+        Simulator::new(config, self.seed).context("invalid simulator configuration")
+    }
 }
 
 /// Reads a simulator config file, or the defaults.
-pub fn load_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Result<SimConfig> {
+fn load_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Result<SimConfig> {
     let mut config = match path {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -63,25 +97,21 @@ pub fn load_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Resu
 
 /// Runs `tessera sim`.
 pub fn run(args: SimArgs) -> Result<()> {
-    if args.scenes == 0 {
-        bail!("--scenes must be at least 1");
-    }
-    let Some(end) = args.first.checked_add(args.scenes) else { bail!("--first + --scenes overflows") };
-    let config = load_config(args.config.as_ref(), args.informativeness)?;
-    let sim = Simulator::new(config.clone(), args.seed).context("invalid simulator configuration")?;
-    let mut opts = ExportOptions::labels(args.first..end, &args.out);
+    let range = args.range.range()?;
+    let sim = args.pool.simulator()?;
+    let mut opts = ExportOptions::labels(range.clone(), &args.out);
     opts.predictions = args.predictions;
-    opts.model_version = args.model_version;
-    let mut progress = Progress::new("scenes", args.scenes);
+    opts.model_version = args.pool.model_version.clone();
+    let mut progress = Progress::new("scenes", args.range.scenes);
     let summary = export(&sim, &opts, &mut |done| progress.update(done))?;
     let elapsed = progress.finish();
     let manifest = serde_json::json!({
         "simulator": "tessera-sim (simulated scenes, labels and model outputs; not real data)",
-        "seed": args.seed,
-        "first": args.first,
-        "scenes": args.scenes,
+        "seed": args.pool.seed,
+        "first": range.start,
+        "scenes": args.range.scenes,
         "actors": summary.actors,
-        "config": config,
+        "config": sim.config(),
         "label_files": summary.label_files,
         "prediction_files": summary.prediction_files,
     });

@@ -6,11 +6,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use tessera_message::{Detection, LogReader, SceneMeta, decode};
-use tessera_sim::{SIM_MODEL_VERSION, Simulator};
+use tessera_message::{LogReader, SceneMeta, decode};
 use tessera_transport::{ScenePublisher, TransportConfig};
 
-use crate::commands::sim::load_config;
+use crate::commands::sim::{SceneRange, SimPool};
 use crate::progress::Progress;
 
 /// Publish scenes to the aggregator over shared memory.
@@ -31,24 +30,10 @@ enum WorkerKind {
     /// Publish the simulator's scenes first..first+N of the seeded pool (simulated outputs,
     /// not a trained model). Several can run at once with disjoint ranges.
     Sim {
-        /// Number of scenes.
-        #[arg(long)]
-        scenes: u64,
-        /// Seed of the simulated pool.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// First scene index.
-        #[arg(long, default_value_t = 0)]
-        first: u64,
-        /// Simulator configuration (JSON).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Override the config's informativeness.
-        #[arg(long)]
-        informativeness: Option<f64>,
-        /// Model version to publish.
-        #[arg(long, default_value = SIM_MODEL_VERSION)]
-        model_version: String,
+        #[command(flatten)]
+        range: SceneRange,
+        #[command(flatten)]
+        pool: SimPool,
     },
     /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
     Replay {
@@ -64,22 +49,25 @@ pub fn run(args: WorkerArgs) -> Result<()> {
     let publisher =
         ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
     match args.kind {
-        WorkerKind::Sim { scenes, seed, first, config, informativeness, model_version } => {
-            let Some(end) = first.checked_add(scenes) else { bail!("--first + --scenes overflows") };
-            let config = load_config(config.as_ref(), informativeness)?;
-            let sim = Simulator::new(config, seed).context("invalid simulator configuration")?;
-            let mut progress = Progress::new("scenes", scenes);
-            for (n, i) in (first..end).enumerate() {
+        WorkerKind::Sim { range, pool } => {
+            let scenes = range.range()?;
+            let sim = pool.simulator()?;
+            let model_version = &pool.model_version;
+            let mut progress = Progress::new("scenes", range.scenes);
+            for (n, i) in scenes.clone().enumerate() {
                 let scene = sim.scene(i);
                 let dims = scene.message_dims(sim.config())?;
-                let meta = scene.message_meta(sim.config(), args.worker_id, 0, &model_version);
+                let meta = scene.message_meta(sim.config(), args.worker_id, 0, model_version);
                 let mut loaned = publisher.loan(&meta, dims).with_context(|| format!("scene {i}"))?;
                 scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
                 loaned.finish().send().with_context(|| format!("sending scene {i}"))?;
                 progress.update(n as u64 + 1);
             }
             progress.finish();
-            eprintln!("worker {}: published simulated scenes {first}..{end}", args.worker_id);
+            eprintln!(
+                "worker {}: published simulated scenes {}..{}",
+                args.worker_id, scenes.start, scenes.end
+            );
         }
         WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
     }
@@ -130,14 +118,7 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
             let mut enc = loaned.encoder();
             enc.anchors_mut().copy_from_slice(view.anchors);
             for d in view.detections.iter() {
-                let det = Detection {
-                    class: d.class(),
-                    score: d.score(),
-                    bbox: d.bbox(),
-                    predicted_loss: d.predicted_loss(),
-                    mixture_weights: d.mixture_weights().to_vec(),
-                };
-                enc.set_detection(d.det_id(), &det)?;
+                enc.set_detection(d.det_id(), &d.to_detection())?;
             }
             enc.det_embeddings_mut().copy_from_slice(view.det_embeddings);
             enc.scene_embedding_mut().copy_from_slice(view.scene_embedding);

@@ -25,6 +25,7 @@ pub mod entropy;
 pub mod error;
 pub mod geometry;
 pub mod ids;
+pub mod time;
 
 pub use cost::{Budget, CostModel, CostModelError, LabelCount};
 pub use entropy::{MixtureError, ProbabilityError};

@@ -267,6 +267,17 @@ impl<'a> DetectionView<'a> {
         self.weights
     }
 
+    /// An owned copy, for re-encoding (replay).
+    pub fn to_detection(&self) -> crate::Detection {
+        crate::Detection {
+            class: self.class(),
+            score: self.score(),
+            bbox: self.bbox(),
+            predicted_loss: self.predicted_loss(),
+            mixture_weights: self.weights.to_vec(),
+        }
+    }
+
     fn check(&self, index: u32) -> Result<(), DetectionProblem> {
         if self.det_id() != index {
             return Err(DetectionProblem::IdMismatch { found: self.det_id() });

@@ -21,6 +21,7 @@ use arrow_array::{
 };
 use serde::Serialize;
 use tessera_core::geometry::GridShape;
+use tessera_core::time::rfc3339_micros;
 use tessera_core::{ActorClass, CostModel, Grid, RegionId};
 use tessera_schema::Table;
 use tessera_store::{IN_PROGRESS_PREFIX, ParquetFile, StoreError, WriteOptions};
@@ -266,25 +267,6 @@ fn write_atomic(
     Ok(())
 }
 
-/// `2026-05-01T12:00:00.123456Z` for µs since the Unix epoch.
-pub fn rfc3339_micros(us: i64) -> String {
-    let secs = us.div_euclid(1_000_000);
-    let micros = us.rem_euclid(1_000_000);
-    let days = secs.div_euclid(86_400);
-    let sod = secs.rem_euclid(86_400);
-    // Howard Hinnant's civil_from_days.
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}.{micros:06}Z", sod / 3600, sod % 3600 / 60, sod % 60)
-}
-
 /// Estimated actors of a selection, by class (each detection once).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct ActorsByClass {
@@ -462,18 +444,5 @@ impl fmt::Display for Summary {
             self.exclusion.regions,
             self.exclusion.scenes_dropped
         )
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn timestamps_format_as_rfc3339() {
-        assert_eq!(rfc3339_micros(0), "1970-01-01T00:00:00.000000Z");
-        assert_eq!(rfc3339_micros(951_782_400_000_001), "2000-02-29T00:00:00.000001Z");
-        assert_eq!(rfc3339_micros(-1), "1969-12-31T23:59:59.999999Z");
-        assert_eq!(rfc3339_micros(1_767_225_600_000_000), "2026-01-01T00:00:00.000000Z");
     }
 }

@@ -37,6 +37,19 @@ fn fit16(field: &'static str, value: u32) -> Result<u16, SimMessageError> {
     })
 }
 
+impl crate::SimDetection {
+    /// The detection as a worker publishes it (without the simulator-only match metadata).
+    pub fn to_message(&self) -> Detection {
+        Detection {
+            class: self.class,
+            score: self.score,
+            bbox: self.bbox,
+            predicted_loss: self.predicted_loss,
+            mixture_weights: self.mixture_weights.clone(),
+        }
+    }
+}
+
 impl SimScene {
     /// The message dimensions of this scene under `config`.
     pub fn message_dims(&self, config: &SimConfig) -> Result<SceneDims, SimMessageError> {
@@ -77,14 +90,7 @@ impl SimScene {
         self.fill_anchor_map(enc.anchors_mut())?;
         let dim = enc.dims().det_embedding_dim as usize;
         for d in &self.outputs.detections {
-            let det = Detection {
-                class: d.class,
-                score: d.score,
-                bbox: d.bbox,
-                predicted_loss: d.predicted_loss,
-                mixture_weights: d.mixture_weights.clone(),
-            };
-            enc.set_detection(d.det_id, &det)?;
+            enc.set_detection(d.det_id, &d.to_message())?;
             if dim > 0 {
                 let at = d.det_id as usize * dim;
                 enc.det_embeddings_mut()[at..at + dim].copy_from_slice(&d.embedding);
