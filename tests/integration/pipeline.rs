@@ -223,3 +223,73 @@ fn issue_5_sigterm_drains_and_commits() {
     assert_exactly_once(&out, 0..25);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn issue_4_replayed_prediction_logs_score_like_the_live_worker() {
+    let dir = temp_dir("pipeline-replay");
+    let config = sim_config(&dir);
+    // The same 20 simulated scenes, once as prediction logs, once live.
+    let logs = dir.join("pool");
+    let o = tessera()
+        .args(["sim", "--scenes", "20", "--seed", "9", "--out", logs.to_str().unwrap(), "--predictions"])
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (replayed, live) = (dir.join("replayed"), dir.join("live"));
+    let svc = service("replay");
+    let agg = aggregator(&replayed, &svc, Some(20), 120);
+    let w = tessera()
+        .args(["worker", "replay", logs.join("predictions").to_str().unwrap(), "--service", &svc])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let wo = wait(w, "replay worker");
+    assert!(wo.status.success(), "{}", String::from_utf8_lossy(&wo.stderr));
+    assert!(wait(agg, "aggregator").status.success());
+    let svc = service("live");
+    let agg = aggregator(&live, &svc, Some(20), 120);
+    assert!(wait(worker(&svc, 0, 0, 20, &config), "worker").status.success());
+    assert!(wait(agg, "aggregator").status.success());
+    // Every region row is identical (scores are a function of the message bytes alone).
+    for table in ["regions", "detections"] {
+        let rows = |root: &Path| {
+            let mut all: Vec<String> = Vec::new();
+            for f in parquet_files(&root.join(table)) {
+                for b in
+                    ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
+                {
+                    let b = b.unwrap();
+                    for i in 0..b.num_rows() {
+                        all.push(format!("{:?}", b.slice(i, 1).columns()));
+                    }
+                }
+            }
+            all.sort();
+            all
+        };
+        let (a, b) = (rows(&replayed), rows(&live));
+        assert!(!a.is_empty());
+        assert_eq!(a, b, "{table} rows differ between replay and live");
+    }
+    assert_exactly_once(&replayed, 0..20);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn issue_4_a_bad_log_is_refused_with_its_name() {
+    let dir = temp_dir("pipeline-badlog");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("x.tpl"), b"PAR1 not a log").unwrap();
+    let svc = service("badlog");
+    let o = tessera().args(["worker", "replay", dir.to_str().unwrap(), "--service", &svc]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("x.tpl") && err.contains("not a Tessera prediction log"), "{err}");
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o =
+        tessera().args(["worker", "replay", empty.to_str().unwrap(), "--service", &svc]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("holds no prediction logs"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
