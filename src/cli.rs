@@ -24,6 +24,7 @@ enum Command {
     Worker(commands::worker::WorkerArgs),
     Aggregate(commands::aggregate::AggregateArgs),
     Select(commands::select::SelectArgs),
+    Demo(commands::demo::DemoArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and exit code 1.
@@ -45,5 +46,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Worker(args) => commands::worker::run(args),
         Command::Aggregate(args) => commands::aggregate::run(args),
         Command::Select(args) => commands::select::run(args),
+        Command::Demo(args) => commands::demo::run(args),
     }
 }

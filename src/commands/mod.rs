@@ -1,6 +1,7 @@
 //! One module per subcommand: argument structs and the call into the library crates.
 
 pub mod aggregate;
+pub mod demo;
 pub mod schema;
 pub mod select;
 pub mod sim;

@@ -1,0 +1,117 @@
+//! The ground truth the simulated oracle answers from: every actor of every scene.
+//!
+//! A scene is *covered* when the ground truth knows all its actors — possibly none. Rows
+//! cover their scene; a scene without actors is covered only when declared
+//! ([`GroundTruth::cover`]), so the oracle can tell "no actors" from "not in the pool" and
+//! refuses to answer for scenes it does not cover.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use tessera_core::{Domain, ErrorDomain};
+use tessera_store::{LabelReadError, LabelRow};
+
+use crate::files::{self, FileError};
+
+/// Full-scene labels, by scene.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GroundTruth {
+    scenes: BTreeMap<u64, Vec<LabelRow>>,
+}
+
+/// Why a ground-truth pool could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum GroundTruthError {
+    /// A file could not be read.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// A row is not a valid label.
+    #[error("{path}: {source}")]
+    Row {
+        /// The file.
+        path: PathBuf,
+        /// The row and problem.
+        source: LabelReadError,
+    },
+    /// The same actor appears twice in one scene.
+    #[error("{path}: scene {scene_id} has track {track_id} twice")]
+    DuplicateActor {
+        /// The file.
+        path: PathBuf,
+        /// Scene.
+        scene_id: u64,
+        /// Track.
+        track_id: u64,
+    },
+}
+
+impl ErrorDomain for GroundTruthError {
+    fn domain(&self) -> Domain {
+        match self {
+            GroundTruthError::File(e) => e.domain(),
+            _ => Domain::User,
+        }
+    }
+}
+
+impl GroundTruth {
+    /// Ground truth from rows (their `batch_id` and `region` are ignored).
+    pub fn from_rows(rows: impl IntoIterator<Item = LabelRow>) -> Self {
+        let mut g = Self::default();
+        for r in rows {
+            g.scenes.entry(r.scene_id).or_default().push(r);
+        }
+        g
+    }
+
+    /// Declares scenes covered (all their actors are known, possibly none).
+    pub fn cover(&mut self, scene_ids: impl IntoIterator<Item = u64>) -> &mut Self {
+        for id in scene_ids {
+            self.scenes.entry(id).or_default();
+        }
+        self
+    }
+
+    /// Reads every visible `*.parquet` file of `dir` (the `labels` table, as `tessera sim`
+    /// writes to `OUT/labels/`), keeping only the scenes in `only` when given; the scenes of
+    /// `only` are then declared covered.
+    pub fn read_dir(dir: &Path, only: Option<&BTreeSet<u64>>) -> Result<Self, GroundTruthError> {
+        let mut g = Self::default();
+        for path in files::parquet_files(dir)? {
+            let mut seen = BTreeSet::new();
+            for batch in files::read_parquet(&path)? {
+                let rows = LabelRow::from_batch(&batch)
+                    .map_err(|source| GroundTruthError::Row { path: path.clone(), source })?;
+                for r in rows {
+                    if only.is_some_and(|o| !o.contains(&r.scene_id)) {
+                        continue;
+                    }
+                    if !seen.insert((r.scene_id, r.track_id)) {
+                        let (scene_id, track_id) = (r.scene_id, r.track_id);
+                        return Err(GroundTruthError::DuplicateActor { path, scene_id, track_id });
+                    }
+                    g.scenes.entry(r.scene_id).or_default().push(r);
+                }
+            }
+        }
+        if let Some(o) = only {
+            g.cover(o.iter().copied());
+        }
+        Ok(g)
+    }
+
+    /// The actors of a covered scene; `None` when the scene is not covered.
+    pub fn scene(&self, scene_id: u64) -> Option<&[LabelRow]> {
+        self.scenes.get(&scene_id).map(Vec::as_slice)
+    }
+
+    /// Covered scene ids, ascending.
+    pub fn scene_ids(&self) -> impl Iterator<Item = u64> + '_ {
+        self.scenes.keys().copied()
+    }
+
+    /// Actors over all scenes.
+    pub fn actors(&self) -> usize {
+        self.scenes.values().map(Vec::len).sum()
+    }
+}

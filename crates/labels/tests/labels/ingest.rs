@@ -1,0 +1,133 @@
+//! Bad returned labels are typed errors naming file, row/line and field.
+
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, RecordBatch, UInt8Array};
+use tessera_core::geometry::GridShape;
+use tessera_core::{ActorClass, Extent, RotatedBox};
+use tessera_labels::{IngestError, Location, Request, read_returned};
+use tessera_schema::Table;
+use tessera_store::{LabelRow, LabelsBuilder, ParquetFile, WriteOptions};
+
+use crate::common::{TempDir, actor, request, rid};
+
+fn req() -> Request {
+    request("b7", 1, GridShape::PAPER, Extent::default(), &[(3, vec![rid(10, 10), rid(10, 11)])])
+}
+
+const GOOD: &str = r#"{"scene_id": 3, "batch_id": "b7", "region_row": 10, "region_col": 10, "track_id": 1, "class": "pedestrian", "x": 2.0, "y": 2.0, "length": 0.8, "width": 0.7, "heading": 0.1, "action": "straight", "annotator": "team-b"}"#;
+
+fn jsonl(dir: &TempDir, lines: &[&str]) -> std::path::PathBuf {
+    let p = dir.path().join("returned.jsonl");
+    std::fs::write(&p, lines.join("\n") + "\n").unwrap();
+    p
+}
+
+#[test]
+fn good_jsonl_is_read_with_names_or_codes_and_unknown_fields_reported() {
+    let d = TempDir::new("good");
+    let second = GOOD.replace(r#""track_id": 1"#, r#""track_id": 2"#).replace(r#""pedestrian""#, "2");
+    let p = jsonl(&d, &[GOOD, "", &second]);
+    let r = read_returned(&p, &req()).unwrap();
+    assert_eq!(r.rows.len(), 2);
+    assert_eq!(r.rows[0].class, ActorClass::Pedestrian);
+    assert_eq!(r.rows[1].class, ActorClass::Cyclist);
+    assert_eq!(r.ignored_fields.iter().collect::<Vec<_>>(), ["annotator"]);
+}
+
+#[test]
+fn nan_in_jsonl_names_file_line_and_field() {
+    let d = TempDir::new("nan");
+    let p = jsonl(
+        &d,
+        &[GOOD, &GOOD.replace(r#""x": 2.0"#, r#""x": NaN"#).replace(r#""track_id": 1"#, r#""track_id": 2"#)],
+    );
+    let err = read_returned(&p, &req()).unwrap_err();
+    match &err {
+        IngestError::NotFinite { path, at: Location::Line(2), field: "x", .. } => assert_eq!(path, &p),
+        other => panic!("unexpected {other:?}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains("returned.jsonl") && text.contains("line 2") && text.contains("x"), "{text}");
+    let p = jsonl(&d, &[&GOOD.replace(r#""action": "straight""#, r#""speed": "Infinity""#)]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::NotFinite { field: "speed", .. })));
+}
+
+#[test]
+fn unknown_class_and_unrequested_region_and_wrong_batch_are_refused() {
+    let d = TempDir::new("bad");
+    let p = jsonl(&d, &[&GOOD.replace("pedestrian", "unicycle")]);
+    assert!(matches!(
+        read_returned(&p, &req()),
+        Err(IngestError::UnknownCode { at: Location::Line(1), field: "class", .. })
+    ));
+    let p = jsonl(&d, &[&GOOD.replace(r#""class": "pedestrian""#, r#""class": 3"#)]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::UnknownCode { field: "class", .. })));
+    let p = jsonl(&d, &[GOOD, &GOOD.replace(r#""region_col": 10"#, r#""region_col": 12"#)]);
+    let err = read_returned(&p, &req()).unwrap_err();
+    assert!(
+        matches!(err, IngestError::RegionNotRequested { at: Location::Line(2), scene_id: 3, .. }),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("region_row/region_col"));
+    let p = jsonl(&d, &[&GOOD.replace(r#""scene_id": 3"#, r#""scene_id": 4"#)]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::RegionNotRequested { scene_id: 4, .. })));
+    let p = jsonl(&d, &[&GOOD.replace(r#""batch_id": "b7""#, r#""batch_id": "b8""#)]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::WrongBatch { .. })));
+    let p = jsonl(&d, &[GOOD, GOOD]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::Duplicate { at: Location::Line(2), .. })));
+    let p = jsonl(&d, &[&GOOD.replace(r#""length": 0.8"#, r#""length": -0.8"#)]);
+    assert!(matches!(read_returned(&p, &req()), Err(IngestError::Invalid { field: "length", .. })));
+    let p = jsonl(&d, &[&GOOD.replace(r#""track_id": 1, "#, "")]);
+    let err = read_returned(&p, &req()).unwrap_err();
+    assert!(
+        matches!(&err, IngestError::Json { at: Location::Line(1), message, .. } if message.contains("track_id")),
+        "{err:?}"
+    );
+}
+
+fn returned_row(track: u64) -> LabelRow {
+    let mut r = actor(3, track, ActorClass::Vehicle, RotatedBox::new(2.0, 2.0, 1.0, 1.0, 0.0).unwrap());
+    r.batch_id = Some("b7".into());
+    r.region = Some(rid(10, 10));
+    r
+}
+
+fn write_parquet(d: &TempDir, batch: &RecordBatch) -> std::path::PathBuf {
+    let p = d.path().join("returned.parquet");
+    let mut f = ParquetFile::create(Table::Labels, &p, WriteOptions::default()).unwrap();
+    f.write(batch).unwrap();
+    f.commit().unwrap();
+    p
+}
+
+#[test]
+fn parquet_labels_are_read_and_nan_or_bad_codes_name_the_row_and_field() {
+    let d = TempDir::new("pq");
+    let mut b = LabelsBuilder::new();
+    for t in 0..3 {
+        b.push(&returned_row(t));
+    }
+    let good = b.finish().unwrap();
+    let p = write_parquet(&d, &good);
+    assert_eq!(read_returned(&p, &req()).unwrap().rows.len(), 3);
+    std::fs::remove_file(&p).unwrap();
+
+    let mut nan = returned_row(9);
+    nan.speed = Some(f32::NAN);
+    for r in [returned_row(0), returned_row(1), nan] {
+        b.push(&r);
+    }
+    let p = write_parquet(&d, &b.finish().unwrap());
+    let err = read_returned(&p, &req()).unwrap_err();
+    assert!(matches!(err, IngestError::NotFinite { at: Location::Row(2), field: "speed", .. }), "{err:?}");
+    assert!(err.to_string().contains("returned.parquet: row 2: field speed"), "{err}");
+    std::fs::remove_file(&p).unwrap();
+
+    let mut columns: Vec<ArrayRef> = good.columns().to_vec();
+    columns[6] = Arc::new(UInt8Array::from(vec![0u8, 7, 1]));
+    let bad = RecordBatch::try_new(Table::Labels.schema(), columns).unwrap();
+    let p = write_parquet(&d, &bad);
+    let err = read_returned(&p, &req()).unwrap_err();
+    assert!(matches!(err, IngestError::UnknownCode { at: Location::Row(1), field: "class", .. }), "{err:?}");
+}

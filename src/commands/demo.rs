@@ -1,0 +1,336 @@
+//! `tessera demo`: the whole loop on a simulated pool, one command, embedded defaults.
+//!
+//! Simulated workers and the aggregator run as real processes over iceoryx2; then each
+//! strategy selects with the same budget, the simulated oracle answers, true costs top the
+//! batch up to the budget, and its ledger records everything. The comparison is printed and
+//! written to `<out>/comparison.json`.
+
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+use tessera_core::{Budget, CostModel};
+use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, from_answer, oracle};
+use tessera_select::{Criterion, Needs, Pool, SceneRanking, SelectConfig, StrategyConfig, no_progress};
+use tessera_sim::{SimConfig, Simulator, export::label_rows};
+
+/// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
+///
+/// Starts simulated workers and the aggregator as processes over iceoryx2 shared memory,
+/// then runs fine, coarse, random-regions and random-scenes with the same budget per
+/// iteration through the simulated oracle, and prints what each bought.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Scenes in the simulated pool.
+    #[arg(long, default_value_t = 2000)]
+    scenes: u64,
+    /// Simulated worker processes.
+    #[arg(long, default_value_t = 2)]
+    workers: u32,
+    /// Active-learning iterations per strategy.
+    #[arg(long, default_value_t = 2)]
+    iterations: u32,
+    /// Budget per iteration, in actors.
+    #[arg(long, default_value_t = 600.0)]
+    budget: f64,
+    /// Sparsity regularizer M of the fine strategy.
+    #[arg(long, default_value_t = 5)]
+    min_actors: u32,
+    /// Seed of the simulated pool and of the random strategies.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Informativeness of the simulated model (1: uncertainty follows difficulty; 0: none).
+    #[arg(long, default_value_t = 1.0)]
+    informativeness: f64,
+    /// Output directory (created; must be empty or a previous demo's).
+    #[arg(long, default_value = "tessera-demo")]
+    out: PathBuf,
+}
+
+/// What one strategy bought, summed over its iterations.
+#[derive(Debug, Clone, Serialize)]
+pub struct StrategyResult {
+    /// Strategy.
+    pub strategy: String,
+    /// Distinct actors labeled.
+    pub actors: u64,
+    /// Of which not stationary.
+    pub moving: u64,
+    /// Scenes touched.
+    pub scenes: u64,
+    /// Regions labeled.
+    pub regions: u64,
+    /// True cost spent.
+    pub cost: f64,
+    /// Budget given (all iterations).
+    pub budget: f64,
+    /// Share of labeled actors that move.
+    pub moving_share: f64,
+    /// Moving actors per unit of cost.
+    pub moving_per_cost: f64,
+    /// Prediction entropy of the labeled regions per unit of cost.
+    pub entropy_per_cost: f64,
+}
+
+const STRATEGIES: [&str; 4] = ["fine", "coarse", "random-regions", "random-scenes"];
+const WATCHDOG: Duration = Duration::from_secs(900);
+
+/// Runs `tessera demo`.
+pub fn run(args: DemoArgs) -> Result<()> {
+    prepare_out(&args.out)?;
+    let started = Instant::now();
+    let config = SimConfig { informativeness: args.informativeness, ..SimConfig::default() };
+    let sim = Simulator::new(config, args.seed).context("invalid simulator configuration")?;
+    eprintln!(
+        "demo: simulating a pool of {} scenes (simulated scenes, labels and model outputs)",
+        args.scenes
+    );
+    let mut truth =
+        GroundTruth::from_rows((0..args.scenes).flat_map(|i| label_rows(&sim.scene(i)).collect::<Vec<_>>()));
+    truth.cover(0..args.scenes); // scenes without actors are known, and empty
+    let moving: HashMap<(u64, u64), bool> = (0..args.scenes)
+        .flat_map(|i| {
+            let scene = sim.scene(i);
+            scene.actors.iter().map(move |a| ((i, a.track_id), a.action.is_moving())).collect::<Vec<_>>()
+        })
+        .collect();
+
+    let dataset = args.out.join("dataset");
+    aggregate(&args, &dataset)?;
+    let pool = Pool::load(
+        &dataset,
+        None,
+        Needs { scores: Some(Criterion::Prediction), embeddings: false },
+        &no_progress,
+    )
+    .context("reading the scored pool")?;
+
+    let mut results = Vec::new();
+    for name in STRATEGIES {
+        let r = run_strategy(&args, name, &dataset, &pool, &truth, &moving)?;
+        eprintln!("demo: {name}: {} actors in {} scenes for {:.0} cost units", r.actors, r.scenes, r.cost);
+        results.push(r);
+    }
+    print_comparison(&args, &results);
+    let json = args.out.join("comparison.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&results)? + "\n")
+        .with_context(|| json.display().to_string())?;
+    eprintln!(
+        "demo: done in {:.0} s; outputs in {} (dataset/: score tables, <strategy>/: batches and ledger, comparison.json)",
+        started.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn prepare_out(out: &Path) -> Result<()> {
+    if out.exists() {
+        let marker = out.join("comparison.json");
+        let empty = std::fs::read_dir(out)?.next().is_none();
+        if !empty && !marker.exists() && !out.join("dataset").exists() {
+            bail!("{} exists and is not a previous demo's output; choose another --out", out.display());
+        }
+        std::fs::remove_dir_all(out).with_context(|| format!("clearing {}", out.display()))?;
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    Ok(())
+}
+
+/// Starts the aggregator and the simulated workers as processes and waits for every scene.
+fn aggregate(args: &DemoArgs, dataset: &Path) -> Result<()> {
+    let exe = std::env::current_exe().context("locating the tessera binary")?;
+    let service = format!("demo{}", std::process::id());
+    eprintln!("demo: aggregator + {} simulated workers over iceoryx2 (service {service})", args.workers);
+    let mut agg = Command::new(&exe)
+        .args(["aggregate", "--out", dataset.to_str().context("--out must be UTF-8")?, "--service", &service])
+        .args(["--expect", &args.scenes.to_string(), "--idle-exit", "120", "--roll-scenes", "512"])
+        .spawn()
+        .context("starting the aggregator")?;
+    let workers = args.workers.max(1) as u64;
+    let per = args.scenes.div_ceil(workers);
+    let mut children = Vec::new();
+    for w in 0..workers {
+        let first = w * per;
+        let n = per.min(args.scenes.saturating_sub(first));
+        if n == 0 {
+            continue;
+        }
+        let child = Command::new(&exe)
+            .args(["worker", "sim", "--service", &service, "--worker-id", &w.to_string()])
+            .args([
+                "--first",
+                &first.to_string(),
+                "--scenes",
+                &n.to_string(),
+                "--seed",
+                &args.seed.to_string(),
+            ])
+            .args(["--informativeness", &args.informativeness.to_string()])
+            .stderr(Stdio::piped())
+            .spawn()
+            .context("starting a simulated worker")?;
+        children.push(child);
+    }
+    for child in children {
+        let out = wait(child)?;
+        if !out.status.success() {
+            let _ = agg.kill();
+            bail!("a simulated worker failed: {}", String::from_utf8_lossy(&out.stderr));
+        }
+    }
+    let status = wait_status(&mut agg)?;
+    if !status.success() {
+        bail!("the aggregator failed ({status})");
+    }
+    Ok(())
+}
+
+fn wait(mut child: Child) -> Result<std::process::Output> {
+    wait_status(&mut child)?;
+    Ok(child.wait_with_output()?)
+}
+
+/// Waits for a child under a watchdog, so a stuck process fails the demo instead of hanging.
+fn wait_status(child: &mut Child) -> Result<std::process::ExitStatus> {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            bail!("a demo process did not finish within {} s", WATCHDOG.as_secs());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn strategy(name: &str, m: u32) -> StrategyConfig {
+    match name {
+        "fine" => StrategyConfig::Fine {
+            criterion: Criterion::Prediction,
+            m,
+            ranking: SceneRanking::Score,
+            fill: true,
+        },
+        "coarse" => StrategyConfig::Coarse { criterion: Criterion::Prediction },
+        "random-regions" => StrategyConfig::RandomRegions { density: 0.25 },
+        _ => StrategyConfig::RandomScenes,
+    }
+}
+
+/// Iterations of select → oracle → true cost → ledger, topping up to the budget.
+fn run_strategy(
+    args: &DemoArgs,
+    name: &str,
+    dataset: &Path,
+    pool: &Pool,
+    truth: &GroundTruth,
+    moving: &HashMap<(u64, u64), bool>,
+) -> Result<StrategyResult> {
+    let dir = args.out.join(name);
+    let (ledger, _) = LedgerDir::open(dir.join("ledger"))?;
+    for iteration in 1..=args.iterations {
+        let mut remaining = args.budget;
+        for part in 0..4 {
+            if remaining < 1.0 {
+                break;
+            }
+            let config = SelectConfig {
+                data_dir: dataset.to_owned(),
+                ledger_dir: Some(ledger.path().to_owned()),
+                out_dir: dir.join("batches"),
+                model_version: None,
+                budget: Budget::new(remaining)?,
+                strategy: strategy(name, args.min_actors),
+                seed: args.seed + iteration as u64 * 1000 + part,
+                iteration,
+                batch_id: Some(format!("{name}-it{iteration}-part{part}")),
+                cost_model: CostModel::PAPER,
+            };
+            let outcome =
+                tessera_select::run(&config, &no_progress).with_context(|| format!("{name}: selecting"))?;
+            if outcome.batch.rows.is_empty() {
+                break;
+            }
+            let request = Request::from_pool(&outcome.batch, pool)?;
+            let answer = oracle::answer(&request, truth)?;
+            let returned = from_answer(&answer, &request)?;
+            match ledger.ingest(&request, &returned, &CostModel::PAPER, tessera_labels::now_us())? {
+                Recorded::Appended { cost, .. } => remaining -= cost.total,
+                Recorded::AlreadyIngested { .. } => break,
+            }
+        }
+    }
+    let state = ledger.read()?;
+    let actors = state.labeled_actors();
+    let moving_n = actors.iter().filter(|k| moving.get(k).copied().unwrap_or(false)).count() as u64;
+    let regions = state.labeled_regions();
+    let scenes: BTreeSet<u64> = regions.iter().map(|r| r.0).collect();
+    let cost: f64 = state.spend().values().map(|s| s.true_cost).sum();
+    let hw = pool.grid().cols() as usize;
+    let entropy: f64 = regions
+        .iter()
+        .filter_map(|(scene, _, region)| {
+            let s = pool.scene_index(*scene)?;
+            pool.score(s, region.row as usize * hw + region.col as usize).map(f64::from)
+        })
+        .sum();
+    let per = |x: f64| if cost > 0.0 { x / cost } else { 0.0 };
+    Ok(StrategyResult {
+        strategy: name.to_owned(),
+        actors: actors.len() as u64,
+        moving: moving_n,
+        scenes: scenes.len() as u64,
+        regions: regions.len() as u64,
+        cost,
+        budget: args.budget * args.iterations as f64,
+        moving_share: if actors.is_empty() { 0.0 } else { moving_n as f64 / actors.len() as f64 },
+        moving_per_cost: per(moving_n as f64),
+        entropy_per_cost: per(entropy),
+    })
+}
+
+fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
+        "\nSimulated pool: {} scenes, {} iterations x budget {} actors, informativeness {} (simulated model)\n",
+        args.scenes, args.iterations, args.budget, args.informativeness
+    );
+    let _ = writeln!(
+        out,
+        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>9} {:>13} {:>15}",
+        "strategy", "actors", "scenes", "regions", "cost", "moving %", "moving/cost", "H_P per cost"
+    );
+    for r in results {
+        let _ = writeln!(
+            out,
+            "{:<16} {:>8} {:>8} {:>8} {:>9.0} {:>8.1}% {:>13.3} {:>15.3}",
+            r.strategy,
+            r.actors,
+            r.scenes,
+            r.regions,
+            r.cost,
+            100.0 * r.moving_share,
+            r.moving_per_cost,
+            r.entropy_per_cost
+        );
+    }
+    if let (Some(fine), Some(random)) = (results.first(), results.last()) {
+        let ratio = if random.moving_per_cost > 0.0 {
+            fine.moving_per_cost / random.moving_per_cost
+        } else {
+            f64::NAN
+        };
+        let _ = writeln!(
+            out,
+            "\nfine buys {ratio:.2}x the moving actors per unit of cost that random scenes buy"
+        );
+    }
+}
