@@ -24,6 +24,8 @@ enum Command {
     Worker(commands::worker::WorkerArgs),
     Aggregate(commands::aggregate::AggregateArgs),
     Select(commands::select::SelectArgs),
+    Oracle(commands::labels::OracleArgs),
+    Labels(commands::labels::LabelsArgs),
     Demo(commands::demo::DemoArgs),
 }
 
@@ -46,6 +48,8 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Worker(args) => commands::worker::run(args),
         Command::Aggregate(args) => commands::aggregate::run(args),
         Command::Select(args) => commands::select::run(args),
+        Command::Oracle(args) => commands::labels::run_oracle(args),
+        Command::Labels(args) => commands::labels::run(args),
         Command::Demo(args) => commands::demo::run(args),
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod aggregate;
 pub mod demo;
+pub mod labels;
 pub mod schema;
 pub mod select;
 pub mod sim;

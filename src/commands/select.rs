@@ -64,6 +64,10 @@ pub struct SelectArgs {
     /// Cost model (JSON, unknown fields refused); default: 1 per actor.
     #[arg(long)]
     cost_model: Option<PathBuf>,
+    /// Top up this iteration: spend what the true costs of the labels already returned (in
+    /// --ledger) left of --budget; stops when no candidate fits, and reports any overshoot.
+    #[arg(long = "continue", requires = "ledger")]
+    top_up: bool,
     /// Output directory for the batch files.
     #[arg(long)]
     out: PathBuf,
@@ -142,9 +146,60 @@ impl SelectArgs {
     }
 }
 
+/// What an iteration has spent already according to the ledger: true costs where labels
+/// returned, estimates where they are still out.
+struct Spent {
+    cost: f64,
+    batches: usize,
+    pending_regions: usize,
+}
+
+fn spent(ledger: &std::path::Path, iteration: u32) -> Result<Spent> {
+    let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;
+    let state = dir.read()?;
+    let rows: Vec<_> = state.entries.iter().filter(|e| e.iteration == iteration).collect();
+    let batches: std::collections::BTreeSet<&str> = rows.iter().map(|e| e.batch_id.as_str()).collect();
+    Ok(Spent {
+        cost: rows.iter().map(|e| e.true_cost.unwrap_or(e.est_cost)).sum(),
+        batches: batches.len(),
+        pending_regions: rows.iter().filter(|e| e.true_cost.is_none()).count(),
+    })
+}
+
 /// Runs `tessera select`.
 pub fn run(args: SelectArgs) -> Result<()> {
-    let config = args.config()?;
+    let mut config = args.config()?;
+    if args.top_up {
+        let ledger = args.ledger.as_deref().context("--continue needs --ledger")?;
+        let spent = spent(ledger, args.iteration)?;
+        let remaining = args.budget - spent.cost;
+        let pending = if spent.pending_regions > 0 {
+            format!(" ({} regions still awaiting labels, counted at their estimate)", spent.pending_regions)
+        } else {
+            String::new()
+        };
+        if remaining < config.cost_model.min_cost.min(1.0) {
+            let over = (-remaining).max(0.0);
+            writeln!(
+                std::io::stdout(),
+                "iteration {}: {:.2} of the budget {:.2} is spent{pending}; nothing left to top up (overshoot {over:.2})",
+                args.iteration,
+                spent.cost,
+                args.budget
+            )?;
+            return Ok(());
+        }
+        eprintln!(
+            "select: iteration {} has spent {:.2} of {:.2}{pending}; topping up {remaining:.2}",
+            args.iteration, spent.cost, args.budget
+        );
+        config.budget = Budget::new(remaining).context("remaining budget")?;
+        if config.batch_id.is_none() {
+            let model = args.model_version.clone().unwrap_or_default();
+            let base = tessera_select::default_batch_id(&config, &model);
+            config.batch_id = Some(format!("{base}-topup{}", spent.batches));
+        }
+    }
     let bar: Mutex<Option<Progress>> = Mutex::new(None);
     let progress = |event: ProgressEvent| {
         let mut bar = bar.lock().unwrap_or_else(|e| e.into_inner());
@@ -177,6 +232,9 @@ pub fn run(args: SelectArgs) -> Result<()> {
     }
     // The summary is this command's output (stdout); progress and notes go to stderr.
     writeln!(std::io::stdout(), "{}", outcome.summary).context("writing the summary to stdout")?;
+    if outcome.batch.rows.is_empty() {
+        eprintln!("select: no candidate fits the budget of {:.2}", config.budget.get());
+    }
     eprintln!("select: batch {} written: {}", outcome.batch.batch_id, outcome.files.parquet.display());
     Ok(())
 }

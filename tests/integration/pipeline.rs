@@ -293,3 +293,101 @@ fn issue_4_a_bad_log_is_refused_with_its_name() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("holds no prediction logs"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The labeling loop through the command line: select, answer with the simulated oracle,
+/// ingest (twice: the second changes nothing), and top up with what the true cost left.
+#[test]
+fn issue_7_select_oracle_ingest_continue() {
+    let dir = temp_dir("loop-cli");
+    let config = sim_config(&dir);
+    let run_ok = |args: &[&str]| {
+        let o = tessera().args(args).output().unwrap();
+        assert!(o.status.success(), "tessera {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        (String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    run_ok(&[
+        "sim",
+        "--scenes",
+        "40",
+        "--seed",
+        "9",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        &p("pool"),
+    ]);
+    let svc = service("loop");
+    let agg = aggregator(&dir.join("dataset"), &svc, Some(40), 120);
+    assert!(wait(worker(&svc, 0, 0, 40, &config), "worker").status.success());
+    assert!(wait(agg, "aggregator").status.success());
+    let (ds, ledger, batches) = (p("dataset"), p("ledger"), p("batches"));
+    let budget = "30";
+    run_ok(&[
+        "select",
+        "--data",
+        &ds,
+        "--budget",
+        budget,
+        "--ledger",
+        &ledger,
+        "--out",
+        &batches,
+        "--batch-id",
+        "b1",
+    ]);
+    let b1 = format!("{batches}/b1.parquet");
+    let returned = p("returned-b1.parquet");
+    run_ok(&["oracle", "--batch", &b1, "--truth", &p("pool/labels"), "--data", &ds, "--out", &returned]);
+    let (_, err) = run_ok(&[
+        "labels", "ingest", "--batch", &b1, "--labels", &returned, "--ledger", &ledger, "--data", &ds,
+    ]);
+    assert!(err.contains("recorded: true cost"), "{err}");
+    let listing = |d: &str| {
+        let mut v: Vec<(String, Vec<u8>)> = walk(Path::new(d))
+            .into_iter()
+            .map(|f| (f.display().to_string(), std::fs::read(&f).unwrap()))
+            .collect();
+        v.sort();
+        v
+    };
+    let before = listing(&ledger);
+    let (_, err) = run_ok(&[
+        "labels", "ingest", "--batch", &b1, "--labels", &returned, "--ledger", &ledger, "--data", &ds,
+    ]);
+    assert!(err.contains("already ingested"), "{err}");
+    assert_eq!(listing(&ledger), before, "a second ingest changes nothing");
+    // The true cost, independently: distinct (scene, track) among the returned labels.
+    let mut actors = std::collections::BTreeSet::new();
+    for b in
+        ParquetRecordBatchReaderBuilder::try_new(File::open(&returned).unwrap()).unwrap().build().unwrap()
+    {
+        for r in tessera_store::LabelRow::from_batch(&b.unwrap()).unwrap() {
+            actors.insert((r.scene_id, r.track_id));
+        }
+    }
+    let true_cost = actors.len() as f64;
+    let (out, _) = run_ok(&[
+        "select",
+        "--continue",
+        "--data",
+        &ds,
+        "--budget",
+        budget,
+        "--ledger",
+        &ledger,
+        "--out",
+        &batches,
+    ]);
+    let remaining = 30.0 - true_cost;
+    if remaining >= 1.0 {
+        assert!(
+            out.contains(&format!("budget          {remaining:.2}")),
+            "top-up budget {remaining}:\n{out}"
+        );
+        assert!(!out.contains("ledger excluded 0 regions"), "the first batch's regions are excluded:\n{out}");
+    } else {
+        assert!(out.contains("overshoot"), "{out}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

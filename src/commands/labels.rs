@@ -1,0 +1,131 @@
+//! `tessera oracle` and `tessera labels ingest`: answering a batch, and recording what came
+//! back in the ledger with its true cost.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle, read_batch, read_returned};
+use tessera_schema::Table;
+use tessera_select::{Needs, Pool, no_progress};
+use tessera_store::{LabelsBuilder, ParquetFile, WriteOptions};
+
+use crate::commands::aggregate::load_cost_model;
+
+/// The simulated labeling oracle: every ground-truth actor whose box has any part inside a
+/// requested region (the paper's experimental protocol, run without annotators).
+#[derive(Debug, Args)]
+pub struct OracleArgs {
+    /// The batch (`<batch_id>.parquet` written by `tessera select`).
+    #[arg(long)]
+    batch: PathBuf,
+    /// Ground-truth labels of the pool (a directory of `labels` Parquet files, e.g. `tessera sim`'s OUT/labels).
+    #[arg(long)]
+    truth: PathBuf,
+    /// The scored dataset the batch was selected from (for the scenes' extents).
+    #[arg(long)]
+    data: PathBuf,
+    /// Where to write the returned labels (Parquet, the `labels` table).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Record returned labels.
+#[derive(Debug, Args)]
+pub struct LabelsArgs {
+    #[command(subcommand)]
+    command: LabelsCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum LabelsCommand {
+    /// Record the labels returned for a batch in the ledger, with its true cost (actors
+    /// touching several labeled regions of a scene counted once). Re-ingesting the same
+    /// batch changes nothing.
+    Ingest {
+        /// The batch the labels answer.
+        #[arg(long)]
+        batch: PathBuf,
+        /// The returned labels (`*.parquet` in the `labels` schema, or `*.jsonl`).
+        #[arg(long)]
+        labels: PathBuf,
+        /// The ledger directory.
+        #[arg(long)]
+        ledger: PathBuf,
+        /// The scored dataset the batch was selected from (for the scenes' extents).
+        #[arg(long)]
+        data: PathBuf,
+        /// Cost model (JSON); default: 1 per actor.
+        #[arg(long)]
+        cost_model: Option<PathBuf>,
+    },
+}
+
+/// The request of a batch file, with scene extents from the dataset it was selected from.
+fn request(batch: &Path, data: &Path) -> Result<Request> {
+    let batch = read_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
+    let needs = Needs { scores: None, embeddings: false };
+    let pool = Pool::load(data, Some(&batch.model_version), needs, &no_progress)
+        .with_context(|| format!("reading the dataset {}", data.display()))?;
+    Ok(Request::from_pool(&batch, &pool)?)
+}
+
+/// Runs `tessera oracle`.
+pub fn run_oracle(args: OracleArgs) -> Result<()> {
+    let request = request(&args.batch, &args.data)?;
+    let ids = request.scenes.iter().map(|s| s.scene_id).collect();
+    let truth =
+        GroundTruth::read_dir(&args.truth, Some(&ids)).with_context(|| args.truth.display().to_string())?;
+    let answer = oracle::answer(&request, &truth)?;
+    let mut builder = LabelsBuilder::new();
+    answer.rows.iter().for_each(|r| builder.push(r));
+    let mut file = ParquetFile::create(Table::Labels, &args.out, WriteOptions::default())?;
+    file.write(&builder.finish()?)?;
+    let committed = file.commit()?;
+    eprintln!(
+        "oracle: {} labels ({} distinct actors) for {} regions of batch {} -> {}",
+        committed.rows,
+        answer.unique().len(),
+        request.region_count(),
+        request.batch_id,
+        committed.path.display()
+    );
+    Ok(())
+}
+
+/// Runs `tessera labels ...`.
+pub fn run(args: LabelsArgs) -> Result<()> {
+    match args.command {
+        LabelsCommand::Ingest { batch, labels, ledger, data, cost_model } => {
+            let request = request(&batch, &data)?;
+            let returned = read_returned(&labels, &request)?;
+            for field in &returned.ignored_fields {
+                eprintln!("labels: ignored unknown field {field:?} in {}", labels.display());
+            }
+            let cost_model = load_cost_model(cost_model.as_ref())?;
+            let (dir, cleaned) = LedgerDir::open(&ledger)?;
+            if cleaned > 0 {
+                eprintln!("labels: removed {cleaned} leftovers of an interrupted ingest");
+            }
+            match dir.ingest(&request, &returned, &cost_model, tessera_labels::now_us())? {
+                Recorded::Appended { ledger, cost, .. } => eprintln!(
+                    "labels: batch {} recorded: true cost {:.2} (estimated {:.2}), {} actors returned, {} already labeled -> {}",
+                    request.batch_id,
+                    cost.total,
+                    cost.estimated,
+                    cost.returned_actors,
+                    cost.relabeled_actors,
+                    ledger.display()
+                ),
+                Recorded::AlreadyIngested { ledger } => {
+                    eprintln!(
+                        "labels: batch {} was already ingested ({}); nothing changed",
+                        request.batch_id,
+                        ledger.display()
+                    )
+                }
+            }
+            Ok(())
+        }
+    }
+}
