@@ -26,6 +26,7 @@ enum Command {
     Select(commands::select::SelectArgs),
     Oracle(commands::labels::OracleArgs),
     Labels(commands::labels::LabelsArgs),
+    Loop(commands::loop_cmd::LoopArgs),
     Demo(commands::demo::DemoArgs),
 }
 
@@ -50,6 +51,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Select(args) => commands::select::run(args),
         Command::Oracle(args) => commands::labels::run_oracle(args),
         Command::Labels(args) => commands::labels::run(args),
+        Command::Loop(args) => commands::loop_cmd::run(args),
         Command::Demo(args) => commands::demo::run(args),
     }
 }

@@ -13,9 +13,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
-use tessera_core::{Budget, CostModel};
-use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, from_answer, oracle};
-use tessera_select::{Criterion, Needs, Pool, SceneRanking, SelectConfig, StrategyConfig, no_progress};
+use tessera_core::CostModel;
+use tessera_labels::{GroundTruth, LedgerDir};
+use tessera_select::{Criterion, Needs, Pool, SceneRanking, StrategyConfig, no_progress};
+
+use crate::active_loop::{LoopContext, run_iteration};
 use tessera_sim::{SimConfig, Simulator, export::label_rows};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
@@ -223,7 +225,8 @@ fn strategy(name: &str, m: u32) -> StrategyConfig {
     }
 }
 
-/// Iterations of select → oracle → true cost → ledger, topping up to the budget.
+/// The strategy's iterations (select → oracle → true cost → ledger, topped up to the
+/// budget), then what its ledger holds.
 fn run_strategy(
     args: &DemoArgs,
     name: &str,
@@ -234,37 +237,19 @@ fn run_strategy(
 ) -> Result<StrategyResult> {
     let dir = args.out.join(name);
     let (ledger, _) = LedgerDir::open(dir.join("ledger"))?;
+    let ctx = LoopContext {
+        dataset,
+        pool,
+        truth,
+        ledger: &ledger,
+        batches: dir.join("batches"),
+        strategy: strategy(name, args.min_actors),
+        budget: args.budget,
+        seed: args.seed,
+        cost_model: CostModel::PAPER,
+    };
     for iteration in 1..=args.iterations {
-        let mut remaining = args.budget;
-        for part in 0..4 {
-            if remaining < 1.0 {
-                break;
-            }
-            let config = SelectConfig {
-                data_dir: dataset.to_owned(),
-                ledger_dir: Some(ledger.path().to_owned()),
-                out_dir: dir.join("batches"),
-                model_version: None,
-                budget: Budget::new(remaining)?,
-                strategy: strategy(name, args.min_actors),
-                seed: args.seed + iteration as u64 * 1000 + part,
-                iteration,
-                batch_id: Some(format!("{name}-it{iteration}-part{part}")),
-                cost_model: CostModel::PAPER,
-            };
-            let outcome =
-                tessera_select::run(&config, &no_progress).with_context(|| format!("{name}: selecting"))?;
-            if outcome.batch.rows.is_empty() {
-                break;
-            }
-            let request = Request::from_pool(&outcome.batch, pool)?;
-            let answer = oracle::answer(&request, truth)?;
-            let returned = from_answer(&answer, &request)?;
-            match ledger.ingest(&request, &returned, &CostModel::PAPER, tessera_labels::now_us())? {
-                Recorded::Appended { cost, .. } => remaining -= cost.total,
-                Recorded::AlreadyIngested { .. } => break,
-            }
-        }
+        run_iteration(&ctx, iteration)?;
     }
     let state = ledger.read()?;
     let actors = state.labeled_actors();

@@ -3,6 +3,7 @@
 pub mod aggregate;
 pub mod demo;
 pub mod labels;
+pub mod loop_cmd;
 pub mod schema;
 pub mod select;
 pub mod sim;

@@ -24,40 +24,14 @@ pub struct SelectArgs {
     /// Budget in cost units (paper: actors).
     #[arg(long)]
     budget: f64,
-    /// Selection strategy.
-    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
-    strategy: StrategyName,
-    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
-    /// at region level); 0 = unconstrained region-level selection.
-    #[arg(long, default_value_t = 5)]
-    min_actors: u32,
-    /// Fraction of each scene's regions (random-regions).
-    #[arg(long, default_value_t = 0.25)]
-    density: f64,
-    /// Score for fine and coarse.
-    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
-    criterion: CriterionName,
-    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
-    #[arg(long, default_value_t = 0.5)]
-    mix_weight: f64,
-    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
-    #[arg(long, value_enum, default_value_t = RankingName::Score)]
-    ranking: RankingName,
-    /// LearnLoss at scene level (the paper's baseline) or region level.
-    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
-    level: LevelName,
+    #[command(flatten)]
+    strategy: StrategyArgs,
     /// Ledger directory of already-labeled regions (never selected again).
     #[arg(long)]
     ledger: Option<PathBuf>,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
     /// Active-learning iteration of the batch.
     #[arg(long, default_value_t = 1)]
     iteration: u32,
-    /// Model version to select over (default: the only one in the dataset).
-    #[arg(long)]
-    model_version: Option<String>,
     /// Batch id (default: derived from strategy, parameters, iteration, seed, model).
     #[arg(long)]
     batch_id: Option<String>,
@@ -73,8 +47,41 @@ pub struct SelectArgs {
     out: PathBuf,
 }
 
+/// Which strategy, with its parameters (shared by `select` and `loop`).
+#[derive(Debug, Args)]
+pub struct StrategyArgs {
+    /// Selection strategy.
+    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
+    pub strategy: StrategyName,
+    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
+    /// at region level); 0 = unconstrained region-level selection.
+    #[arg(long, default_value_t = 5)]
+    pub min_actors: u32,
+    /// Fraction of each scene's regions (random-regions).
+    #[arg(long, default_value_t = 0.25)]
+    pub density: f64,
+    /// Score for fine and coarse.
+    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
+    pub criterion: CriterionName,
+    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
+    #[arg(long, default_value_t = 0.5)]
+    pub mix_weight: f64,
+    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
+    #[arg(long, value_enum, default_value_t = RankingName::Score)]
+    pub ranking: RankingName,
+    /// LearnLoss at scene level (the paper's baseline) or region level.
+    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
+    pub level: LevelName,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Model version to select over (default: the only one in the dataset).
+    #[arg(long)]
+    pub model_version: Option<String>,
+}
+
 #[derive(Debug, Clone, Copy, ValueEnum)]
-enum StrategyName {
+pub enum StrategyName {
     Fine,
     Coarse,
     RandomScenes,
@@ -84,32 +91,33 @@ enum StrategyName {
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-enum CriterionName {
+pub enum CriterionName {
     Prediction,
     Detection,
     Mix,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-enum RankingName {
+pub enum RankingName {
     Score,
     ChunkValue,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-enum LevelName {
+pub enum LevelName {
     Scene,
     Region,
 }
 
-impl SelectArgs {
-    fn config(&self) -> Result<SelectConfig> {
+impl StrategyArgs {
+    /// The strategy configuration.
+    pub fn config(&self) -> StrategyConfig {
         let criterion = match self.criterion {
             CriterionName::Prediction => Criterion::Prediction,
             CriterionName::Detection => Criterion::Detection,
             CriterionName::Mix => Criterion::Mix(self.mix_weight),
         };
-        let strategy = match self.strategy {
+        match self.strategy {
             StrategyName::Fine => StrategyConfig::Fine {
                 criterion,
                 m: self.min_actors,
@@ -130,15 +138,20 @@ impl SelectArgs {
                 m: self.min_actors,
             },
             StrategyName::Coreset => StrategyConfig::Coreset,
-        };
+        }
+    }
+}
+
+impl SelectArgs {
+    fn config(&self) -> Result<SelectConfig> {
         Ok(SelectConfig {
             data_dir: self.data.clone(),
             ledger_dir: self.ledger.clone(),
             out_dir: self.out.clone(),
-            model_version: self.model_version.clone(),
+            model_version: self.strategy.model_version.clone(),
             budget: Budget::new(self.budget).context("invalid --budget")?,
-            strategy,
-            seed: self.seed,
+            strategy: self.strategy.config(),
+            seed: self.strategy.seed,
             iteration: self.iteration,
             batch_id: self.batch_id.clone(),
             cost_model: load_cost_model(self.cost_model.as_ref())?,
@@ -195,7 +208,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
         );
         config.budget = Budget::new(remaining).context("remaining budget")?;
         if config.batch_id.is_none() {
-            let model = args.model_version.clone().unwrap_or_default();
+            let model = args.strategy.model_version.clone().unwrap_or_default();
             let base = tessera_select::default_batch_id(&config, &model);
             config.batch_id = Some(format!("{base}-topup{}", spent.batches));
         }

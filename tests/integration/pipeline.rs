@@ -391,3 +391,67 @@ fn issue_7_select_oracle_ingest_continue() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn issue_7_loop_of_two_iterations_spends_each_budget_and_never_relabels() {
+    let dir = temp_dir("loop");
+    let config = sim_config(&dir);
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let o = tessera()
+        .args([
+            "sim",
+            "--scenes",
+            "60",
+            "--seed",
+            "9",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            &p("pool"),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let svc = service("loopit");
+    let agg = aggregator(&dir.join("dataset"), &svc, Some(60), 120);
+    assert!(wait(worker(&svc, 0, 0, 60, &config), "worker").status.success());
+    assert!(wait(agg, "aggregator").status.success());
+    let calls = p("retrain-calls.txt");
+    let o = tessera()
+        .args(["loop", "--data", &p("dataset"), "--truth", &p("pool/labels"), "--out", &p("loop")])
+        .args(["--iterations", "2", "--budget", "40", "--initial", "50", "--anchors", "50x50"])
+        .args(["--retrain", &format!("echo >> {calls}")])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (ledger, _) = tessera_labels::LedgerDir::open(dir.join("loop/ledger")).unwrap();
+    let state = ledger.read().unwrap();
+    // No region twice, across the initial set and both iterations.
+    assert_eq!(state.labeled_regions().len(), state.entries.len(), "a region was labeled twice");
+    let spend = state.spend();
+    assert!(spend[&0].true_cost >= 50.0, "initial set: {:?}", spend[&0]);
+    for it in [1, 2] {
+        let s = spend[&it];
+        assert_eq!(s.pending, 0);
+        // The estimate of each batch fits what was left; true costs top up to the budget.
+        assert!(s.true_cost <= 40.0 + 10.0 && s.true_cost >= 30.0, "iteration {it}: {s:?}");
+    }
+    for it in [1, 2] {
+        let m = dir.join(format!("loop/manifest/iteration-{it}.parquet"));
+        let rows: usize = ParquetRecordBatchReaderBuilder::try_new(File::open(&m).unwrap())
+            .unwrap()
+            .build()
+            .unwrap()
+            .map(|b| b.unwrap().num_rows())
+            .sum();
+        assert!(rows > 0, "manifest {it} is empty");
+    }
+    let calls = std::fs::read_to_string(&calls).unwrap();
+    let lines: Vec<&str> = calls.lines().collect();
+    assert_eq!(lines.len(), 2, "{calls}");
+    assert!(
+        lines[0].ends_with("iteration-1.parquet 1") && lines[1].ends_with("iteration-2.parquet 2"),
+        "{calls}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

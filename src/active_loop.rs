@@ -1,0 +1,122 @@
+//! One active-learning iteration of the paper's Algorithm 1 for a strategy: select under the
+//! budget, answer with the simulated oracle, learn the true cost, record it in the ledger, and
+//! top up with what the true cost left until nothing fits. Shared by `tessera loop` and
+//! `tessera demo`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use tessera_core::{Budget, CostModel};
+use tessera_labels::{
+    GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
+    initial_set, oracle,
+};
+use tessera_select::{Pool, SelectConfig, StrategyConfig, no_progress};
+
+/// What a strategy loop works on.
+pub struct LoopContext<'a> {
+    /// The scored dataset.
+    pub dataset: &'a Path,
+    /// The pool read from it (extents, grid, model version).
+    pub pool: &'a Pool,
+    /// Full ground truth of the pool (the simulated oracle answers from it).
+    pub truth: &'a GroundTruth,
+    /// The strategy's ledger.
+    pub ledger: &'a LedgerDir,
+    /// Where batch files go.
+    pub batches: PathBuf,
+    /// Strategy and parameters.
+    pub strategy: StrategyConfig,
+    /// Budget per iteration.
+    pub budget: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Cost model of estimates and true costs.
+    pub cost_model: CostModel,
+}
+
+/// What one iteration spent.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IterationReport {
+    /// Batches (the first and its top-ups).
+    pub batches: u32,
+    /// Estimated cost of what was selected.
+    pub estimated: f64,
+    /// True cost of what came back.
+    pub true_cost: f64,
+}
+
+/// Most top-ups per iteration (each spends what the previous one's true cost left).
+const MAX_PARTS: u64 = 4;
+
+/// Runs iteration `iteration`: a batch, then top-ups until the budget is spent or nothing fits.
+pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationReport> {
+    let mut report = IterationReport::default();
+    let name = ctx.strategy.name();
+    for part in 0..MAX_PARTS {
+        let remaining = ctx.budget - report.true_cost;
+        if remaining < ctx.cost_model.min_cost.min(1.0) {
+            break;
+        }
+        let config = SelectConfig {
+            data_dir: ctx.dataset.to_owned(),
+            ledger_dir: Some(ctx.ledger.path().to_owned()),
+            out_dir: ctx.batches.clone(),
+            model_version: Some(ctx.pool.model_version().to_owned()),
+            budget: Budget::new(remaining)?,
+            strategy: ctx.strategy.clone(),
+            seed: ctx.seed + iteration as u64 * 1000 + part,
+            iteration,
+            batch_id: Some(format!("{name}-it{iteration}-part{part}")),
+            cost_model: ctx.cost_model,
+        };
+        let outcome =
+            tessera_select::run(&config, &no_progress).with_context(|| format!("{name}: selecting"))?;
+        if outcome.batch.rows.is_empty() {
+            break;
+        }
+        report.batches += 1;
+        report.estimated += outcome.summary.estimated_spend;
+        report.true_cost += label(ctx, &Request::from_pool(&outcome.batch, ctx.pool)?)?;
+    }
+    Ok(report)
+}
+
+/// Answers a request with the simulated oracle and records it; returns its true cost.
+fn label(ctx: &LoopContext<'_>, request: &Request) -> Result<f64> {
+    let answer = oracle::answer(request, ctx.truth)?;
+    let returned = from_answer(&answer, request)?;
+    Ok(match ctx.ledger.ingest(request, &returned, &ctx.cost_model, tessera_labels::now_us())? {
+        Recorded::Appended { cost, .. } => cost.total,
+        Recorded::AlreadyIngested { .. } => 0.0,
+    })
+}
+
+/// Labels the initial set X_L^(0) (iteration 0): `target_actors` actors as whole scenes for
+/// scene-level strategies, as a quarter of each scene's regions for region-level ones (the
+/// paper's setup). Returns its true cost; nothing is done if the ledger already has rows.
+pub fn label_initial_set(ctx: &LoopContext<'_>, target_actors: u64, region_level: bool) -> Result<f64> {
+    if target_actors == 0 || !ctx.ledger.read()?.entries.is_empty() {
+        return Ok(0.0);
+    }
+    let s = ctx.pool.scenes();
+    let scenes: Vec<InitialScene> = (0..s.id.len())
+        .map(|i| InitialScene {
+            scene_id: s.id[i],
+            log_id: s.log[i],
+            timestamp: s.timestamp[i],
+            extent: ctx.pool.extent(i),
+        })
+        .collect();
+    let config = InitialConfig {
+        target_actors,
+        mode: if region_level { InitialMode::Regions { density: 0.25 } } else { InitialMode::Scenes },
+        grid: ctx.pool.grid(),
+        seed: ctx.seed,
+        model_version: ctx.pool.model_version().to_owned(),
+        batch_id: format!("{}-initial", ctx.strategy.name()),
+        cost_model: ctx.cost_model,
+    };
+    let set = initial_set(&scenes, ctx.truth, &config)?;
+    label(ctx, &Request::from_pool(&set.batch, ctx.pool)?)
+}

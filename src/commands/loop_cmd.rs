@@ -1,0 +1,113 @@
+//! `tessera loop`: the paper's Algorithm 1 on a scored pool with a full ground truth.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use tessera_labels::{GroundTruth, LedgerDir, manifest};
+use tessera_select::{Needs, Pool, no_progress};
+
+use crate::active_loop::{LoopContext, label_initial_set, run_iteration};
+use crate::commands::aggregate::load_cost_model;
+use crate::commands::select::StrategyArgs;
+
+/// Run N active-learning iterations: select, label through the simulated oracle, top up with
+/// true costs, record, write the partial-supervision manifest, retrain.
+///
+/// The pool is treated as unlabeled and its full ground truth as the oracle (the paper's
+/// protocol). Outputs: OUT/ledger, OUT/batches, OUT/manifest/iteration-<i>.parquet.
+#[derive(Debug, Args)]
+pub struct LoopArgs {
+    /// Scored dataset (`tessera aggregate`).
+    #[arg(long)]
+    data: PathBuf,
+    /// Ground-truth labels of the pool (e.g. `tessera sim`'s OUT/labels).
+    #[arg(long)]
+    truth: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Iterations (paper: 5).
+    #[arg(long, default_value_t = 5)]
+    iterations: u32,
+    /// Budget per iteration (paper: 20,000 actors).
+    #[arg(long, default_value_t = 20_000.0)]
+    budget: f64,
+    /// Actors in the initial labeled set X_L^(0), labeled as iteration 0 (paper: 40,000);
+    /// whole scenes for scene-level strategies, partial scenes for region-level ones.
+    #[arg(long, default_value_t = 40_000)]
+    initial: u64,
+    /// Command run after each iteration with the manifest path and the iteration appended
+    /// (also in TESSERA_MANIFEST and TESSERA_ITERATION); it may retrain and publish new
+    /// predictions. Without one, the next iteration rescores with the predictions it has.
+    #[arg(long)]
+    retrain: Option<String>,
+    /// Anchor grid of the manifest's anchor-resolution masks.
+    #[arg(long, default_value = "200x200")]
+    anchors: tessera_core::geometry::GridShape,
+    /// Cost model (JSON); default: 1 per actor.
+    #[arg(long)]
+    cost_model: Option<PathBuf>,
+    #[command(flatten)]
+    strategy: StrategyArgs,
+}
+
+/// Runs `tessera loop`.
+pub fn run(args: LoopArgs) -> Result<()> {
+    let cost_model = load_cost_model(args.cost_model.as_ref())?;
+    let strategy = args.strategy.config();
+    let needs = Needs { scores: None, embeddings: false };
+    let (ledger, _) = LedgerDir::open(args.out.join("ledger"))?;
+    let mut truth =
+        GroundTruth::read_dir(&args.truth, None).with_context(|| args.truth.display().to_string())?;
+    for iteration in 0..=args.iterations {
+        // Read the pool afresh every iteration: a retraining command may have rescored it.
+        let pool = Pool::load(&args.data, args.strategy.model_version.as_deref(), needs, &no_progress)
+            .with_context(|| format!("reading {}", args.data.display()))?;
+        truth.cover(pool.scenes().id.iter().copied());
+        let ctx = LoopContext {
+            dataset: &args.data,
+            pool: &pool,
+            truth: &truth,
+            ledger: &ledger,
+            batches: args.out.join("batches"),
+            strategy: strategy.clone(),
+            budget: args.budget,
+            seed: args.strategy.seed,
+            cost_model,
+        };
+        if iteration == 0 {
+            let region_level = matches!(strategy.name(), "fine" | "random-regions");
+            let cost = label_initial_set(&ctx, args.initial, region_level)?;
+            eprintln!("loop: initial labeled set: true cost {cost:.0}");
+            continue;
+        }
+        let r = run_iteration(&ctx, iteration)?;
+        eprintln!(
+            "loop: iteration {iteration}: {} batches, estimated {:.0}, true cost {:.0} of {:.0}",
+            r.batches, r.estimated, r.true_cost, args.budget
+        );
+        let state = ledger.read()?;
+        let extent = |scene: u64| pool.scene_index(scene).map(|s| pool.extent(s));
+        let rows = manifest::build(&state, extent, args.anchors.rows(), args.anchors.cols())?;
+        let path = args.out.join("manifest").join(format!("iteration-{iteration}.parquet"));
+        std::fs::create_dir_all(path.parent().expect("has a parent"))?;
+        manifest::write(&path, &rows)?;
+        eprintln!("loop: manifest {} ({} scenes)", path.display(), rows.len());
+        if let Some(cmd) = &args.retrain {
+            let status = Command::new("sh")
+                .args(["-c", &format!("{cmd} \"$@\""), "tessera-retrain"])
+                .arg(&path)
+                .arg(iteration.to_string())
+                .env("TESSERA_MANIFEST", &path)
+                .env("TESSERA_ITERATION", iteration.to_string())
+                .status()
+                .with_context(|| format!("running the retraining command {cmd:?}"))?;
+            if !status.success() {
+                bail!("the retraining command {cmd:?} failed at iteration {iteration} ({status})");
+            }
+        }
+    }
+    Ok(())
+}
