@@ -149,19 +149,8 @@ pub fn initial_set(
         for (k, &cell) in cells.iter().enumerate() {
             let region: RegionId = grid.region(cell).expect("in grid");
             let b = grid.bounds(region).expect("in grid");
-            rows.push(BatchRow {
-                scene_id: s.scene_id,
-                log_id: s.log_id,
-                timestamp: s.timestamp,
-                region_row: region.row,
-                region_col: region.col,
-                x_min: b.x_min as f32,
-                x_max: b.x_max as f32,
-                y_min: b.y_min as f32,
-                y_max: b.y_max as f32,
-                est_cost: cost[k] + cm.per_region + if k == 0 { cm.per_scene } else { 0.0 },
-                score: 0.0,
-            });
+            let est_cost = cost[k] + cm.per_region + if k == 0 { cm.per_scene } else { 0.0 };
+            rows.push(BatchRow::new((s.scene_id, s.log_id, s.timestamp), region, b, est_cost, 0.0));
         }
     }
     if actors < config.target_actors {

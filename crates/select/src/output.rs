@@ -58,6 +58,32 @@ pub struct BatchRow {
     pub score: f64,
 }
 
+impl BatchRow {
+    /// A row for `region` of scene `(scene_id, log_id, timestamp)` with its bounds in metres.
+    pub fn new(
+        scene: (u64, u64, i64),
+        region: RegionId,
+        bounds: tessera_core::Rect,
+        est_cost: f64,
+        score: f64,
+    ) -> Self {
+        let (scene_id, log_id, timestamp) = scene;
+        BatchRow {
+            scene_id,
+            log_id,
+            timestamp,
+            region_row: region.row,
+            region_col: region.col,
+            x_min: bounds.x_min as f32,
+            x_max: bounds.x_max as f32,
+            y_min: bounds.y_min as f32,
+            y_max: bounds.y_max as f32,
+            est_cost,
+            score,
+        }
+    }
+}
+
 /// A labeling batch.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {
@@ -116,19 +142,13 @@ impl Batch {
                 let region = RegionId { row: (p.cell / w) as u16, col: (p.cell % w) as u16 };
                 let b =
                     Grid::new(pool.extent(s), shape).bounds(region).expect("selected cells lie in the grid");
-                BatchRow {
-                    scene_id: pool.scenes.id[s],
-                    log_id: pool.scenes.log[s],
-                    timestamp: pool.scenes.timestamp[s],
-                    region_row: region.row,
-                    region_col: region.col,
-                    x_min: b.x_min as f32,
-                    x_max: b.x_max as f32,
-                    y_min: b.y_min as f32,
-                    y_max: b.y_max as f32,
-                    est_cost: p.est_cost,
-                    score: p.score,
-                }
+                BatchRow::new(
+                    (pool.scenes.id[s], pool.scenes.log[s], pool.scenes.timestamp[s]),
+                    region,
+                    b,
+                    p.est_cost,
+                    p.score,
+                )
             })
             .collect();
         Self {

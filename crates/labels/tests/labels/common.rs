@@ -90,19 +90,7 @@ pub fn batch(
         let grid = Grid::new(extent, shape);
         for &region in regions {
             let b = grid.bounds(region).unwrap();
-            rows.push(BatchRow {
-                scene_id: *scene_id,
-                log_id: scene_id / 10,
-                timestamp: 1_700_000_000_000_000,
-                region_row: region.row,
-                region_col: region.col,
-                x_min: b.x_min as f32,
-                x_max: b.x_max as f32,
-                y_min: b.y_min as f32,
-                y_max: b.y_max as f32,
-                est_cost: 1.0,
-                score: 0.5,
-            });
+            rows.push(BatchRow::new((*scene_id, scene_id / 10, 1_700_000_000_000_000), region, b, 1.0, 0.5));
         }
     }
     Batch {
