@@ -1,0 +1,343 @@
+//! End to end: simulated scenes replayed by two workers through iceoryx2 into the aggregator
+//! (scoring on rayon, committed Parquet), beside scoring alone measured in the same run, and
+//! Tessera's region scoring per core beside the numpy peer (`benches/peers/numpy_scoring.py`).
+//!
+//! * The scenes are simulated once as prediction logs (`tessera sim --predictions`), so the
+//!   workers only copy bytes (`tessera worker replay`): the end-to-end figure is transport,
+//!   scoring and commit, not simulation. The logs are split between two directories (hard
+//!   links, one worker each).
+//! * End to end: `tessera aggregate --expect N` is started and, once it prints its first
+//!   status line (its subscriber is up), the clock starts and both workers are spawned; the
+//!   clock stops when the aggregator exits. Three runs, median.
+//! * Scoring alone: the same messages read from the logs into memory, then
+//!   `decode` + `Scorer::score_into` on the rayon pool (both cores). Three runs, median.
+//! * Per core: `score_into` single-threaded over the same messages, full scenes and anchors
+//!   only (no detections), beside numpy's anchor part on one core.
+//!
+//! `cargo bench --bench pipeline`. Environment: `TESSERA_BENCH_SCENES` (default 4000, a
+//! multiple of 2000 so the 1000-scene logs split evenly), `TESSERA_PYTHON` (default
+//! `<repo>/.venv/bin/python`), `TESSERA_BENCH_TIMEOUT_S` (watchdog per run, default 300).
+
+#![allow(clippy::print_stdout)] // A harness-less bench reports on stdout.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+use tessera_core::CostModel;
+use tessera_core::geometry::GridShape;
+use tessera_message::{LogReader, OwnedMessage, decode};
+use tessera_score::{SceneScores, Scorer};
+
+const TESSERA: &str = env!("CARGO_BIN_EXE_tessera");
+const REPO: &str = env!("CARGO_MANIFEST_DIR");
+const RUNS: usize = 3;
+/// Maps compared and timed against numpy.
+const PEER_MAPS: usize = 500;
+
+type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+/// A temporary directory removed on drop (also when the bench panics).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn tpl_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "tpl"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+fn read_messages(files: &[PathBuf]) -> Result<Vec<OwnedMessage>> {
+    let mut out = Vec::new();
+    for path in files {
+        for m in LogReader::new(BufReader::with_capacity(1 << 20, File::open(path)?))? {
+            out.push(m?);
+        }
+    }
+    Ok(out)
+}
+
+/// Kills and reaps every child still running.
+fn kill_all(children: &mut [Child]) {
+    for c in children.iter_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+/// One end-to-end run: seconds from the workers' start to the aggregator's exit.
+fn e2e_run(root: &Path, halves: &[PathBuf; 2], n: usize, run: usize, timeout: Duration) -> Result<f64> {
+    let service = format!("bench{}r{run}", std::process::id());
+    let out = root.join(format!("dataset-{run}"));
+    let mut agg = Command::new(TESSERA)
+        .args(["aggregate", "--out"])
+        .arg(&out)
+        .args(["--service", &service, "--expect", &n.to_string(), "--roll-scenes", "1024"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let stderr = agg.stderr.take().expect("piped");
+    let (tx, rx) = mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut lines = Vec::new();
+    let deadline = Instant::now() + timeout;
+    // Wait for the first status line: the subscriber is up and ticking.
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(l) => {
+                let status = l.starts_with("aggregate:");
+                lines.push(l);
+                if status {
+                    break;
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
+            Err(_) => {
+                kill_all(std::slice::from_mut(&mut agg));
+                return Err(format!("aggregator never became ready: {lines:?}").into());
+            }
+        }
+    }
+    let t0 = Instant::now();
+    let mut children = vec![agg];
+    for (w, dir) in halves.iter().enumerate() {
+        let log = File::create(root.join(format!("worker-{run}-{w}.log")))?;
+        children.push(
+            Command::new(TESSERA)
+                .args(["worker", "--service", &service, "--worker-id", &w.to_string(), "replay"])
+                .arg(dir)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()?,
+        );
+    }
+    // Watchdog: poll the aggregator until it exits or the deadline passes.
+    let status = loop {
+        if let Some(s) = children[0].try_wait()? {
+            break s;
+        }
+        if Instant::now() >= deadline {
+            kill_all(&mut children);
+            return Err(format!("run {run}: timed out after {timeout:?}; killed the children").into());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let secs = t0.elapsed().as_secs_f64();
+    reader.join().expect("stderr reader");
+    lines.extend(rx.try_iter());
+    // The workers are done once the aggregator has everything; reap them (bounded).
+    for c in children[1..].iter_mut() {
+        let until = Instant::now() + Duration::from_secs(10);
+        while c.try_wait()?.is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let last = lines.last().cloned().unwrap_or_default();
+    let expected = format!("; {n} scenes committed");
+    if !status.success() || !last.contains(&expected) {
+        return Err(format!("run {run}: aggregator {status}, last line {last:?}").into());
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(secs)
+}
+
+/// Scenes/s of decode + score on the rayon pool over in-memory messages.
+fn scoring_parallel(msgs: &[OwnedMessage]) -> f64 {
+    let t = Instant::now();
+    msgs.par_iter().for_each_init(
+        || (Scorer::new(GridShape::PAPER, CostModel::PAPER), None::<SceneScores>),
+        |(scorer, scores), m| {
+            let v = decode(&m.header, m.payload()).expect("decode");
+            match scores {
+                Some(s) => scorer.score_into(&v, s).expect("score"),
+                None => *scores = Some(scorer.score(&v).expect("score")),
+            }
+            std::hint::black_box(&scores);
+        },
+    );
+    msgs.len() as f64 / t.elapsed().as_secs_f64()
+}
+
+/// Scenes/s of decode + score on this thread; `anchors_only` drops the detections.
+fn scoring_one_core(msgs: &[OwnedMessage], anchors_only: bool) -> f64 {
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let first = decode(&msgs[0].header, msgs[0].payload()).expect("decode");
+    let mut scores = scorer.score(&first).expect("score");
+    let t = Instant::now();
+    for m in msgs {
+        let mut header = m.header;
+        if anchors_only {
+            (header.num_detections, header.detections_len, header.detections_offset) = (0, 0, 0);
+        }
+        let v = decode(&header, m.payload()).expect("decode");
+        scorer.score_into(std::hint::black_box(&v), &mut scores).expect("score");
+        std::hint::black_box(&scores);
+    }
+    msgs.len() as f64 / t.elapsed().as_secs_f64()
+}
+
+/// Tessera's per-region detection-entropy sums for the peer to check against: per message,
+/// u64 scene_id, u32 rows, u32 cols, then f32 [classes + 1][rows · cols] (per class, total).
+fn write_reference(msgs: &[OwnedMessage], path: &Path) -> Result<()> {
+    let mut out = BufWriter::new(File::create(path)?);
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    for m in msgs {
+        let v = decode(&m.header, m.payload())?;
+        let s = scorer.score(&v)?;
+        out.write_all(&m.header.scene_id.to_le_bytes())?;
+        out.write_all(&(u32::from(s.grid.shape().rows())).to_le_bytes())?;
+        out.write_all(&(u32::from(s.grid.shape().cols())).to_le_bytes())?;
+        for x in s.det_entropy_by_class.iter().chain([&s.det_entropy]).flat_map(|v| v.iter()) {
+            out.write_all(&x.to_le_bytes())?;
+        }
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// Runs the numpy peer: `(maps/s on one core, max relative error)`.
+fn numpy_peer(logs: &Path, reference: &Path, maps: usize) -> Result<(f64, f64)> {
+    let python = std::env::var("TESSERA_PYTHON").unwrap_or_else(|_| format!("{REPO}/.venv/bin/python"));
+    let out = Command::new(&python)
+        .arg(format!("{REPO}/benches/peers/numpy_scoring.py"))
+        .arg("--logs")
+        .arg(logs)
+        .arg("--reference")
+        .arg(reference)
+        .args(["--maps", &maps.to_string()])
+        .env("OMP_NUM_THREADS", "1")
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .output()?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        return Err(
+            format!("{python}: {}\n{text}\n{}", out.status, String::from_utf8_lossy(&out.stderr)).into()
+        );
+    }
+    print!("{text}");
+    let field = |key: &str| -> Result<f64> {
+        text.split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .and_then(|v| v.parse().ok())
+            .ok_or_else(|| format!("numpy peer printed no {key}").into())
+    };
+    Ok((field("maps_per_s=")?, field("max_rel_err=")?))
+}
+
+fn main() -> Result<()> {
+    // `cargo bench` passes `--bench`; a filter argument is accepted and ignored.
+    let n: usize = env_or("TESSERA_BENCH_SCENES", 4000);
+    let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 300));
+    let root = TempDir(std::env::temp_dir().join(format!("tessera-pipeline-{}", std::process::id())));
+    std::fs::create_dir_all(&root.0)?;
+    let root_path = root.0.clone();
+
+    // Simulate once.
+    let t = Instant::now();
+    let sim_dir = root_path.join("sim");
+    let status = Command::new(TESSERA)
+        .args(["sim", "--scenes", &n.to_string(), "--predictions", "--out"])
+        .arg(&sim_dir)
+        .stderr(Stdio::null())
+        .status()?;
+    if !status.success() {
+        return Err(format!("tessera sim: {status}").into());
+    }
+    let files = tpl_files(&sim_dir.join("predictions"))?;
+    let halves = [root_path.join("half-0"), root_path.join("half-1")];
+    for (i, f) in files.iter().enumerate() {
+        let dir = &halves[i % 2];
+        std::fs::create_dir_all(dir)?;
+        std::fs::hard_link(f, dir.join(f.file_name().expect("file name")))?;
+    }
+    let msgs = read_messages(&files)?;
+    assert_eq!(msgs.len(), n, "the logs hold every simulated scene");
+    let bytes: usize = msgs.iter().map(|m| m.payload().len()).sum();
+    println!(
+        "setup: {n} simulated scenes ({:.0} KB payload each) in {} logs, {:.1} s; {} rayon threads",
+        bytes as f64 / n as f64 / 1e3,
+        files.len(),
+        t.elapsed().as_secs_f64(),
+        rayon::current_num_threads()
+    );
+
+    // (1) End to end beside scoring alone, interleaved run by run.
+    let (mut e2e, mut alone) = (Vec::new(), Vec::new());
+    for run in 0..RUNS {
+        let secs = e2e_run(&root_path, &halves, n, run, timeout)?;
+        e2e.push(n as f64 / secs);
+        alone.push(scoring_parallel(&msgs));
+        println!(
+            "run {run}: end to end {:>7.0} scenes/s ({secs:.2} s) | scoring alone {:>7.0} scenes/s",
+            e2e[run], alone[run]
+        );
+    }
+    let (e2e_m, alone_m) = (median(e2e), median(alone));
+
+    // (2) Per core: Tessera beside numpy.
+    let peer = &msgs[..PEER_MAPS.min(n)];
+    let full: Vec<f64> = (0..RUNS).map(|_| scoring_one_core(peer, false)).collect();
+    let anchors: Vec<f64> = (0..RUNS).map(|_| scoring_one_core(peer, true)).collect();
+    let (full_m, anchors_m) = (median(full), median(anchors));
+    let reference = root_path.join("tessera-regions.bin");
+    write_reference(peer, &reference)?;
+    let numpy = numpy_peer(&sim_dir.join("predictions"), &reference, peer.len());
+
+    println!();
+    println!("| measurement ({n} scenes, 3x200x200 anchors, 20x20 grid) | median scenes/s | ratio |");
+    println!("|---|---:|---:|");
+    println!(
+        "| scoring alone: decode + score_into, rayon ({} threads) | {alone_m:.0} | 1.00 |",
+        rayon::current_num_threads()
+    );
+    println!(
+        "| end to end: 2 replay workers -> iceoryx2 -> aggregate -> Parquet | {e2e_m:.0} | {:.2} (target >= 0.80) |",
+        e2e_m / alone_m
+    );
+    println!();
+    println!("| per core ({} maps) | median maps/s | Tessera / numpy |", peer.len());
+    println!("|---|---:|---:|");
+    println!("| Tessera score_into, full scene (anchors + detections) | {full_m:.0} | |");
+    println!("| Tessera score_into, anchors only | {anchors_m:.0} | |");
+    match numpy {
+        Ok((np_rate, err)) => {
+            println!(
+                "| numpy, anchor part only (checked: max rel err {err:.1e}) | {np_rate:.0} | full {:.2}x, anchors {:.2}x (target >= 3x) |",
+                full_m / np_rate,
+                anchors_m / np_rate
+            );
+        }
+        Err(e) => println!("| numpy peer failed: {e} | | |"),
+    }
+    drop(root);
+    Ok(())
+}
