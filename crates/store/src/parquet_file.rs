@@ -8,6 +8,7 @@ use arrow_array::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
 use tessera_core::{Domain, ErrorDomain};
 use tessera_schema::Table;
 
@@ -129,12 +130,21 @@ impl ParquetFile {
         let file = File::create(&temp).map_err(io("creating", &temp))?;
         let zstd = ZstdLevel::try_new(options.zstd_level)
             .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
-        let props = WriterProperties::builder()
+        // Dictionary encoding pays off for the repetitive string columns (model version,
+        // strategy, batch id) and is wasted work on scores and coordinates: the aggregator's
+        // profile showed 13 % of its time in the dictionary encoder of float columns.
+        let mut props = WriterProperties::builder()
             .set_compression(Compression::ZSTD(zstd))
             .set_statistics_enabled(EnabledStatistics::Page)
             .set_max_row_group_row_count(Some(options.row_group_rows.max(1)))
             .set_created_by(format!("tessera {}", env!("CARGO_PKG_VERSION")))
-            .build();
+            .set_dictionary_enabled(false);
+        for field in table.schema().fields() {
+            if field.data_type() == &arrow_schema::DataType::Utf8 {
+                props = props.set_column_dictionary_enabled(ColumnPath::from(field.name().as_str()), true);
+            }
+        }
+        let props = props.build();
         let writer =
             ArrowWriter::try_new(BufWriter::with_capacity(1 << 20, file), table.schema(), Some(props))
                 .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
