@@ -91,15 +91,17 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "demo: simulating a pool of {} scenes (simulated scenes, labels and model outputs)",
         args.scenes
     );
-    let mut truth =
-        GroundTruth::from_rows((0..args.scenes).flat_map(|i| label_rows(&sim.scene(i)).collect::<Vec<_>>()));
+    // Each simulated scene once: its ground truth for the oracle, its actors' motion for the
+    // comparison.
+    let mut rows = Vec::new();
+    let mut moving: HashMap<(u64, u64), bool> = HashMap::new();
+    for i in 0..args.scenes {
+        let scene = sim.scene(i);
+        moving.extend(scene.actors.iter().map(|a| ((i, a.track_id), a.action.is_moving())));
+        rows.extend(label_rows(&scene));
+    }
+    let mut truth = GroundTruth::from_rows(rows);
     truth.cover(0..args.scenes); // scenes without actors are known, and empty
-    let moving: HashMap<(u64, u64), bool> = (0..args.scenes)
-        .flat_map(|i| {
-            let scene = sim.scene(i);
-            scene.actors.iter().map(move |a| ((i, a.track_id), a.action.is_moving())).collect::<Vec<_>>()
-        })
-        .collect();
 
     let dataset = args.out.join("dataset");
     aggregate(&args, &dataset)?;
