@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use tessera_message::{LogReader, SceneMeta, decode};
-use tessera_transport::{ScenePublisher, TransportConfig};
+use tessera_message::{LogReader, OwnedMessage};
+use tessera_transport::{LoanError, ScenePublisher, TransportConfig};
 
 use crate::commands::sim::{SceneRange, SimPool};
 use crate::progress::Progress;
@@ -85,44 +85,32 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
         bail!("{} holds no prediction logs (*.tpl)", dir.display());
     }
     let (mut sent, mut refused) = (0u64, 0u64);
+    // One buffer for every record; each is validated and copied once into shared memory.
+    let mut msg = OwnedMessage::zeroed(0);
     for path in &files {
         let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-        let reader = LogReader::new(BufReader::with_capacity(1 << 20, file))
+        let mut reader = LogReader::new(BufReader::with_capacity(1 << 20, file))
             .with_context(|| path.display().to_string())?;
-        for record in reader {
-            let msg = match record {
-                Ok(m) => m,
+        loop {
+            match reader.read_into(&mut msg) {
+                Ok(true) => {}
+                Ok(false) => break,
                 Err(e) => {
                     eprintln!("worker: {}: {e}; continuing with the next file", path.display());
                     break;
                 }
-            };
-            let view = match decode(&msg.header, msg.payload()) {
-                Ok(v) => v,
-                Err(e) => {
+            }
+            let scene_id = msg.header.scene_id;
+            let filled = match publisher.loan_encoded(&msg.header, msg.payload()) {
+                Ok(f) => f,
+                Err(LoanError::Invalid(e)) => {
                     refused += 1;
                     eprintln!("worker: {}: {e}; skipped", path.display());
                     continue;
                 }
+                Err(e) => return Err(e).with_context(|| format!("loaning for scene {scene_id}")),
             };
-            let meta = SceneMeta {
-                worker_id: 0,
-                sequence: 0,
-                scene_id: tessera_core::SceneId(view.header.scene_id),
-                log_id: tessera_core::LogId(view.header.log_id),
-                timestamp_us: view.header.timestamp_us,
-                model_version: view.model_version.to_owned(),
-                extent: view.extent,
-            };
-            let mut loaned = publisher.loan(&meta, view.dims)?;
-            let mut enc = loaned.encoder();
-            enc.anchors_mut().copy_from_slice(view.anchors);
-            for d in view.detections.iter() {
-                enc.set_detection(d.det_id(), &d.to_detection())?;
-            }
-            enc.det_embeddings_mut().copy_from_slice(view.det_embeddings);
-            enc.scene_embedding_mut().copy_from_slice(view.scene_embedding);
-            loaned.finish().send().with_context(|| format!("sending scene {}", view.header.scene_id))?;
+            filled.send().with_context(|| format!("sending scene {scene_id}"))?;
             sent += 1;
         }
     }

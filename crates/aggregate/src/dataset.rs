@@ -14,7 +14,8 @@ use tessera_store::{
 
 use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord};
 use crate::partition::Partition;
-use crate::tables::{ScoreBatches, ScoreTablesBuilder};
+use crate::scored::ScoredScene;
+use crate::tables::ScoreTablesBuilder;
 
 /// When files roll, and how they are encoded.
 #[derive(Debug, Clone, PartialEq)]
@@ -25,17 +26,21 @@ pub struct DatasetConfig {
     pub roll_scenes: usize,
     /// Commit a partition once its oldest pending scene is this old.
     pub roll_age: Duration,
+    /// Scenes gathered into one Arrow batch before it is encoded into the partition's open
+    /// files (Parquet encodes a large batch about twice as fast per row as one scene's).
+    pub batch_scenes: usize,
     /// Parquet encoding.
     pub write: WriteOptions,
 }
 
 impl DatasetConfig {
-    /// Defaults: 2,048 scenes (≈ 820,000 region rows) or 30 s per file.
+    /// Defaults: 2,048 scenes (≈ 820,000 region rows) or 30 s per file, 64-scene batches.
     pub fn new(root: impl Into<PathBuf>) -> Self {
         Self {
             root: root.into(),
             roll_scenes: 2048,
             roll_age: Duration::from_secs(30),
+            batch_scenes: 64,
             write: WriteOptions::default(),
         }
     }
@@ -96,48 +101,35 @@ pub struct Committed {
     pub bytes: u64,
 }
 
+/// A partition's scenes since its last commit: the files they are being encoded into, and
+/// the scenes gathered for the next batch.
 struct Pending {
-    batches: Vec<ScoreBatches>,
+    builder: ScoreTablesBuilder,
+    files: Option<OpenFiles>,
     keys: Vec<u64>,
     model_version: String,
     since: Instant,
 }
 
-/// One scene's rows, built wherever the scene was scored (so its shared-memory sample can be
-/// released there), ready for [`Dataset::add_rows`].
-#[derive(Debug, Clone)]
-pub struct SceneRows {
-    /// Scene id.
-    pub scene_id: u64,
-    /// Model version.
-    pub model_version: String,
-    /// Capture time (µs, UTC), for the date partition.
-    pub timestamp_us: i64,
-    /// The rows of the three tables.
-    pub batches: ScoreBatches,
+/// The three in-progress files of one commit.
+struct OpenFiles {
+    files: Vec<(Table, String, String, ParquetFile)>,
 }
 
-impl SceneRows {
-    /// The rows of one scored scene.
-    pub fn build(view: &SceneView<'_>, scores: &SceneScores) -> Result<Self, StoreError> {
-        let mut b = ScoreTablesBuilder::new();
-        b.push(view, scores);
-        Ok(Self {
-            scene_id: view.header.scene_id,
-            model_version: view.model_version.to_owned(),
-            timestamp_us: view.header.timestamp_us,
-            batches: b.finish()?,
-        })
-    }
-}
+const TABLES: [Table; 3] = [Table::Scenes, Table::Regions, Table::Detections];
 
 /// The dataset being written.
+///
+/// Scenes are gathered per partition into [`ScoreTablesBuilder`]s; every
+/// [`DatasetConfig::batch_scenes`] scenes the batch is encoded into the partition's
+/// in-progress files, so a commit only has the last batch, the footers and the fsyncs left.
 pub struct Dataset {
     config: DatasetConfig,
     log: CommitLog,
     seen: HashSet<(u64, String)>,
     pending: BTreeMap<Partition, Pending>,
     committed_scenes: u64,
+    next_file: u64,
 }
 
 impl std::fmt::Debug for Dataset {
@@ -151,6 +143,11 @@ impl std::fmt::Debug for Dataset {
 
 fn table_dir(table: Table) -> &'static str {
     table.name()
+}
+
+/// The number in a file name `…/part-<number>.parquet`.
+fn file_number(dest: &str) -> Option<u64> {
+    dest.rsplit('/').next()?.strip_prefix("part-")?.strip_suffix(".parquet")?.parse().ok()
 }
 
 impl Dataset {
@@ -183,7 +180,19 @@ impl Dataset {
             recovery.removed_in_progress += clean_in_progress(&config.root.join(table_dir(table)))? as u64;
         }
         let committed_scenes = recovery.scenes;
-        Ok((Dataset { config, log, seen, pending: BTreeMap::new(), committed_scenes }, recovery))
+        // Files are numbered when they are opened, commits when they happen (in another
+        // order when several partitions are open): new file numbers start above every name
+        // in the log.
+        let next_file = records
+            .iter()
+            .flat_map(|r| &r.files)
+            .filter_map(|f| file_number(&f.dest))
+            .map(|n| n + 1)
+            .max()
+            .unwrap_or(0)
+            .max(log.next_commit());
+        let dataset = Dataset { config, log, seen, pending: BTreeMap::new(), committed_scenes, next_file };
+        Ok((dataset, recovery))
     }
 
     /// The dataset root.
@@ -206,7 +215,13 @@ impl Dataset {
         self.seen.contains(&(scene_id, model_version.to_owned()))
     }
 
-    /// Adds a scored scene unless it is already committed or pending.
+    /// Every (scene, model version) committed or pending.
+    pub fn keys(&self) -> impl Iterator<Item = (u64, &str)> {
+        self.seen.iter().map(|(id, m)| (*id, m.as_str()))
+    }
+
+    /// Adds a scored scene (from its view and scores) unless it is already committed or
+    /// pending.
     pub fn add(
         &mut self,
         view: &SceneView<'_>,
@@ -216,24 +231,68 @@ impl Dataset {
         if self.contains(view.header.scene_id, view.model_version) {
             return Ok(Added::Duplicate);
         }
-        Ok(self.add_rows(SceneRows::build(view, scores)?, now))
+        self.add_scored(&ScoredScene::of(view, scores), now)
     }
 
-    /// Adds one scene's rows unless the scene is already committed or pending.
-    pub fn add_rows(&mut self, rows: SceneRows, now: Instant) -> Added {
-        if !self.seen.insert((rows.scene_id, rows.model_version.clone())) {
-            return Added::Duplicate;
+    /// Adds a scored scene unless it is already committed or pending. May encode a batch
+    /// into the partition's in-progress files (the only I/O it does; commits are
+    /// [`Dataset::commit_due`]'s).
+    pub fn add_scored(&mut self, scene: &ScoredScene, now: Instant) -> Result<Added, DatasetError> {
+        if !self.seen.insert((scene.scene_id(), scene.model_version.clone())) {
+            return Ok(Added::Duplicate);
         }
-        let partition = Partition::of(&rows.model_version, rows.timestamp_us);
-        let p = self.pending.entry(partition).or_insert_with(|| Pending {
-            batches: Vec::new(),
+        let partition = Partition::of(&scene.model_version, scene.header.timestamp_us);
+        let p = self.pending.entry(partition.clone()).or_insert_with(|| Pending {
+            builder: ScoreTablesBuilder::new(),
+            files: None,
             keys: Vec::new(),
-            model_version: rows.model_version.clone(),
+            model_version: scene.model_version.clone(),
             since: now,
         });
-        p.batches.push(rows.batches);
-        p.keys.push(rows.scene_id);
-        Added::Accepted
+        p.builder.push(scene);
+        p.keys.push(scene.scene_id());
+        if p.builder.scenes() >= self.config.batch_scenes.max(1) {
+            self.flush(&partition)?;
+        }
+        Ok(Added::Accepted)
+    }
+
+    /// Encodes the partition's gathered scenes into its in-progress files (opening them).
+    fn flush(&mut self, partition: &Partition) -> Result<(), DatasetError> {
+        let p = self.pending.get_mut(partition).expect("partition is pending");
+        if p.builder.scenes() == 0 {
+            return Ok(());
+        }
+        let batches = p.builder.finish()?;
+        if p.files.is_none() {
+            let number = self.next_file;
+            self.next_file += 1;
+            let mut files = Vec::with_capacity(TABLES.len());
+            for table in TABLES {
+                let rel_dir = format!("{}/{}", table_dir(table), partition.dir());
+                let dest = format!("{rel_dir}/part-{number:08}.parquet");
+                let temp = format!("{rel_dir}/{IN_PROGRESS_PREFIX}c{number:08}.parquet.tmp");
+                let temp_name = temp.rsplit('/').next().expect("has a file name");
+                let f = ParquetFile::create_staged(
+                    table,
+                    self.config.root.join(&dest),
+                    temp_name,
+                    self.config.write,
+                )?;
+                files.push((table, temp, dest, f));
+            }
+            p.files = Some(OpenFiles { files });
+        }
+        let open = p.files.as_mut().expect("opened above");
+        for (table, _, _, f) in &mut open.files {
+            f.write(batches.of(*table))?;
+        }
+        Ok(())
+    }
+
+    /// When the oldest pending partition becomes due by age, if any is pending.
+    pub fn next_due(&self) -> Option<Instant> {
+        self.pending.values().map(|p| p.since + self.config.roll_age).min()
     }
 
     /// Commits every partition that is full or old enough.
@@ -255,30 +314,21 @@ impl Dataset {
         all.into_iter().map(|k| self.commit_partition(k)).collect()
     }
 
+    /// Encodes what is gathered, stages the three files, appends the commit record (the
+    /// commit point), then publishes the files.
     fn commit_partition(&mut self, partition: Partition) -> Result<Committed, DatasetError> {
+        self.flush(&partition)?;
         let mut p = self.pending.remove(&partition).expect("partition is pending");
-        let commit = self.log.next_commit();
-        let mut staged = Vec::new();
-        let mut files = Vec::new();
-        for table in [Table::Scenes, Table::Regions, Table::Detections] {
-            let rel_dir = format!("{}/{}", table_dir(table), partition.dir());
-            let dest = format!("{rel_dir}/part-{commit:08}.parquet");
-            let temp = format!("{rel_dir}/{IN_PROGRESS_PREFIX}c{commit:08}.parquet.tmp");
-            let temp_name = temp.rsplit('/').next().expect("has a file name");
-            let mut f = ParquetFile::create_staged(
-                table,
-                self.config.root.join(&dest),
-                temp_name,
-                self.config.write,
-            )?;
-            for b in &p.batches {
-                f.write(b.of(table))?;
-            }
+        let open = p.files.take().expect("a flushed partition has files");
+        let mut staged = Vec::with_capacity(open.files.len());
+        let mut files = Vec::with_capacity(open.files.len());
+        for (table, temp, dest, f) in open.files {
             let s = f.stage()?;
             files.push(FileRecord { table: table.name().to_owned(), temp, dest, rows: s.rows });
             staged.push(s);
         }
         let scenes = p.keys.len() as u64;
+        let commit = self.log.next_commit();
         let record = CommitRecord {
             commit,
             files,

@@ -23,9 +23,12 @@
 pub mod commit_log;
 pub mod dataset;
 pub mod partition;
+pub mod scored;
 pub mod service;
 pub mod tables;
+pub mod writer;
 
-pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery, SceneRows};
+pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
+pub use scored::{DetectionFields, Recycler, ScoredScene};
 pub use service::{AggregateConfig, AggregateError, Report, Status, StopReason, run};
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -1,12 +1,26 @@
-//! The long-running service: receive from shared memory, score on a thread pool, commit.
+//! The long-running service: receive from shared memory, score on a thread pool, encode and
+//! commit on a writer thread.
 //!
-//! Threads: the receive loop (iceoryx2 WaitSet, sleeping in the kernel between events) owns
-//! the [`Dataset`]; scoring runs on a rayon pool, where each scene is scored in place, turned
-//! into its rows and **released** (the sample goes back to the worker's pool), so the number
-//! of samples held never depends on how fast files are committed. Scored rows come back over
-//! a crossbeam channel and are added and committed by the receive loop between events.
+//! Three kinds of thread, each doing one thing, joined by crossbeam channels:
+//!
+//! * **receive** (the caller's thread): the iceoryx2 WaitSet loop, asleep in the kernel
+//!   between events. It drops scenes it has already seen (committed, pending or being
+//!   scored) and hands every new one to rayon. It never encodes or writes.
+//! * **score** (the rayon pool): each scene is scored where it lies in shared memory, the
+//!   few fields the tables need are copied into a recycled [`ScoredScene`], and the sample
+//!   is **released** at once, so the samples held never depend on how fast files are
+//!   written.
+//! * **write** (one thread, [`writer`]): owns the [`Dataset`]; gathers scored scenes into
+//!   per-partition batches, encodes them into the open files, commits what is due, and
+//!   returns spent records to the [`Recycler`].
+//!
+//! Shutdown: receive stops, waits for scoring to finish, and drops its sender; the writer
+//! sees the channel close, commits everything and returns.
 
+use std::collections::HashSet;
 use std::ops::ControlFlow;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, unbounded};
@@ -17,7 +31,9 @@ use tessera_transport::{
     ReceiveError, ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, TransportConfig,
 };
 
-use crate::dataset::{Added, Dataset, DatasetConfig, DatasetError, Recovery, SceneRows};
+use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
+use crate::scored::Recycler;
+use crate::writer::{Counters, Scored, writer};
 
 /// Everything `tessera aggregate` needs.
 #[derive(Debug, Clone)]
@@ -48,6 +64,10 @@ pub enum AggregateError {
     /// Receiving failed.
     #[error(transparent)]
     Receive(#[from] ReceiveError),
+    /// The writer thread panicked (a bug; the dataset stays consistent: nothing
+    /// uncommitted is visible).
+    #[error("the aggregator's writer thread panicked")]
+    WriterPanicked,
 }
 
 impl tessera_core::ErrorDomain for AggregateError {
@@ -104,101 +124,151 @@ pub enum StopReason {
     Terminated,
 }
 
-type Scored = Result<SceneRows, String>;
-
+/// The receive side's state.
 struct Loop {
-    dataset: Dataset,
+    seen: HashSet<(u64, String)>,
     tx: Sender<Scored>,
-    rx: Receiver<Scored>,
+    forget: Receiver<(u64, String)>,
+    done: (Sender<()>, Receiver<()>),
+    counters: Arc<Counters>,
+    recycler: Recycler,
     grid: GridShape,
     cost: CostModel,
     status: Status,
+    refused_messages: u64,
     started: Instant,
     last_scene: Instant,
     last_status: Instant,
     stop: Option<StopReason>,
-    error: Option<AggregateError>,
 }
 
 impl Loop {
     fn spawn(&mut self, scene: ReceivedScene) {
+        for key in self.forget.try_iter() {
+            self.seen.remove(&key); // refused by the scorer: a corrected resend is welcome
+        }
         let view = scene.view();
-        if self.dataset.contains(view.header.scene_id, view.model_version) {
-            self.status.duplicates += 1;
+        if !self.seen.insert((view.header.scene_id, view.model_version.to_owned())) {
+            self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        self.status.scoring += 1;
-        let (tx, grid, cost) = (self.tx.clone(), self.grid, self.cost);
+        self.counters.scoring.fetch_add(1, Ordering::Relaxed);
+        let (tx, done, counters) = (self.tx.clone(), self.done.0.clone(), Arc::clone(&self.counters));
+        let (recycler, grid, cost) = (self.recycler.clone(), self.grid, self.cost);
         rayon::spawn(move || {
             thread_local! {
                 static SCORER: std::cell::RefCell<Option<Scorer>> = const { std::cell::RefCell::new(None) };
             }
-            let rows = SCORER.with(|s| {
+            let mut scored = recycler.take();
+            let result = SCORER.with(|s| {
                 let mut s = s.borrow_mut();
                 let scorer = s.get_or_insert_with(|| Scorer::new(grid, cost));
                 if scorer.shape() != grid {
                     *scorer = Scorer::new(grid, cost);
                 }
-                let view = scene.view();
-                let scores = scorer.score(&view).map_err(|e| e.to_string())?;
-                SceneRows::build(&view, &scores).map_err(|e| e.to_string())
+                scored.fill(scorer, &scene.view())
             });
-            drop(scene); // the sample goes back before the rows are committed
-            let _ = tx.send(rows);
+            let message = match result {
+                Ok(()) => Scored::Scene(scored),
+                Err(e) => {
+                    let view = scene.view();
+                    Scored::Refused {
+                        scene_id: view.header.scene_id,
+                        model_version: view.model_version.to_owned(),
+                        problem: e.to_string(),
+                    }
+                }
+            };
+            drop(scene); // the sample goes back before any row is written
+            counters.sent.fetch_add(1, Ordering::Release);
+            let _ = tx.send(message);
+            counters.scoring.fetch_sub(1, Ordering::Release);
+            let _ = done.send(());
         });
     }
 
-    /// Adds every scored scene that came back, then commits what is due.
-    fn drain(&mut self, block: bool) -> Result<(), AggregateError> {
-        let now = Instant::now();
-        loop {
-            let next =
-                if block && self.status.scoring > 0 { self.rx.recv().ok() } else { self.rx.try_recv().ok() };
-            let Some(scored) = next else { break };
-            self.status.scoring -= 1;
-            match scored {
-                Ok(rows) => match self.dataset.add_rows(rows, now) {
-                    Added::Accepted => self.status.accepted += 1,
-                    Added::Duplicate => self.status.duplicates += 1,
-                },
-                Err(problem) => {
-                    self.status.rejected += 1;
-                    tracing::warn!(%problem, "scene refused by the scorer");
-                }
-            }
+    /// Blocks until no scene is being scored.
+    fn wait_for_scoring(&self) {
+        while self.counters.scoring.load(Ordering::Acquire) > 0 {
+            let _ = self.done.1.recv_timeout(Duration::from_millis(50));
         }
-        self.dataset.commit_due(now)?;
-        Ok(())
     }
 
     fn refresh(&mut self) {
-        self.status.committed = self.dataset.committed_scenes();
-        self.status.pending = self.dataset.pending_scenes();
-        self.status.rate = self.status.accepted as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+        self.counters.fill(&mut self.status, self.refused_messages, self.started);
+    }
+
+    /// Whether `--expect` is met: once the scenes seen (committed at open + new ones) reach
+    /// `n`, waits until they are scored and added, then asks the dataset (committed +
+    /// pending): a scene the scorer refused does not count.
+    fn expected(&mut self, n: u64) -> bool {
+        if (self.seen.len() as u64) < n {
+            return false;
+        }
+        self.wait_for_scoring();
+        self.counters.wait_for_writer();
+        self.counters.in_dataset.load(Ordering::Acquire) >= n
     }
 }
 
 /// Runs the aggregator until `--expect` scenes are committed, `--idle-exit` passes without
-/// input, or SIGTERM/SIGINT; then drains what is being scored, commits it, and returns.
+/// input, or SIGTERM/SIGINT; then finishes scoring what it holds, commits it, and returns.
 /// `on_status` is called on every tick (for a status line).
 pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Result<Report, AggregateError> {
     let (dataset, recovery) = Dataset::open(config.dataset.clone())?;
-    let mut subscriber = SceneSubscriber::open(&config.transport, "aggregator")?;
+    let seen: HashSet<(u64, String)> = dataset.keys().map(|(id, m)| (id, m.to_owned())).collect();
+    let committed_at_open = dataset.committed_scenes();
+    let counters = Arc::new(Counters::default());
+    counters.committed.store(committed_at_open, Ordering::Relaxed);
+    counters.in_dataset.store(committed_at_open, Ordering::Relaxed);
+    let recycler = Recycler::new(64);
     let (tx, rx) = unbounded();
+    let (forget_tx, forget) = unbounded();
+    let writer = {
+        let (counters, recycler) = (Arc::clone(&counters), recycler.clone());
+        std::thread::Builder::new()
+            .name("tessera-writer".into())
+            .spawn(move || writer(dataset, rx, forget_tx, &counters, &recycler))
+            .expect("the writer thread starts")
+    };
     let now = Instant::now();
     let mut l = Loop {
-        dataset,
+        seen,
         tx,
-        rx,
+        forget,
+        done: unbounded(),
+        counters,
+        recycler,
         grid: config.grid,
         cost: config.cost,
         status: Status::default(),
+        refused_messages: 0,
         started: now,
         last_scene: now,
         last_status: now,
         stop: None,
-        error: None,
     };
+    let received = receive(&config, &mut l, &writer, on_status);
+    // Finish what is being scored, then close the channel: the writer commits everything.
+    l.wait_for_scoring();
+    let Loop { tx, counters, mut status, refused_messages, started, stop, .. } = l;
+    drop(tx);
+    let written = writer.join().map_err(|_| AggregateError::WriterPanicked)?;
+    received?;
+    written?;
+    counters.fill(&mut status, refused_messages, started);
+    on_status(&status);
+    Ok(Report { recovery, status, reason: stop.expect("the loop ends with a reason") })
+}
+
+/// The receive loop: until a stop reason, or an error (the writer's failure included).
+fn receive(
+    config: &AggregateConfig,
+    l: &mut Loop,
+    writer: &std::thread::JoinHandle<Result<(), DatasetError>>,
+    on_status: &mut dyn FnMut(&Status),
+) -> Result<(), AggregateError> {
+    let mut subscriber = SceneSubscriber::open(&config.transport, "aggregator")?;
     l.refresh();
     if config.expect.is_some_and(|n| l.status.committed >= n) {
         l.stop = Some(StopReason::Expected);
@@ -211,7 +281,7 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
                     l.spawn(scene);
                 }
                 SceneEvent::Rejected(e) => {
-                    l.status.rejected += 1;
+                    l.refused_messages += 1;
                     tracing::warn!(error = %e, "message refused");
                 }
                 SceneEvent::Sequence(e) => {
@@ -222,25 +292,24 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
                 }
                 SceneEvent::Tick => {}
             }
-            if let Err(e) = l.drain(false) {
-                l.error = Some(e);
-                return ControlFlow::Break(());
+            if writer.is_finished() {
+                return ControlFlow::Break(()); // it failed: `run` reports why
             }
             l.refresh();
             if l.last_status.elapsed() >= Duration::from_millis(500) {
                 l.last_status = Instant::now();
                 on_status(&l.status);
             }
-            let reached = config.expect.is_some_and(|n| l.status.committed + l.status.pending >= n);
-            if reached {
+            if config.expect.is_some_and(|n| l.expected(n)) {
                 l.stop = Some(StopReason::Expected);
             } else if config.idle_exit.is_some_and(|d| l.last_scene.elapsed() >= d) {
                 l.stop = Some(StopReason::Idle);
             }
             if l.stop.is_some() { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
         })?;
-        if let Some(e) = l.error.take() {
-            return Err(e);
+        if writer.is_finished() {
+            l.stop.get_or_insert(StopReason::Terminated);
+            return Ok(());
         }
         match outcome {
             RunOutcome::Interrupted => l.stop = Some(StopReason::Interrupted),
@@ -248,10 +317,5 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
             RunOutcome::Stopped => {}
         }
     }
-    // Drain every scene still being scored, then commit everything.
-    l.drain(true)?;
-    l.dataset.commit_all()?;
-    l.refresh();
-    on_status(&l.status);
-    Ok(Report { recovery, status: l.status, reason: l.stop.expect("loop ends with a reason") })
+    Ok(())
 }

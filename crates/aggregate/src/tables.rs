@@ -8,10 +8,10 @@ use arrow_array::builder::{
 };
 use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field};
-use tessera_message::SceneView;
 use tessera_schema::Table;
-use tessera_score::SceneScores;
 use tessera_store::StoreError;
+
+use crate::scored::ScoredScene;
 
 /// The rows of the three tables for a set of scenes.
 #[derive(Debug, Clone)]
@@ -120,13 +120,14 @@ impl ScoreTablesBuilder {
         self.scenes
     }
 
-    /// Appends one scored scene.
-    pub fn push(&mut self, view: &SceneView<'_>, scores: &SceneScores) {
-        let h = view.header;
-        let scene = h.scene_id;
-        let model = view.model_version;
+    /// Appends one scored scene: a scenes row, a row per region, a row per detection.
+    pub fn push(&mut self, scene: &ScoredScene) {
+        let h = &scene.header;
+        let scores = &scene.scores;
+        let id = h.scene_id;
+        let model = scene.model_version.as_str();
         let shape = scores.grid.shape();
-        self.s_scene.append_value(scene);
+        self.s_scene.append_value(id);
         self.s_model.append_value(model);
         self.s_log.append_value(h.log_id);
         self.s_time.append_value(h.timestamp_us);
@@ -148,41 +149,35 @@ impl ScoreTablesBuilder {
         {
             b.append_value(v);
         }
-        self.s_embedding.values().append_slice(view.scene_embedding);
+        self.s_embedding.values().append_slice(&scene.embedding);
         self.s_embedding.append(true);
 
-        for (i, region) in scores.grid.regions().enumerate() {
-            self.r_scene.append_value(scene);
-            self.r_model.append_value(model);
+        // Regions: column by column (`append_slice` / `append_value_n`), not row by row.
+        let n = scores.grid.len();
+        self.r_scene.append_value_n(id, n);
+        self.r_model.extend(std::iter::repeat_n(Some(model), n));
+        for region in scores.grid.regions() {
             self.r_cell[0].append_value(region.row);
             self.r_cell[1].append_value(region.col);
-            let by = &scores.det_entropy_by_class;
-            let values = [scores.det_entropy[i], by[0][i], by[1][i], by[2][i], scores.pred_entropy[i]];
-            for (b, v) in self.r_f32.iter_mut().zip(values) {
-                b.append_value(v);
-            }
-            self.r_actors.append_value(scores.est_actors[i]);
-            self.r_cost.append_value(scores.est_cost[i]);
-            self.r_loss.append_value(scores.predicted_loss[i]);
         }
+        let by = &scores.det_entropy_by_class;
+        for (b, v) in
+            self.r_f32.iter_mut().zip([&scores.det_entropy, &by[0], &by[1], &by[2], &scores.pred_entropy])
+        {
+            b.append_slice(v);
+        }
+        self.r_actors.append_slice(&scores.est_actors);
+        self.r_cost.append_slice(&scores.est_cost);
+        self.r_loss.append_slice(&scores.predicted_loss);
 
-        for (i, d) in view.detections.iter().enumerate() {
+        for (i, d) in scene.detections.iter().enumerate() {
             let s = &scores.detections[i];
-            let b = d.bbox();
-            self.d_scene.append_value(scene);
+            self.d_scene.append_value(id);
             self.d_model.append_value(model);
-            self.d_id.append_value(d.det_id());
-            self.d_class.append_value(d.class().code());
-            let values = [
-                d.score(),
-                b.x(),
-                b.y(),
-                b.length(),
-                b.width(),
-                b.heading(),
-                s.pred_entropy,
-                d.predicted_loss(),
-            ];
+            self.d_id.append_value(d.det_id);
+            self.d_class.append_value(d.class.code());
+            let [x, y, length, width, heading] = d.bbox;
+            let values = [d.score, x, y, length, width, heading, s.pred_entropy, d.predicted_loss];
             for (builder, v) in self.d_f32.iter_mut().zip(values) {
                 builder.append_value(v);
             }
@@ -194,7 +189,7 @@ impl ScoreTablesBuilder {
         self.scenes += 1;
     }
 
-    /// The accumulated rows; the builder is empty afterwards.
+    /// The rows pushed so far as three batches; the builder is empty again afterwards.
     pub fn finish(&mut self) -> Result<ScoreBatches, StoreError> {
         fn arr(b: &mut impl arrow_array::builder::ArrayBuilder) -> ArrayRef {
             b.finish()

@@ -43,15 +43,8 @@ fn add_all(ds: &mut Dataset, msgs: &[OwnedMessage]) -> Vec<Added> {
 }
 
 fn parquet_files(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).into_iter().flatten() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(parquet_files(&p));
-        } else if p.extension().is_some_and(|x| x == "parquet") {
-            out.push(p);
-        }
-    }
+    let mut out: Vec<PathBuf> =
+        walk(dir).into_iter().filter(|p| p.extension().is_some_and(|x| x == "parquet")).collect();
     out.sort();
     out
 }
@@ -220,4 +213,107 @@ fn a_damaged_log_is_an_error_not_a_guess() {
     let err = Dataset::open(DatasetConfig::new(&root)).unwrap_err();
     assert!(err.to_string().contains("damaged at line 1"), "{err}");
     std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Two model versions (two partitions) open at once, batches encoded as they fill, the
+/// partition opened second committed first: commits stay numbered 0, 1, … in the log, file
+/// names never repeat (also after reopening), and every row is there once.
+#[test]
+fn interleaved_partitions_stream_batches_and_commit_in_any_order() {
+    let root = temp_dir("interleaved");
+    let mut cfg = DatasetConfig::new(&root);
+    (cfg.roll_scenes, cfg.batch_scenes, cfg.roll_age) = (4, 2, Duration::from_secs(3600));
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let msgs = messages(10);
+    let mut add = |ds: &mut Dataset, i: usize, model: &str| add_as(ds, &mut scorer, &msgs[i], model);
+    let in_progress =
+        |root: &Path| walk(root).iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).count();
+    let (mut ds, _) = Dataset::open(cfg.clone()).unwrap();
+    for i in 0..3 {
+        assert_eq!(add(&mut ds, i, "a"), (Added::Accepted, vec![]));
+    }
+    assert_eq!(in_progress(&root), 3, "a's first batch of 2 is encoded into its open files");
+    for i in 0..3 {
+        assert_eq!(add(&mut ds, i, "b").0, Added::Accepted, "another model version is another row");
+    }
+    assert_eq!(in_progress(&root), 6);
+    let (added, committed) = add(&mut ds, 3, "b");
+    assert_eq!(added, Added::Accepted);
+    assert_eq!(committed, vec![0]);
+    assert_eq!(in_progress(&root), 3, "b (files no. 1) is commit 0; a is still open");
+    let committed = ds.commit_all().unwrap();
+    assert_eq!(committed.iter().map(|c| (c.commit, c.scenes)).collect::<Vec<_>>(), vec![(1, 3)]);
+    assert_eq!(in_progress(&root), 0);
+    drop(ds);
+    let (mut ds, rec) = Dataset::open(cfg).unwrap();
+    assert_eq!((rec.commits, rec.scenes, rec.rolled_forward), (2, 7, 0));
+    assert_eq!(add(&mut ds, 0, "a").0, Added::Duplicate, "committed before the reopening");
+    assert_eq!(add(&mut ds, 5, "b").0, Added::Accepted);
+    ds.commit_all().unwrap();
+    let names: Vec<String> = parquet_files(&root.join("scenes"))
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    let mut unique = names.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique, ["part-00000000.parquet", "part-00000001.parquet", "part-00000002.parquet"]);
+    assert_eq!(names.len(), 3, "no file name repeats: {names:?}");
+    assert_eq!(read(&root, Table::Scenes).iter().map(|b| b.num_rows()).sum::<usize>(), 8);
+    let mut want: Vec<u64> = [0, 1, 2, 0, 1, 2, 3, 5].iter().map(|&i| msgs[i].header.scene_id).collect();
+    want.sort();
+    assert_eq!(scene_ids(&root), want);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// A crash with a partition open: the file numbers it took are not reused for names the
+/// log already holds (commit 0 holds file no. 1 here; the next commit must not write
+/// `part-00000001` again).
+#[test]
+fn file_numbers_after_a_crash_never_collide_with_committed_names() {
+    let root = temp_dir("numbers");
+    let mut cfg = DatasetConfig::new(&root);
+    (cfg.roll_scenes, cfg.batch_scenes, cfg.roll_age) = (2, 1, Duration::from_secs(3600));
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let msgs = messages(4);
+    let mut add = |ds: &mut Dataset, i: usize, model: &str| add_as(ds, &mut scorer, &msgs[i], model).1;
+    let (mut ds, _) = Dataset::open(cfg.clone()).unwrap();
+    add(&mut ds, 0, "a"); // opens files no. 0
+    add(&mut ds, 0, "b"); // opens files no. 1
+    assert_eq!(add(&mut ds, 1, "b").len(), 1, "b is committed: commit 0 = files no. 1");
+    std::mem::forget(ds); // a crash: "a" never committed, its in-progress files left behind
+    let (mut ds, rec) = Dataset::open(cfg).unwrap();
+    assert_eq!((rec.commits, rec.removed_in_progress), (1, 3));
+    add(&mut ds, 2, "b");
+    add(&mut ds, 3, "b");
+    let names: Vec<String> = parquet_files(&root.join("scenes"))
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names, ["part-00000001.parquet", "part-00000002.parquet"]);
+    assert_eq!(scene_ids(&root).len(), 4);
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Every file under `dir`, recursively.
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).into_iter().flatten() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// Scores message `m` as model version `model`, adds it, and commits what is due.
+fn add_as(ds: &mut Dataset, scorer: &mut Scorer, m: &OwnedMessage, model: &str) -> (Added, Vec<u64>) {
+    let mut v = decode(&m.header, m.payload()).unwrap();
+    v.model_version = model;
+    let s = scorer.score(&v).unwrap();
+    let added = ds.add(&v, &s, Instant::now()).unwrap();
+    (added, ds.commit_due(Instant::now()).unwrap().iter().map(|c| c.commit).collect())
 }

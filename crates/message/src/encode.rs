@@ -241,6 +241,13 @@ impl OwnedMessage {
         Self { header: PredictionHeader::zeroed(), words: vec![0; len.div_ceil(8)], len }
     }
 
+    /// Makes the payload `len` bytes long, keeping the buffer (bytes beyond the old length
+    /// are zero; the others keep their value until overwritten).
+    pub fn resize(&mut self, len: usize) {
+        self.words.resize(len.div_ceil(8), 0);
+        self.len = len;
+    }
+
     /// The payload bytes.
     pub fn payload(&self) -> &[u8] {
         // SAFETY: u64 storage reinterpreted as bytes; `len <= 8 * words.len()`.

@@ -155,12 +155,26 @@ impl<R: Read> LogReader<R> {
         self.offset
     }
 
-    fn read_record(&mut self) -> Result<Option<OwnedMessage>, LogError> {
+    /// Reads the next record into `msg`, reusing its buffer (no allocation once it is large
+    /// enough). `Ok(false)` at the end of the log. After an error the log is not read
+    /// further (the iterator stops the same way).
+    pub fn read_into(&mut self, msg: &mut OwnedMessage) -> Result<bool, LogError> {
+        if self.done {
+            return Ok(false);
+        }
+        let r = self.read_record(msg);
+        if !matches!(r, Ok(true)) {
+            self.done = true;
+        }
+        r
+    }
+
+    fn read_record(&mut self, msg: &mut OwnedMessage) -> Result<bool, LogError> {
         let offset = self.offset;
         let io = |source| LogError::Io { offset, source };
         let mut len = [0u8; 8];
         match read_full(&mut self.input, &mut len).map_err(io)? {
-            (false, 0) => return Ok(None),
+            (false, 0) => return Ok(false),
             (false, _) => return Err(LogError::TornRecord { offset }),
             (true, _) => {}
         }
@@ -174,7 +188,7 @@ impl<R: Read> LogReader<R> {
             return Err(LogError::BadLength { offset, payload_len, header_len: header.payload_len });
         }
         let pad = (8 - (payload_len % 8)) % 8;
-        let mut msg = OwnedMessage::zeroed(payload_len as usize);
+        msg.resize(payload_len as usize);
         if !read_full(&mut self.input, msg.payload_mut()).map_err(io)?.0 {
             return Err(LogError::TornRecord { offset });
         }
@@ -184,7 +198,7 @@ impl<R: Read> LogReader<R> {
         }
         msg.header = header;
         self.offset += 8 + HEADER_SIZE as u64 + payload_len + pad;
-        Ok(Some(msg))
+        Ok(true)
     }
 }
 
@@ -196,10 +210,11 @@ impl<R: Read> Iterator for LogReader<R> {
         if self.done {
             return None;
         }
-        let r = self.read_record().transpose();
-        if !matches!(r, Some(Ok(_))) {
-            self.done = true;
+        let mut msg = OwnedMessage::zeroed(0);
+        match self.read_into(&mut msg) {
+            Ok(true) => Some(Ok(msg)),
+            Ok(false) => None,
+            Err(e) => Some(Err(e)),
         }
-        r
     }
 }

@@ -77,6 +77,24 @@ pub struct SceneScores {
 }
 
 impl SceneScores {
+    /// Scores of no scene (a 1 × 1 grid over a unit extent, every buffer empty): a value to
+    /// pass to [`Scorer::score_into`], which sizes and fills it.
+    pub fn empty() -> Self {
+        let extent = tessera_core::geometry::Extent::centred(0.5).expect("a unit square is an extent");
+        Self {
+            grid: Grid::new(extent, GridShape::WHOLE_SCENE),
+            det_entropy_by_class: Default::default(),
+            det_entropy: Vec::new(),
+            pred_entropy: Vec::new(),
+            est_actors: Vec::new(),
+            est_cost: Vec::new(),
+            predicted_loss: Vec::new(),
+            totals: SceneTotals::default(),
+            detections: Vec::new(),
+            cells: Vec::new(),
+        }
+    }
+
     fn reset(&mut self, grid: Grid) {
         let n = grid.len();
         self.grid = grid;
@@ -173,19 +191,7 @@ impl Scorer {
 
     /// Scores a scene into fresh [`SceneScores`].
     pub fn score(&mut self, view: &SceneView<'_>) -> Result<SceneScores, ScoreError> {
-        let grid = Grid::new(view.extent, self.shape);
-        let mut out = SceneScores {
-            grid,
-            det_entropy_by_class: Default::default(),
-            det_entropy: Vec::new(),
-            pred_entropy: Vec::new(),
-            est_actors: Vec::new(),
-            est_cost: Vec::new(),
-            predicted_loss: Vec::new(),
-            totals: SceneTotals::default(),
-            detections: Vec::new(),
-            cells: Vec::new(),
-        };
+        let mut out = SceneScores::empty();
         self.score_into(view, &mut out)?;
         Ok(out)
     }

@@ -95,6 +95,10 @@ pub enum LoanError {
         /// The scene.
         scene_id: u64,
     },
+    /// An already-encoded message ([`crate::ScenePublisher::loan_encoded`]) does not
+    /// decode: it is refused before anything is copied.
+    #[error(transparent)]
+    Invalid(#[from] tessera_message::DecodeError),
     /// Shared memory is exhausted or iceoryx2 failed internally.
     #[error("scene {scene_id}: shared-memory loan failed: {source}")]
     SharedMemory {
@@ -109,9 +113,10 @@ pub enum LoanError {
 impl ErrorDomain for LoanError {
     fn domain(&self) -> Domain {
         match self {
-            LoanError::Encode { .. } | LoanError::TooLarge { .. } | LoanError::ExceedsMaxLoans { .. } => {
-                Domain::User
-            }
+            LoanError::Encode { .. }
+            | LoanError::Invalid(_)
+            | LoanError::TooLarge { .. }
+            | LoanError::ExceedsMaxLoans { .. } => Domain::User,
             LoanError::SharedMemory { .. } => Domain::External,
         }
     }

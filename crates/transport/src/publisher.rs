@@ -193,6 +193,39 @@ impl ScenePublisher {
         Ok(loaned)
     }
 
+    /// A loan holding a copy of an already-encoded message (a replayed prediction log, a
+    /// message built elsewhere): `payload` is validated as the aggregator will ([`decode`]),
+    /// then copied once into uninitialised shared memory — no zeroing pass, no encoder.
+    /// The worker id is this publisher's; the sequence number is assigned by `send`.
+    pub fn loan_encoded(
+        &self,
+        header: &PredictionHeader,
+        payload: &[u8],
+    ) -> Result<FilledScene<'_>, LoanError> {
+        let scene_id = header.scene_id;
+        decode(header, payload)?;
+        if payload.len() > self.max_slice_len {
+            let max_slice_len = self.max_slice_len;
+            return Err(LoanError::TooLarge { scene_id, need: payload.len(), max_slice_len });
+        }
+        let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(|e| match e {
+            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
+            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
+        })?;
+        let dst = sample.payload_mut();
+        debug_assert_eq!(dst.len(), payload.len());
+        // SAFETY: `dst` is the loaned slice of `payload.len()` bytes (in shared memory, so it
+        // cannot overlap `payload`); copying every byte initialises all of it.
+        let mut sample = unsafe {
+            std::ptr::copy_nonoverlapping(payload.as_ptr(), dst.as_mut_ptr() as *mut u8, payload.len());
+            sample.assume_init()
+        };
+        let mut header = *header;
+        header.worker_id = self.worker_id;
+        *sample.user_header_mut() = WireHeader(header);
+        Ok(FilledScene { publisher: self, sample })
+    }
+
     /// Waits (until `start + timeout`) for a subscriber that is connected to this
     /// publisher; returns the number of subscribers, 0 if none connected in time.
     ///
