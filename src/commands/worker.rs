@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use tessera_message::{LogReader, OwnedMessage};
+use tessera_message::LogReader;
 use tessera_transport::{LoanError, ScenePublisher, TransportConfig};
 
 use crate::commands::sim::{SceneRange, SimPool};
@@ -85,30 +85,37 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
         bail!("{} holds no prediction logs (*.tpl)", dir.display());
     }
     let (mut sent, mut refused) = (0u64, 0u64);
-    // One buffer for every record; each is validated and copied once into shared memory.
-    let mut msg = OwnedMessage::zeroed(0);
+    // Each record is read straight into its loaned sample (one copy from the page cache),
+    // then validated before it is sent. A small read buffer: `BufReader` passes the large
+    // payload reads through to the caller's buffer.
     for path in &files {
         let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-        let mut reader = LogReader::new(BufReader::with_capacity(1 << 20, file))
+        let mut reader = LogReader::new(BufReader::with_capacity(16 << 10, file))
             .with_context(|| path.display().to_string())?;
         loop {
-            match reader.read_into(&mut msg) {
-                Ok(true) => {}
-                Ok(false) => break,
+            let header = match reader.read_header() {
+                Ok(Some(h)) => h,
+                Ok(None) => break,
                 Err(e) => {
                     eprintln!("worker: {}: {e}; continuing with the next file", path.display());
                     break;
                 }
+            };
+            let scene_id = header.scene_id;
+            let mut loan =
+                publisher.loan_bytes(&header).with_context(|| format!("loaning for scene {scene_id}"))?;
+            if let Err(e) = reader.read_payload(loan.payload_mut()) {
+                eprintln!("worker: {}: {e}; continuing with the next file", path.display());
+                break;
             }
-            let scene_id = msg.header.scene_id;
-            let filled = match publisher.loan_encoded(&msg.header, msg.payload()) {
+            let filled = match loan.finish() {
                 Ok(f) => f,
                 Err(LoanError::Invalid(e)) => {
                     refused += 1;
                     eprintln!("worker: {}: {e}; skipped", path.display());
                     continue;
                 }
-                Err(e) => return Err(e).with_context(|| format!("loaning for scene {scene_id}")),
+                Err(e) => return Err(e).with_context(|| format!("scene {scene_id}")),
             };
             filled.send().with_context(|| format!("sending scene {scene_id}"))?;
             sent += 1;

@@ -117,6 +117,8 @@ pub struct LogReader<R: Read> {
     input: R,
     offset: u64,
     done: bool,
+    /// Payload length of a header returned by `read_header` whose payload is unread.
+    pending_payload: Option<u64>,
 }
 
 /// Reads exactly `buf.len()` bytes; `Ok(false)` when the input ends first (after any bytes).
@@ -147,7 +149,7 @@ impl<R: Read> LogReader<R> {
         if version != LOG_VERSION {
             return Err(LogError::UnsupportedVersion { found: version });
         }
-        Ok(Self { input, offset: 16, done: false })
+        Ok(Self { input, offset: 16, done: false, pending_payload: None })
     }
 
     /// Byte offset of the next record.
@@ -162,19 +164,45 @@ impl<R: Read> LogReader<R> {
         if self.done {
             return Ok(false);
         }
-        let r = self.read_record(msg);
-        if !matches!(r, Ok(true)) {
-            self.done = true;
+        self.read_record(msg)
+    }
+
+    fn read_record(&mut self, msg: &mut OwnedMessage) -> Result<bool, LogError> {
+        let Some(header) = self.read_header()? else { return Ok(false) };
+        msg.resize(header.payload_len as usize);
+        self.read_payload(msg.payload_mut())?;
+        msg.header = header;
+        Ok(true)
+    }
+
+    /// Reads the next record's header (`None` at the end of the log); its payload must be
+    /// read next with [`Self::read_payload`] into a buffer of `payload_len` bytes — the
+    /// caller's own, e.g. a loaned shared-memory sample, so that the bytes are copied once.
+    /// (Give the reader a small buffer, a few KiB: `BufReader` reads large requests straight
+    /// into the caller's buffer.)
+    ///
+    /// # Panics
+    ///
+    /// If the previous header's payload was not read (a caller bug).
+    pub fn read_header(&mut self) -> Result<Option<PredictionHeader>, LogError> {
+        assert!(self.pending_payload.is_none(), "read_header before the last payload was read");
+        if self.done {
+            return Ok(None);
+        }
+        let r = self.read_header_inner();
+        match &r {
+            Ok(Some(h)) => self.pending_payload = Some(h.payload_len),
+            _ => self.done = true,
         }
         r
     }
 
-    fn read_record(&mut self, msg: &mut OwnedMessage) -> Result<bool, LogError> {
+    fn read_header_inner(&mut self) -> Result<Option<PredictionHeader>, LogError> {
         let offset = self.offset;
         let io = |source| LogError::Io { offset, source };
         let mut len = [0u8; 8];
         match read_full(&mut self.input, &mut len).map_err(io)? {
-            (false, 0) => return Ok(false),
+            (false, 0) => return Ok(None),
             (false, _) => return Err(LogError::TornRecord { offset }),
             (true, _) => {}
         }
@@ -187,18 +215,30 @@ impl<R: Read> LogReader<R> {
         if payload_len != header.payload_len || payload_len > MAX_LOG_PAYLOAD {
             return Err(LogError::BadLength { offset, payload_len, header_len: header.payload_len });
         }
-        let pad = (8 - (payload_len % 8)) % 8;
-        msg.resize(payload_len as usize);
-        if !read_full(&mut self.input, msg.payload_mut()).map_err(io)?.0 {
-            return Err(LogError::TornRecord { offset });
-        }
+        Ok(Some(header))
+    }
+
+    /// Reads the payload of the record whose header [`Self::read_header`] just returned
+    /// into `out`, which must be exactly `payload_len` bytes long.
+    ///
+    /// # Panics
+    ///
+    /// If no header is pending or `out` has another length (a caller bug).
+    pub fn read_payload(&mut self, out: &mut [u8]) -> Result<(), LogError> {
+        let len = self.pending_payload.take().expect("read_payload follows read_header");
+        assert_eq!(out.len() as u64, len, "read_payload needs a buffer of payload_len bytes");
+        let offset = self.offset;
+        let io = |source| LogError::Io { offset, source };
+        let pad = (8 - (len % 8)) % 8;
         let mut padding = [0u8; 8];
-        if !read_full(&mut self.input, &mut padding[..pad as usize]).map_err(io)?.0 {
+        let ok = read_full(&mut self.input, out).map_err(io)?.0
+            && read_full(&mut self.input, &mut padding[..pad as usize]).map_err(io)?.0;
+        if !ok {
+            self.done = true;
             return Err(LogError::TornRecord { offset });
         }
-        msg.header = header;
-        self.offset += 8 + HEADER_SIZE as u64 + payload_len + pad;
-        Ok(true)
+        self.offset += 8 + HEADER_SIZE as u64 + len + pad;
+        Ok(())
     }
 }
 

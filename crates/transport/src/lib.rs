@@ -41,7 +41,7 @@ pub mod synthetic;
 
 pub use config::{Overflow, ServiceOptions, TransportConfig, event_ids};
 pub use error::{ConfigError, LoanError, OpenError, ReceiveError, SendError, Source};
-pub use publisher::{FilledScene, LoanedScene, ScenePublisher, SendReport};
+pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
 pub use service::Ipc;
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};

@@ -46,6 +46,11 @@ use crate::config::{TransportConfig, event_ids};
 use crate::error::{LoanError, OpenError, SendError};
 use crate::service::{Ipc, Opened, WireHeader, fail, open};
 
+/// Retries of a blocked send before each further retry sleeps [`BACKPRESSURE_PAUSE`].
+const QUICK_RETRIES: u64 = 8;
+/// Sleep between retries of a send blocked by a full subscriber buffer.
+const BACKPRESSURE_PAUSE: Duration = Duration::from_micros(50);
+
 /// A worker's publisher of scenes. Assigns the worker id and the sequence numbers 0, 1, 2,
 /// ... in send order. `Send` (move it to the model's thread) but not `Sync`.
 #[derive(Debug)]
@@ -91,6 +96,29 @@ pub struct LoanedScene<'a> {
     dims: SceneDims,
 }
 
+/// A loaned sample for an already-encoded message ([`ScenePublisher::loan_bytes`]): write
+/// the bytes through [`LoanedBytes::payload_mut`], then [`LoanedBytes::finish`] validates
+/// them. Dropping it returns the sample unsent.
+#[derive(Debug)]
+pub struct LoanedBytes<'a> {
+    publisher: &'a ScenePublisher,
+    sample: SampleMut<Ipc, [u8], WireHeader>,
+}
+
+impl<'a> LoanedBytes<'a> {
+    /// The payload, `header.payload_len` bytes, zeroed at loan.
+    pub fn payload_mut(&mut self) -> &mut [u8] {
+        self.sample.payload_mut()
+    }
+
+    /// Checks the message as the aggregator will ([`decode`]); a message that does not
+    /// decode is refused (and its sample returned) instead of being sent.
+    pub fn finish(self) -> Result<FilledScene<'a>, LoanError> {
+        decode(&self.sample.user_header().0, self.sample.payload())?;
+        Ok(FilledScene { publisher: self.publisher, sample: self.sample })
+    }
+}
+
 /// A sample with its header written: ready to send.
 #[derive(Debug)]
 pub struct FilledScene<'a> {
@@ -119,11 +147,17 @@ impl ScenePublisher {
             .max_loaned_samples(o.max_loaned_samples)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &BackpressureInfo| {
-                if info.elapsed_time < timeout {
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardDataAndFail
+                if info.elapsed_time >= timeout {
+                    return BackpressureAction::DiscardDataAndFail;
                 }
+                // iceoryx2 retries after a `sched_yield`, 10,000 times before it sleeps: on
+                // a machine whose cores all score, those yields take the aggregator's CPU.
+                // Sleep instead once a few quick retries failed; the subscriber's buffer
+                // holds milliseconds of work, so a ~100 µs wake-up never starves it.
+                if info.retries >= QUICK_RETRIES {
+                    std::thread::sleep(BACKPRESSURE_PAUSE);
+                }
+                BackpressureAction::Retry
             })
             .create()
             .map_err(fail(&o.service_name, "publisher"))?;
@@ -224,6 +258,32 @@ impl ScenePublisher {
         header.worker_id = self.worker_id;
         *sample.user_header_mut() = WireHeader(header);
         Ok(FilledScene { publisher: self, sample })
+    }
+
+    /// A zeroed loan for an already-encoded message of `header.payload_len` bytes, to be
+    /// filled in place (e.g. read straight from a prediction log with
+    /// `LogReader::read_payload`, one copy from the page cache into shared memory) and then
+    /// validated by [`LoanedBytes::finish`].
+    pub fn loan_bytes(&self, header: &PredictionHeader) -> Result<LoanedBytes<'_>, LoanError> {
+        let scene_id = header.scene_id;
+        let need = usize::try_from(header.payload_len).unwrap_or(usize::MAX);
+        if need > self.max_slice_len {
+            return Err(LoanError::TooLarge { scene_id, need, max_slice_len: self.max_slice_len });
+        }
+        let mut sample = self.publisher.loan_slice_uninit(need).map_err(|e| match e {
+            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
+            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
+        })?;
+        let bytes = sample.payload_mut();
+        // SAFETY: as in `loan`: zeroing every byte of the slice initialises it.
+        let mut sample = unsafe {
+            std::ptr::write_bytes(bytes.as_mut_ptr(), 0, bytes.len());
+            sample.assume_init()
+        };
+        let mut header = *header;
+        header.worker_id = self.worker_id;
+        *sample.user_header_mut() = WireHeader(header);
+        Ok(LoanedBytes { publisher: self, sample })
     }
 
     /// Waits (until `start + timeout`) for a subscriber that is connected to this
