@@ -141,6 +141,25 @@ fn runs(cells: &[u16]) -> Vec<(usize, usize, u16)> {
     runs
 }
 
+/// The sum of a run of anchor entropies in eight independent lanes (a plain `iter().sum()`
+/// is one chain of dependent adds: 1,200 runs per standard scene made it 10 % of scoring).
+fn run_sum(x: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = x.chunks_exact(8);
+    let tail = chunks.remainder();
+    for c in chunks {
+        for (l, v) in lanes.iter_mut().zip(c) {
+            *l += v;
+        }
+    }
+    let mut s =
+        ((lanes[0] + lanes[4]) + (lanes[1] + lanes[5])) + ((lanes[2] + lanes[6]) + (lanes[3] + lanes[7]));
+    for v in tail {
+        s += v;
+    }
+    s
+}
+
 /// A kernel error with the index shifted from the anchor row to the class map.
 fn score_error(view: &SceneView<'_>, class: usize, offset: usize, source: ProbabilityError) -> ScoreError {
     let source = match source {
@@ -229,9 +248,25 @@ impl Scorer {
         let grid = out.grid;
         let cols = self.shape.cols() as usize;
         let width = view.dims.anchor_cols as usize;
-        let map = self.anchor_map(view, &grid).clone();
+        self.anchor_map(view, &grid);
+        let map = self.map.take().expect("anchor_map sets it");
         let mut acc = std::mem::take(&mut self.row);
         acc.resize(width, 0.0);
+        let result = Self::class_sums(&map, &mut acc, view, out, cols, width);
+        self.row = acc;
+        self.map = Some(map);
+        result
+    }
+
+    /// The per-class region sums of [`Self::anchors`], with the anchor map lent out.
+    fn class_sums(
+        map: &AnchorMap,
+        acc: &mut [f32],
+        view: &SceneView<'_>,
+        out: &mut SceneScores,
+        cols: usize,
+        width: usize,
+    ) -> Result<(), ScoreError> {
         let mut total = 0.0f64;
         for class in 0..view.dims.anchor_classes as usize {
             let anchors = view.class_anchors(class);
@@ -239,17 +274,16 @@ impl Scorer {
             for &(r0, r1, cell_row) in &map.row_runs {
                 acc.fill(0.0);
                 for r in r0..r1 {
-                    binary_entropy_add_into(&anchors[r * width..(r + 1) * width], &mut acc)
+                    binary_entropy_add_into(&anchors[r * width..(r + 1) * width], acc)
                         .map_err(|source| score_error(view, class, r * width, source))?;
                 }
                 let base = cell_row as usize * cols;
                 for &(c0, c1, cell_col) in &map.col_runs {
-                    sums[base + cell_col as usize] += acc[c0..c1].iter().sum::<f32>();
+                    sums[base + cell_col as usize] += run_sum(&acc[c0..c1]);
                 }
             }
             total += sums.iter().map(|&s| s as f64).sum::<f64>();
         }
-        self.row = acc;
         for (i, d) in out.det_entropy.iter_mut().enumerate() {
             *d = out.det_entropy_by_class.iter().map(|c| c[i]).sum();
         }

@@ -276,15 +276,40 @@ impl From<GridShape> for String {
 
 /// The H×W grid of labelable regions over a scene's extent.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(from = "GridParts", into = "GridParts")]
 pub struct Grid {
     extent: Extent,
     shape: GridShape,
+    /// Cell width and height, computed once (every border is `min + i · size`).
+    cell_w: f64,
+    cell_h: f64,
+}
+
+/// What a [`Grid`] is serialised as (its cell sizes are derived).
+#[derive(Serialize, Deserialize)]
+struct GridParts {
+    extent: Extent,
+    shape: GridShape,
+}
+
+impl From<GridParts> for Grid {
+    fn from(p: GridParts) -> Self {
+        Grid::new(p.extent, p.shape)
+    }
+}
+
+impl From<Grid> for GridParts {
+    fn from(g: Grid) -> Self {
+        GridParts { extent: g.extent, shape: g.shape }
+    }
 }
 
 impl Grid {
     /// A grid of `shape` over `extent`.
     pub fn new(extent: Extent, shape: GridShape) -> Self {
-        Self { extent, shape }
+        let cell_w = extent.width() / shape.cols as f64;
+        let cell_h = extent.height() / shape.rows as f64;
+        Self { extent, shape, cell_w, cell_h }
     }
 
     /// The extent covered.
@@ -340,7 +365,7 @@ impl Grid {
         if col >= self.shape.cols as u32 {
             return e.x_max;
         }
-        e.x_min + col as f64 * (self.extent.width() / self.shape.cols as f64)
+        e.x_min + col as f64 * self.cell_w
     }
 
     /// y coordinate of the lower border of row `row` (`row == rows` gives `y_max`).
@@ -349,7 +374,7 @@ impl Grid {
         if row >= self.shape.rows as u32 {
             return e.y_max;
         }
-        e.y_min + row as f64 * (self.extent.height() / self.shape.rows as f64)
+        e.y_min + row as f64 * self.cell_h
     }
 
     /// The bounds of a region in metres. Out-of-grid ids are an error.
@@ -365,16 +390,12 @@ impl Grid {
 
     /// The column containing `x` under the half-open rule, for `x` inside `[x_min, x_max]`.
     pub(crate) fn col_of(&self, x: f64) -> u32 {
-        slot_of(x, self.extent.rect().x_min, self.extent.width(), self.shape.cols as u32, |c| {
-            self.col_border(c)
-        })
+        slot_of(x, self.extent.rect().x_min, self.cell_w, self.shape.cols as u32, |c| self.col_border(c))
     }
 
     /// The row containing `y` under the half-open rule, for `y` inside `[y_min, y_max]`.
     pub(crate) fn row_of(&self, y: f64) -> u32 {
-        slot_of(y, self.extent.rect().y_min, self.extent.height(), self.shape.rows as u32, |r| {
-            self.row_border(r)
-        })
+        slot_of(y, self.extent.rect().y_min, self.cell_h, self.shape.rows as u32, |r| self.row_border(r))
     }
 
     /// The region containing a point (for example a detection's centre), or `None` outside
@@ -405,8 +426,11 @@ impl Grid {
 
 /// Index of the half-open slot of `n` equal slots over `[lo, lo + len]` that holds `v`,
 /// made exactly consistent with `border` (the arithmetic estimate can be off by one ulp).
-fn slot_of(v: f64, lo: f64, len: f64, n: u32, border: impl Fn(u32) -> f64) -> u32 {
-    let mut i = (((v - lo) / len) * n as f64).floor().clamp(0.0, (n - 1) as f64) as u32;
+fn slot_of(v: f64, lo: f64, size: f64, n: u32, border: impl Fn(u32) -> f64) -> u32 {
+    // A first guess (`as` truncates toward zero and saturates: negative and NaN give 0, so
+    // this is `floor` and a clamp, without a libm call on baseline x86-64), then corrected
+    // against the exact borders.
+    let mut i = (((v - lo) / size) as u32).min(n - 1);
     while i > 0 && v < border(i) {
         i -= 1;
     }
@@ -464,6 +488,16 @@ mod tests {
             }
         }
         assert!(g.bounds(RegionId { row: 20, col: 0 }).is_err());
+    }
+
+    #[test]
+    fn a_grid_serialises_as_extent_and_shape_and_comes_back_whole() {
+        let g = Grid::new(Extent::new(-10.0, 30.0, 0.0, 7.0).unwrap(), GridShape::new(7, 3).unwrap());
+        let json = serde_json::to_value(g).unwrap();
+        assert_eq!(json.as_object().unwrap().keys().collect::<Vec<_>>(), ["extent", "shape"]);
+        let back: Grid = serde_json::from_value(json).unwrap();
+        assert_eq!(back, g, "the derived cell sizes are recomputed");
+        assert_eq!(back.bounds(RegionId { row: 6, col: 2 }).unwrap().x_max, 30.0);
     }
 
     #[test]

@@ -129,6 +129,11 @@ impl RotatedBox {
     /// The four corners, counter-clockwise, in f64.
     pub fn corners(&self) -> [[f64; 2]; 4] {
         let (u, v) = self.axes();
+        self.corners_on(u, v)
+    }
+
+    /// The corners from axes already computed by [`Self::axes`].
+    fn corners_on(&self, u: [f64; 2], v: [f64; 2]) -> [[f64; 2]; 4] {
         let (hl, hw) = (self.length as f64 / 2.0, self.width as f64 / 2.0);
         let (cx, cy) = (self.x as f64, self.y as f64);
         let at = |a: f64, b: f64| [cx + a * u[0] + b * v[0], cy + a * u[1] + b * v[1]];
@@ -160,7 +165,9 @@ impl Grid {
     /// [`cells_touched`] into a caller's buffer (cleared first), for hot loops.
     pub fn cells_touched(&self, b: &RotatedBox, out: &mut Vec<RegionId>) {
         out.clear();
-        let corners = b.corners();
+        // One sin_cos for the corners and the SAT axes.
+        let (u, v) = b.axes();
+        let corners = b.corners_on(u, v);
         let (mut ax0, mut ax1, mut ay0, mut ay1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
         for [x, y] in corners {
             ax0 = ax0.min(x);
@@ -183,7 +190,6 @@ impl Grid {
             out.push(RegionId { row: r0 as u16, col: c0 as u16 });
             return;
         }
-        let (u, v) = b.axes();
         let (cx, cy) = (b.x() as f64, b.y() as f64);
         let (hl, hw) = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
         for row in r0..=r1 {
