@@ -20,44 +20,25 @@
 
 #![allow(clippy::print_stdout)] // A harness-less bench reports on stdout.
 
+mod support;
+
 use std::fs::File;
-use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::io::{BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
+use serde_json::json;
+use support::{REPO, Result, TESSERA, TempDir, env_or, median, result};
 use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_message::{LogReader, OwnedMessage, decode};
 use tessera_score::{SceneScores, Scorer};
 
-const TESSERA: &str = env!("CARGO_BIN_EXE_tessera");
-const REPO: &str = env!("CARGO_MANIFEST_DIR");
 const RUNS: usize = 3;
 /// Maps compared and timed against numpy.
 const PEER_MAPS: usize = 500;
-
-type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
-
-/// A temporary directory removed on drop (also when the bench panics).
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn tpl_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
@@ -78,96 +59,15 @@ fn read_messages(files: &[PathBuf]) -> Result<Vec<OwnedMessage>> {
     Ok(out)
 }
 
-/// Kills and reaps every child still running.
-fn kill_all(children: &mut [Child]) {
-    for c in children.iter_mut() {
-        let _ = c.kill();
-        let _ = c.wait();
-    }
-}
-
 /// One end-to-end run: seconds from the workers' start to the aggregator's exit.
 fn e2e_run(root: &Path, halves: &[PathBuf; 2], n: usize, run: usize, timeout: Duration) -> Result<f64> {
     let service = format!("bench{}r{run}", std::process::id());
     let out = root.join(format!("dataset-{run}"));
-    let mut agg = Command::new(TESSERA)
-        .args(["aggregate", "--out"])
-        .arg(&out)
-        .args(["--service", &service, "--expect", &n.to_string(), "--roll-scenes", "1024"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()?;
-    let stderr = agg.stderr.take().expect("piped");
-    let (tx, rx) = mpsc::channel::<String>();
-    let reader = std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
-            let _ = tx.send(line);
-        }
-    });
-    let mut lines = Vec::new();
-    let deadline = Instant::now() + timeout;
-    // Wait for the first status line: the subscriber is up and ticking.
-    loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(l) => {
-                let status = l.starts_with("aggregate:");
-                lines.push(l);
-                if status {
-                    break;
-                }
-            }
-            Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
-            Err(_) => {
-                kill_all(std::slice::from_mut(&mut agg));
-                return Err(format!("aggregator never became ready: {lines:?}").into());
-            }
-        }
-    }
-    let t0 = Instant::now();
-    let mut children = vec![agg];
-    for (w, dir) in halves.iter().enumerate() {
-        let log = File::create(root.join(format!("worker-{run}-{w}.log")))?;
-        children.push(
-            Command::new(TESSERA)
-                .args(["worker", "--service", &service, "--worker-id", &w.to_string(), "replay"])
-                .arg(dir)
-                .stdin(Stdio::null())
-                .stdout(Stdio::null())
-                .stderr(log)
-                .spawn()?,
-        );
-    }
-    // Watchdog: poll the aggregator until it exits or the deadline passes.
-    let status = loop {
-        if let Some(s) = children[0].try_wait()? {
-            break s;
-        }
-        if Instant::now() >= deadline {
-            kill_all(&mut children);
-            return Err(format!("run {run}: timed out after {timeout:?}; killed the children").into());
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    };
-    let secs = t0.elapsed().as_secs_f64();
-    reader.join().expect("stderr reader");
-    lines.extend(rx.try_iter());
-    // The workers are done once the aggregator has everything; reap them (bounded).
-    for c in children[1..].iter_mut() {
-        let until = Instant::now() + Duration::from_secs(10);
-        while c.try_wait()?.is_none() && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        let _ = c.kill();
-        let _ = c.wait();
-    }
-    let last = lines.last().cloned().unwrap_or_default();
-    let expected = format!("; {n} scenes committed");
-    if !status.success() || !last.contains(&expected) {
-        return Err(format!("run {run}: aggregator {status}, last line {last:?}").into());
-    }
+    let workers: Vec<Vec<String>> =
+        halves.iter().map(|d| vec!["replay".to_owned(), d.display().to_string()]).collect();
+    let m = support::e2e(&out, &service, n as u64, &workers, timeout)?;
     let _ = std::fs::remove_dir_all(&out);
-    Ok(secs)
+    Ok(m.secs)
 }
 
 /// Scenes/s of decode + score on the rayon pool over in-memory messages.
@@ -226,7 +126,7 @@ fn write_reference(msgs: &[OwnedMessage], path: &Path) -> Result<()> {
 
 /// Runs the numpy peer: `(maps/s on one core, max relative error)`.
 fn numpy_peer(logs: &Path, reference: &Path, maps: usize) -> Result<(f64, f64)> {
-    let python = std::env::var("TESSERA_PYTHON").unwrap_or_else(|_| format!("{REPO}/.venv/bin/python"));
+    let python = support::python();
     let out = Command::new(&python)
         .arg(format!("{REPO}/benches/peers/numpy_scoring.py"))
         .arg("--logs")
@@ -257,8 +157,7 @@ fn main() -> Result<()> {
     // `cargo bench` passes `--bench`; a filter argument is accepted and ignored.
     let n: usize = env_or("TESSERA_BENCH_SCENES", 4000);
     let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 300));
-    let root = TempDir(std::env::temp_dir().join(format!("tessera-pipeline-{}", std::process::id())));
-    std::fs::create_dir_all(&root.0)?;
+    let root = TempDir::new("tessera-pipeline")?;
     let root_path = root.0.clone();
 
     // Simulate once.
@@ -301,13 +200,24 @@ fn main() -> Result<()> {
             e2e[run], alone[run]
         );
     }
-    let (e2e_m, alone_m) = (median(e2e), median(alone));
+    let (e2e_m, alone_m) = (median(e2e.clone()), median(alone.clone()));
+    result(json!({"bench": "pipeline", "what": "end_to_end_scenes_per_s", "runs": e2e, "median": e2e_m}));
+    result(
+        json!({"bench": "pipeline", "what": "scoring_alone_scenes_per_s", "runs": alone, "median": alone_m,
+        "threads": rayon::current_num_threads()}),
+    );
+    result(json!({"target": "end to end / scoring alone", "value": e2e_m / alone_m, "goal": ">= 0.80",
+        "ok": e2e_m / alone_m >= 0.8}));
 
     // (2) Per core: Tessera beside numpy.
     let peer = &msgs[..PEER_MAPS.min(n)];
     let full: Vec<f64> = (0..RUNS).map(|_| scoring_one_core(peer, false)).collect();
     let anchors: Vec<f64> = (0..RUNS).map(|_| scoring_one_core(peer, true)).collect();
-    let (full_m, anchors_m) = (median(full), median(anchors));
+    let (full_m, anchors_m) = (median(full.clone()), median(anchors.clone()));
+    result(json!({"bench": "pipeline", "what": "one_core_full_maps_per_s", "runs": full, "median": full_m}));
+    result(
+        json!({"bench": "pipeline", "what": "one_core_anchors_maps_per_s", "runs": anchors, "median": anchors_m}),
+    );
     let reference = root_path.join("tessera-regions.bin");
     write_reference(peer, &reference)?;
     let numpy = numpy_peer(&sim_dir.join("predictions"), &reference, peer.len());
@@ -330,6 +240,8 @@ fn main() -> Result<()> {
     println!("| Tessera score_into, anchors only | {anchors_m:.0} | |");
     match numpy {
         Ok((np_rate, err)) => {
+            result(json!({"target": "region scoring / numpy, per core", "value": full_m / np_rate,
+                "goal": ">= 3", "ok": full_m / np_rate >= 3.0, "numpy_maps_per_s": np_rate, "max_rel_err": err}));
             println!(
                 "| numpy, anchor part only (checked: max rel err {err:.1e}) | {np_rate:.0} | full {:.2}x, anchors {:.2}x (target >= 3x) |",
                 full_m / np_rate,

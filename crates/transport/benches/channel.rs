@@ -593,6 +593,12 @@ fn parent_main() -> Result<()> {
         }
     };
     ratio("iceoryx2 / UDS", "iceoryx2", "uds");
+    if let (Some(x), Some(y)) = (by_name("iceoryx2"), by_name("uds")) {
+        let r = x.median / y.median;
+        let line = serde_json::json!({"target": "transport: iceoryx2 / Unix socket, per standard scene",
+            "value": r, "goal": ">= 5", "ok": r >= 5.0});
+        println!("RESULT {line}");
+    }
     ratio("in-process / iceoryx2", "in-process", "iceoryx2");
     ratio("iceoryx2+score / UDS+score", "iceoryx2+score", "uds+score");
     ratio("in-process+score / iceoryx2+score", "in-process+score", "iceoryx2+score");
@@ -600,6 +606,9 @@ fn parent_main() -> Result<()> {
     if let (Some(t), Some(f)) = (by_name("iceoryx2+score"), by_name("in-process+score")) {
         let added = 100.0 * (f.median / t.median - 1.0);
         let verdict = if added <= 20.0 { "within" } else { "over" };
+        let line = serde_json::json!({"target": "transport: time added over in-process scoring, %",
+            "value": added, "goal": "<= 20", "ok": added <= 20.0});
+        println!("RESULT {line}");
         println!(
             "- iceoryx2 adds {added:.1}% per scored scene over in-process scoring ({verdict} the 20% target)"
         );

@@ -1,0 +1,182 @@
+//! What the bench binaries share: temporary directories, environment knobs, medians, and
+//! one end-to-end run of `tessera aggregate` fed by worker processes (with a watchdog, so a
+//! stuck pipeline fails the run instead of hanging it).
+
+#![allow(dead_code)] // Each bench binary uses a part.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// The `tessera` binary built with the benches.
+pub const TESSERA: &str = env!("CARGO_BIN_EXE_tessera");
+/// The repository root.
+pub const REPO: &str = env!("CARGO_MANIFEST_DIR");
+
+/// Errors of a bench run.
+pub type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+/// A temporary directory removed on drop (also when the bench panics).
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    /// A fresh directory `<temp>/<name>-<pid>`.
+    pub fn new(name: &str) -> Result<Self> {
+        let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        Ok(Self(dir))
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// An environment variable parsed, or the default.
+pub fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+/// The median (upper median for an even count).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Kills and reaps every child still running.
+pub fn kill_all(children: &mut [Child]) {
+    for c in children.iter_mut() {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+/// The Python interpreter of the peers: `TESSERA_PYTHON`, else the repository's `.venv`.
+pub fn python() -> String {
+    std::env::var("TESSERA_PYTHON").unwrap_or_else(|_| format!("{REPO}/.venv/bin/python"))
+}
+
+/// What one end-to-end run measured.
+#[derive(Debug, Clone, Copy)]
+pub struct E2e {
+    /// Seconds from the workers' start to the aggregator's exit (everything committed).
+    pub secs: f64,
+    /// The aggregator's peak resident memory (`VmHWM`), bytes.
+    pub peak_rss: u64,
+    /// Bytes of the committed dataset.
+    pub dataset_bytes: u64,
+}
+
+fn vm_hwm(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kib| kib * 1024)
+}
+
+/// Bytes of every file under `dir`.
+pub fn dir_bytes(dir: &Path) -> u64 {
+    let mut total = 0;
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = e.path();
+        total += if p.is_dir() { dir_bytes(&p) } else { e.metadata().map(|m| m.len()).unwrap_or(0) };
+    }
+    total
+}
+
+/// One run: `tessera aggregate --expect n` into `out` on pipeline `service`; once it prints
+/// its first status line (its subscriber is up) the clock starts and `workers` (`tessera
+/// worker …` argument lists, `--service` added) are spawned; the clock stops when the
+/// aggregator exits with every scene committed.
+pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: Duration) -> Result<E2e> {
+    let mut agg = Command::new(TESSERA)
+        .args(["aggregate", "--out"])
+        .arg(out)
+        .args(["--service", service, "--expect", &n.to_string(), "--roll-scenes", "1024"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let stderr = agg.stderr.take().expect("piped");
+    let (tx, rx) = mpsc::channel::<String>();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(std::result::Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut lines = Vec::new();
+    let deadline = Instant::now() + timeout;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(l) => {
+                let status = l.starts_with("aggregate:");
+                lines.push(l);
+                if status {
+                    break;
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline => {}
+            Err(_) => {
+                kill_all(std::slice::from_mut(&mut agg));
+                return Err(format!("aggregator never became ready: {lines:?}").into());
+            }
+        }
+    }
+    let agg_pid = agg.id();
+    let t0 = Instant::now();
+    let mut children = vec![agg];
+    for (w, args) in workers.iter().enumerate() {
+        let log = File::create(out.with_extension(format!("worker-{w}.log")))?;
+        children.push(
+            Command::new(TESSERA)
+                .args(["worker", "--service", service, "--worker-id", &w.to_string()])
+                .args(args)
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(log)
+                .spawn()?,
+        );
+    }
+    // Watchdog: poll the aggregator (and its peak memory) until it exits or time is up.
+    let mut peak_rss = 0;
+    let status = loop {
+        if let Some(hwm) = vm_hwm(agg_pid) {
+            peak_rss = peak_rss.max(hwm);
+        }
+        if let Some(s) = children[0].try_wait()? {
+            break s;
+        }
+        if Instant::now() >= deadline {
+            kill_all(&mut children);
+            return Err(format!("timed out after {timeout:?}; killed the children").into());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let secs = t0.elapsed().as_secs_f64();
+    reader.join().expect("stderr reader");
+    lines.extend(rx.try_iter());
+    // The workers are done once the aggregator has everything; reap them (bounded).
+    for c in children[1..].iter_mut() {
+        let until = Instant::now() + Duration::from_secs(10);
+        while c.try_wait()?.is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+    let last = lines.last().cloned().unwrap_or_default();
+    if !status.success() || !last.contains(&format!("; {n} scenes committed")) {
+        return Err(format!("aggregator {status}, last line {last:?}").into());
+    }
+    Ok(E2e { secs, peak_rss, dataset_bytes: dir_bytes(out) })
+}
+
+/// Prints a machine-readable result line for `benches/report.py`: `RESULT {json}`.
+pub fn result(json: serde_json::Value) {
+    println!("RESULT {json}");
+}
