@@ -1,13 +1,35 @@
 //! Paper-scale selection, end to end from Parquet: 100,000 scenes × 400 regions (40M region
-//! rows), ≈2M detections, 128-d scene embeddings.
+//! rows), ≈1.6M detections, 128-d scene embeddings — and the same at other sizes (growth), and
+//! against the Polars and DuckDB peers.
 //!
-//! `cargo bench -p tessera-select --bench paper_scale [-- STRATEGY…] [--iters N]`
+//! ```text
+//! cargo bench -p tessera-select --bench paper_scale -- [STRATEGY…] [--iters N]
+//!     [--scenes N[,N…]] [--budget B | --budget-per-scene b] [--keep-batch DIR] [--peers]
+//!     [--peer-runs N]
+//! ```
+//!
+//! * STRATEGY: `fine` (M = 5, the default of `tessera select`), `fine-m0`, `coarse`,
+//!   `coreset`, `random-regions`; default `fine coarse coreset`.
+//! * `--scenes`: pool sizes (default 100000); one dataset per size, generated once into
+//!   `$TESSERA_BENCH_DIR` (default `<temp>/tessera-select-paper-scale-v2`) with the suffix
+//!   `-<N>` for sizes other than 100,000, reused while its `_complete` marker exists; one
+//!   Parquet file per 12,500 scenes and table. (`v2`: written by the current store, which
+//!   dictionary-encodes only strings; `v1` datasets had float dictionaries and are ignored.)
+//! * Budget: `--budget` (fixed), else `--budget-per-scene` × scenes (default 0.2: 20,000 at
+//!   paper scale), so the batch grows with the pool.
+//! * `--keep-batch DIR`: keep the batch Parquet of every (strategy, size) as
+//!   `DIR/<strategy>-<N>.parquet`.
+//! * `--peers`: `fine` / `fine-m0` side by side with `benches/peers/select_polars.py` and
+//!   `select_duckdb.py` (2 engine threads) on the same dataset and budget, interleaved:
+//!   `--iters` rounds of one Tessera run then `--peer-runs` (default 1) runs of each peer, so
+//!   a drifting machine load hits all alike; every peer checks it produced Tessera's batch
+//!   (the kept file) before its time counts; medians and ratios are printed. Python:
+//!   `$TESSERA_PYTHON`, else the workspace's `.venv/bin/python`, else `python3`.
 //!
 //! A plain binary rather than criterion: one setup takes seconds, and peak memory must be
-//! measured per strategy, so every strategy runs in a child process of its own (this binary,
-//! re-executed) that reports wall times and its `VmHWM`. The dataset is generated once into
-//! `$TESSERA_BENCH_DIR` (default: `<temp>/tessera-select-paper-scale-v1`) and reused while
-//! its `_complete` marker exists.
+//! measured per strategy, so every (strategy, size) runs in a child process of its own (this
+//! binary, re-executed) that reports wall times and its `VmHWM`. Every result is printed as
+//! a human line and as one JSON line (`{"bench":"paper_scale",…}`).
 
 #![allow(clippy::print_stdout)]
 
@@ -15,6 +37,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+use serde_json::Value;
 use tessera_core::geometry::GridShape;
 use tessera_core::{ActorClass, Budget, CostModel};
 use tessera_select::rng::Rng;
@@ -23,11 +46,11 @@ use tessera_select::{
     Criterion, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig, load_pool, no_progress, run, select,
 };
 
-const SCENES: usize = 100_000;
+const PAPER_SCENES: usize = 100_000;
 const SIDE: u32 = 20;
 const DIM: usize = 128;
-const FILES: usize = 8;
-const BUDGET: f64 = 20_000.0;
+const SCENES_PER_FILE: usize = 12_500;
+const BUDGET_PER_SCENE: f64 = 0.2;
 
 fn scene(i: usize) -> SceneRows {
     let mut r = Rng::new(42, "bench", i as u64);
@@ -77,24 +100,43 @@ fn scene(i: usize) -> SceneRows {
     }
 }
 
-fn dataset_dir() -> PathBuf {
-    std::env::var_os("TESSERA_BENCH_DIR")
+fn dataset_dir(scenes: usize) -> PathBuf {
+    let base = std::env::var_os("TESSERA_BENCH_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| std::env::temp_dir().join("tessera-select-paper-scale-v1"))
+        .unwrap_or_else(|| std::env::temp_dir().join("tessera-select-paper-scale-v2"));
+    if scenes == PAPER_SCENES {
+        base
+    } else {
+        let mut name = base.file_name().unwrap_or_default().to_os_string();
+        name.push(format!("-{scenes}"));
+        base.with_file_name(name)
+    }
 }
 
-fn ensure_dataset(dir: &Path) {
+fn ensure_dataset(dir: &Path, scenes: usize) {
     let marker = dir.join("_complete");
     if marker.exists() {
         return;
     }
     let _ = std::fs::remove_dir_all(dir);
-    println!("generating {SCENES} scenes × {} regions into {} …", SIDE * SIDE, dir.display());
+    println!("generating {scenes} scenes × {} regions into {} …", SIDE * SIDE, dir.display());
     let t = Instant::now();
     let grid = GridShape::new(SIDE as u64, SIDE as u64).unwrap();
-    write_dataset(dir, "bench-v1", "2026-01-01", grid, FILES, SCENES, 1000, scene).unwrap();
+    let files = scenes.div_ceil(SCENES_PER_FILE);
+    write_dataset(dir, "bench-v1", "2026-01-01", grid, files, scenes, 1000, scene).unwrap();
     std::fs::write(&marker, b"ok\n").unwrap();
-    println!("generated in {:.1} s", t.elapsed().as_secs_f64());
+    println!("generated in {:.1} s ({} MiB on disk)", t.elapsed().as_secs_f64(), dir_bytes(dir) >> 20);
+}
+
+fn dir_bytes(dir: &Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => dir_bytes(&e.path()),
+            _ => e.metadata().map(|m| m.len()).unwrap_or(0),
+        })
+        .sum()
 }
 
 fn strategy(name: &str) -> StrategyConfig {
@@ -127,18 +169,32 @@ fn vm_hwm_kib() -> u64 {
         .unwrap_or(0)
 }
 
+/// What a child process is asked to run.
+#[derive(Clone)]
+struct Job {
+    strategy: String,
+    scenes: usize,
+    budget: f64,
+    iters: usize,
+    keep: Option<PathBuf>,
+}
+
 /// Child: runs one strategy `iters` times and prints one result line.
-fn child(dir: &Path, name: &str, iters: usize) {
+fn child(job: &Job) {
+    let dir = dataset_dir(job.scenes);
+    let name = job.strategy.as_str();
     let out = std::env::temp_dir().join(format!("tessera-select-bench-out-{}", std::process::id()));
     let mut times = Vec::new();
     let mut summary = String::new();
-    for it in 0..iters {
+    let mut regions = 0;
+    let mut last_batch = None;
+    for it in 0..job.iters {
         let cfg = SelectConfig {
-            data_dir: dir.to_owned(),
+            data_dir: dir.clone(),
             ledger_dir: None,
             out_dir: out.clone(),
             model_version: None,
-            budget: Budget::new(BUDGET).unwrap(),
+            budget: Budget::new(job.budget).unwrap(),
             strategy: strategy(name),
             seed: 1,
             iteration: it as u32,
@@ -166,60 +222,325 @@ fn child(dir: &Path, name: &str, iters: usize) {
         let t = Instant::now();
         let outcome = run(&cfg, &no_progress).unwrap();
         times.push(t.elapsed().as_secs_f64());
+        regions = outcome.summary.regions;
         summary = format!(
             "{} regions in {} scenes, spend {:.0}",
             outcome.summary.regions, outcome.summary.scenes_touched, outcome.summary.estimated_spend
         );
+        last_batch = Some(outcome.files.parquet);
+    }
+    let mut kept = String::new();
+    if let (Some(keep), Some(batch)) = (&job.keep, &last_batch) {
+        std::fs::create_dir_all(keep).unwrap();
+        let to = keep.join(format!("{name}-{}.parquet", job.scenes));
+        std::fs::copy(batch, &to).unwrap();
+        kept = to.display().to_string();
     }
     let _ = std::fs::remove_dir_all(&out);
     let mut sorted = times.clone();
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
+    let hwm = vm_hwm_kib();
     let runs: Vec<String> = times.iter().map(|t| format!("{t:.3}")).collect();
     println!(
-        "RESULT {name:<15} median {median:>7.3} s   peak RSS {:>6} MiB   runs [{}]   {summary}",
-        vm_hwm_kib() / 1024,
+        "RESULT {name:<15} {:>9} scenes  median {median:>7.3} s  {:>6.2} µs/scene  peak RSS {:>6} MiB  \
+         runs [{}]  {summary}",
+        job.scenes,
+        median * 1e6 / job.scenes as f64,
+        hwm / 1024,
         runs.join(", ")
     );
+    let json = serde_json::json!({
+        "bench": "paper_scale",
+        "strategy": name,
+        "scenes": job.scenes,
+        "regions_in_pool": job.scenes * (SIDE * SIDE) as usize,
+        "budget": job.budget,
+        "threads": rayon::current_num_threads(),
+        "median_s": median,
+        "min_s": sorted[0],
+        "max_s": sorted[sorted.len() - 1],
+        "runs": times,
+        "us_per_scene": median * 1e6 / job.scenes as f64,
+        "peak_rss_kib": hwm,
+        "batch_regions": regions,
+        "batch": kept,
+        "loadavg_1m": loadavg(),
+    });
+    println!("JSON {json}");
+}
+
+/// The machine's 1-minute load average (other processes share the cores).
+fn loadavg() -> f64 {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    text.split_whitespace().next().and_then(|v| v.parse().ok()).unwrap_or(f64::NAN)
+}
+
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("TESSERA_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let venv = workspace().join(".venv/bin/python");
+    if venv.exists() { venv } else { PathBuf::from("python3") }
+}
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Runs one peer script; its final JSON line, or why not.
+fn peer(script: &str, dir: &Path, batch: &str, budget: f64, m: u32, runs: usize) -> Result<Value, String> {
+    let path = workspace().join("benches/peers").join(script);
+    let out = Command::new(python())
+        .arg(&path)
+        .args(["--data", &dir.display().to_string(), "--batch", batch])
+        .args(["--budget", &budget.to_string(), "--min-actors", &m.to_string()])
+        .args(["--runs", &runs.to_string(), "--threads", "2"])
+        .output()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    for l in text.lines().filter(|l| !l.starts_with('{')) {
+        println!("  {l}");
+    }
+    if !out.status.success() {
+        return Err(format!(
+            "{script} failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let last = text.lines().rev().find(|l| l.starts_with('{')).ok_or(format!("{script}: no JSON line"))?;
+    println!("JSON {last}");
+    serde_json::from_str(last).map_err(|e| format!("{script}: {e}"))
+}
+
+/// Runs one (strategy, size) in a child process; prints its lines and returns its JSON.
+fn spawn(exe: &Path, job: &Job) -> Option<Value> {
+    let mut cmd = Command::new(exe);
+    cmd.env("TESSERA_BENCH_CHILD", &job.strategy)
+        .env("TESSERA_BENCH_SCENES", job.scenes.to_string())
+        .env("TESSERA_BENCH_BUDGET", job.budget.to_string())
+        .env("TESSERA_BENCH_ITERS", job.iters.to_string());
+    if let Some(k) = &job.keep {
+        cmd.env("TESSERA_BENCH_KEEP", k);
+    }
+    let out = cmd.output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    for l in text.lines().filter(|l| l.starts_with("PHASES")) {
+        println!("{l}");
+    }
+    let json = text.lines().find_map(|l| l.strip_prefix("JSON "));
+    match (text.lines().find(|l| l.starts_with("RESULT")), json) {
+        (Some(line), Some(json)) => {
+            println!("{}", &line[7..]);
+            println!("JSON {json}");
+            serde_json::from_str(json).ok()
+        }
+        _ => {
+            println!("{}: failed: {}", job.strategy, String::from_utf8_lossy(&out.stderr));
+            None
+        }
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    if s.is_empty() { f64::NAN } else { s[s.len() / 2] }
+}
+
+/// Tessera and the peers side by side: `job.iters` rounds, each one Tessera run (its own child
+/// process) then `peer_runs` runs of every peer, so that a drifting machine load hits all
+/// alike. Every peer checks its batch against the one Tessera kept before its time counts.
+/// Reported per peer: the median of its runs over the median of Tessera's (`ratio`), the
+/// median of the per-round ratios (`ratio_rounds`) and the ratio of the fastest runs
+/// (`ratio_min`, the least disturbed by other processes).
+fn side_by_side(exe: &Path, job: &Job, dir: &Path, m: u32, peer_runs: usize) -> Option<Value> {
+    const PEERS: [&str; 2] = ["select_polars.py", "select_duckdb.py"];
+    let one = Job { iters: 1, ..job.clone() };
+    let mut ours = Vec::new();
+    let mut loads = Vec::new();
+    let mut last = None;
+    let mut theirs: Vec<Vec<f64>> = vec![Vec::new(); PEERS.len()];
+    let mut per_round: Vec<Vec<f64>> = vec![Vec::new(); PEERS.len()];
+    let mut info: Vec<Value> = vec![Value::Null; PEERS.len()];
+    for round in 0..job.iters {
+        println!("round {} of {}", round + 1, job.iters);
+        let v = spawn(exe, &one)?;
+        let t = v["median_s"].as_f64().unwrap_or(f64::NAN);
+        ours.push(t);
+        loads.push(v["loadavg_1m"].as_f64().unwrap_or(f64::NAN));
+        let batch = v["batch"].as_str().unwrap_or_default().to_owned();
+        last = Some(v);
+        for (k, script) in PEERS.iter().enumerate() {
+            match peer(script, dir, &batch, job.budget, m, peer_runs) {
+                Ok(p) if p["identical"] == Value::Bool(true) => {
+                    let runs: Vec<f64> =
+                        p["runs"].as_array().into_iter().flatten().filter_map(Value::as_f64).collect();
+                    per_round[k].push(median(&runs) / t);
+                    theirs[k].extend(runs);
+                    info[k] = p;
+                }
+                Ok(p) => println!("PEER {script}: not identical: {p}"),
+                Err(e) => println!("PEER {script}: {e}"),
+            }
+        }
+    }
+    let mut v = last?;
+    let t = median(&ours);
+    let t_min = ours.iter().copied().fold(f64::INFINITY, f64::min);
+    println!(
+        "side by side, {} scenes, {} rounds (load average at Tessera's runs: {loads:.2?}):",
+        job.scenes, job.iters
+    );
+    println!(
+        "  {:<8} median {t:>7.3} s  min {t_min:>7.3} s  runs {ours:.3?}  peak RSS {} MiB",
+        "tessera",
+        v["peak_rss_kib"].as_u64().unwrap_or(0) / 1024
+    );
+    let mut peers_json = serde_json::Map::new();
+    for (k, runs) in theirs.iter().enumerate() {
+        let name = info[k]["peer"].as_str().unwrap_or(PEERS[k]).to_owned();
+        let p = median(runs);
+        let p_min = runs.iter().copied().fold(f64::INFINITY, f64::min);
+        println!(
+            "  {name:<8} median {p:>7.3} s  min {p_min:>7.3} s  runs {runs:.3?}  peak RSS {} MiB  identical {}  \
+             ratio {:.2}× (per round: median {:.2}×, {:.2?}; fastest runs: {:.2}×)",
+            info[k]["peak_rss_kib"].as_u64().unwrap_or(0) / 1024,
+            info[k]["identical"],
+            p / t,
+            median(&per_round[k]),
+            per_round[k],
+            p_min / t_min
+        );
+        peers_json.insert(
+            name,
+            serde_json::json!({
+                "median_s": p,
+                "min_s": p_min,
+                "runs": runs,
+                "ratio": p / t,
+                "ratio_rounds": median(&per_round[k]),
+                "ratio_min": p_min / t_min,
+                "identical": info[k]["identical"],
+                "peak_rss_kib": info[k]["peak_rss_kib"],
+                "version": info[k]["version"],
+            }),
+        );
+    }
+    v["median_s"] = t.into();
+    v["runs"] = ours.clone().into();
+    v["min_s"] = t_min.into();
+    v["max_s"] = ours.iter().copied().fold(f64::NEG_INFINITY, f64::max).into();
+    v["us_per_scene"] = (t * 1e6 / job.scenes as f64).into();
+    v["loadavg_1m"] = loads.into();
+    v["peers"] = Value::Object(peers_json);
+    println!("JSON {v}");
+    Some(v)
+}
+
+fn flag<T: std::str::FromStr>(it: &mut std::slice::Iter<'_, String>, name: &str) -> T {
+    it.next().and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("{name} needs a value"))
 }
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
-    let dir = dataset_dir();
-    if let Ok(name) = std::env::var("TESSERA_BENCH_CHILD") {
-        let iters = std::env::var("TESSERA_BENCH_ITERS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
-        child(&dir, &name, iters);
+    if let Ok(strategy) = std::env::var("TESSERA_BENCH_CHILD") {
+        let var = |k: &str| std::env::var(k).unwrap_or_else(|_| panic!("{k} not set"));
+        child(&Job {
+            strategy,
+            scenes: var("TESSERA_BENCH_SCENES").parse().unwrap(),
+            budget: var("TESSERA_BENCH_BUDGET").parse().unwrap(),
+            iters: var("TESSERA_BENCH_ITERS").parse().unwrap(),
+            keep: std::env::var_os("TESSERA_BENCH_KEEP").map(PathBuf::from),
+        });
         return;
     }
     let mut iters = 5usize;
     let mut names = Vec::new();
+    let mut sizes = vec![PAPER_SCENES];
+    let mut budget: Option<f64> = None;
+    let mut per_scene = BUDGET_PER_SCENE;
+    let mut keep: Option<PathBuf> = None;
+    let mut peers = false;
+    let mut peer_runs = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        if a == "--iters" {
-            iters = it.next().and_then(|v| v.parse().ok()).unwrap_or(iters);
-        } else if !a.starts_with('-') {
-            names.push(a.clone());
+        match a.as_str() {
+            "--iters" => iters = flag(&mut it, a),
+            "--scenes" => {
+                let v: String = flag(&mut it, a);
+                sizes = v
+                    .split(',')
+                    .map(|n| n.trim().replace('_', "").parse().expect("--scenes N[,N…]"))
+                    .collect();
+            }
+            "--budget" => budget = Some(flag(&mut it, a)),
+            "--budget-per-scene" => per_scene = flag(&mut it, a),
+            "--keep-batch" => keep = Some(PathBuf::from(flag::<String>(&mut it, a))),
+            "--peers" => peers = true,
+            "--peer-runs" => peer_runs = Some(flag(&mut it, a)),
+            _ if !a.starts_with('-') => names.push(a.clone()),
+            _ => {} // cargo bench passes through flags of its own
         }
     }
     if names.is_empty() {
         names = ["fine", "coarse", "coreset"].map(String::from).to_vec();
     }
-    ensure_dataset(&dir);
-    println!("threads: {}, budget {BUDGET}, {iters} runs per strategy", rayon::current_num_threads());
+    let scratch = (peers && keep.is_none())
+        .then(|| std::env::temp_dir().join(format!("tessera-select-bench-batches-{}", std::process::id())));
+    if scratch.is_some() {
+        keep.clone_from(&scratch);
+    }
     let exe = std::env::current_exe().unwrap();
-    for name in names {
-        let out = Command::new(&exe)
-            .env("TESSERA_BENCH_CHILD", &name)
-            .env("TESSERA_BENCH_ITERS", iters.to_string())
-            .output()
-            .unwrap();
-        let text = String::from_utf8_lossy(&out.stdout);
-        for l in text.lines().filter(|l| l.starts_with("PHASES")) {
-            println!("{l}");
+    let mut table = Vec::new();
+    for &scenes in &sizes {
+        let dir = dataset_dir(scenes);
+        ensure_dataset(&dir, scenes);
+        let budget = budget.unwrap_or(per_scene * scenes as f64);
+        println!(
+            "{scenes} scenes: threads {}, budget {budget}, {iters} runs per strategy, data {}, load average {}",
+            rayon::current_num_threads(),
+            dir.display(),
+            loadavg()
+        );
+        for name in &names {
+            let job = Job { strategy: name.clone(), scenes, budget, iters, keep: keep.clone() };
+            let m = match name.as_str() {
+                "fine" => Some(5),
+                "fine-m0" => Some(0),
+                _ => None,
+            };
+            match (peers, m) {
+                (true, Some(m)) => {
+                    if let Some(v) = side_by_side(&exe, &job, &dir, m, peer_runs.unwrap_or(1)) {
+                        table.push(v);
+                    }
+                }
+                _ => table.extend(spawn(&exe, &job)),
+            }
         }
-        match text.lines().find(|l| l.starts_with("RESULT")) {
-            Some(line) => println!("{}", &line[7..]),
-            None => println!("{name}: failed: {}", String::from_utf8_lossy(&out.stderr)),
+    }
+    if let Some(dir) = scratch {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    if sizes.len() > 1 {
+        println!("\ngrowth (median wall time per scene, peak RSS per region of the pool):");
+        println!(
+            "{:<15} {:>9} {:>10} {:>11} {:>10} {:>11}",
+            "strategy", "scenes", "median s", "µs/scene", "peak MiB", "B/region"
+        );
+        for v in &table {
+            let rss = v["peak_rss_kib"].as_f64().unwrap_or(0.0) * 1024.0;
+            println!(
+                "{:<15} {:>9} {:>10.3} {:>11.2} {:>10.0} {:>11.2}",
+                v["strategy"].as_str().unwrap_or("?"),
+                v["scenes"],
+                v["median_s"].as_f64().unwrap_or(f64::NAN),
+                v["us_per_scene"].as_f64().unwrap_or(f64::NAN),
+                rss / (1 << 20) as f64,
+                rss / v["regions_in_pool"].as_f64().unwrap_or(1.0)
+            );
         }
     }
 }
