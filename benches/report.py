@@ -218,7 +218,10 @@ def main():
     model, cores, mem, isa = machine()
     ver = versions()
     crit = criterion_rows()
-    commit = sh("git", "-C", ROOT, "rev-parse", "--short", "HEAD")
+    commit_file = os.path.join(res_dir, "commit")
+    commit = open(commit_file).read().strip() if os.path.exists(commit_file) else "?"
+    rerun_file = os.path.join(res_dir, "rerun")
+    reruns = [line.split() for line in open(rerun_file)] if os.path.exists(rerun_file) else []
     w = sys.stdout.write
     w("# Benchmark results\n\n")
     w(f"Written by `benches/run` on {datetime.date.today().isoformat()} at commit `{commit}`; every number "
@@ -227,6 +230,10 @@ def main():
       "shared and noisy: treat differences under ~30 % as noise, and compare ratios measured side "
       "by side rather than absolute rates across runs.\n\n")
     w("Versions: " + ", ".join(f"{k} {v}" for k, v in ver.items()) + ".\n\n")
+    if reruns:
+        w("Re-run after the full run (`benches/run --only …`), at a later commit: "
+          + ", ".join(f"`{name}` at `{c}`" for name, c in reruns)
+          + ". Their ratios are still side by side within the step.\n\n")
 
     w("## Targets\n\n| target | measured | goal | met |\n|---|---:|---|---|\n")
     targets = criterion_targets(crit)
@@ -234,8 +241,11 @@ def main():
         targets += [r for r in results(logs[name]) if "target" in r]
     targets += derived_targets(logs)
     for t in targets:
-        w(f"| {t['target']} | {t['value']:.2f} | {t['goal']} | {'yes' if t['ok'] else '**no**'} |\n")
+        w(f"| {t['target']} | {t['value']:.3g} | {t['goal']} | {'yes' if t['ok'] else '**no**'} |\n")
     w("\n")
+    notes = os.path.join(ROOT, "benches", "notes.md")
+    if os.path.exists(notes):
+        w(open(notes).read().rstrip() + "\n\n")
 
     w("## Steps\n\n| step | status | seconds |\n|---|---|---:|\n")
     for name, _ in STEPS:

@@ -34,12 +34,15 @@ same query over DuckDB tables loaded beforehand). Also, from Parquet: the anchor
 detection part alone, and the engine's scan floor (every column of the anchor file read and
 summed, no scoring).
 
+Shared with the Polars peer (the contract section of `predictions_to_parquet.py`): the command
+line, the inputs it names, the anchor-shape check, the check against Tessera and its output,
+the timing and the keys of the JSON line. The SQL is here.
+
 Usage: aggregate_duckdb.py --data DIR [--tessera DATASET] [--scenes N] [--runs 5]
        [--threads 2] [--layout wide|long] [--grid 20x20] [--memory-runs 3] [--part-runs 3]
 Last line: one JSON object (`"peer": "duckdb"`).
 """
 
-import argparse
 import json
 import os
 import sys
@@ -153,47 +156,17 @@ def run_query(con, sql):
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="output directory of predictions_to_parquet.py")
-    ap.add_argument("--tessera", help="Tessera dataset to check against (default: the manifest's)")
-    ap.add_argument("--scenes", type=int, help="the first N scenes by id (default: all converted)")
-    ap.add_argument("--runs", type=int, default=5, help="timed runs per variant (default 5)")
-    ap.add_argument("--threads", type=int, default=2, help="DuckDB threads (default 2)")
-    ap.add_argument("--layout", choices=("wide", "long"), default="wide", help="anchor layout (default wide)")
-    ap.add_argument("--grid", default="20x20", help="region grid HxW (default 20x20)")
-    ap.add_argument("--per-actor", type=float, default=1.0, help="cost model: cost per actor")
-    ap.add_argument("--class-weights", default="1,1,1", help="cost model: vehicle,pedestrian,cyclist")
-    ap.add_argument("--memory-runs", type=int, default=3, help="runs of the in-memory variant (0: skip)")
-    ap.add_argument("--part-runs", type=int, default=3, help="runs of the anchor and detection parts alone (0: skip)")
-    args = ap.parse_args()
-    g_rows, g_cols = (int(x) for x in args.grid.lower().split("x"))
-    weights = [float(x) for x in args.class_weights.split(",")]
-    manifest = contract.load_manifest(args.data)
-    tessera = args.tessera or manifest.get("tessera")
-    if not tessera:
-        sys.exit("no Tessera dataset to check against: pass --tessera")
-    if args.layout not in manifest["layouts"]:
-        sys.exit(f"layout {args.layout} not converted in {args.data} (have {manifest['layouts']})")
-    n, bound = contract.scene_bound(args.data, args.scenes)
+    args = contract.peer_args(__doc__, "DuckDB")
+    g_rows, g_cols, weights, tessera, n, bound, files = contract.peer_inputs(args)
 
     con = duckdb.connect(config={"threads": args.threads})
     con.sql("SET preserve_insertion_order = false")  # the result is a set of rows; no order promised
     con.sql("CREATE MACRO h_bin(p) AS CASE WHEN p > 0 AND p < 1 THEN -(p * ln(p) + (1 - p) * ln(1 - p)) ELSE 0 END")
-    path = lambda name: os.path.join(args.data, name)  # noqa: E731
-    files = {
-        "anchors": path(f"anchors_{args.layout}.parquet"),
-        "detections": path("detections.parquet"),
-        "scenes": path("scenes.parquet"),
-    }
     src = {k: f"read_parquet('{v}')" for k, v in files.items()}
     geometry = con.sql(
         f"SELECT DISTINCT anchor_rows, anchor_cols FROM {src['scenes']} WHERE scene_id <= {bound}"
     ).fetchall()
-    if len(geometry) != 1:
-        sys.exit(f"the scenes have {len(geometry)} anchor-map shapes; this peer needs one")
-    a_rows, a_cols = geometry[0]
-    if a_rows < g_rows or a_cols < g_cols:
-        sys.exit(f"{a_rows}x{a_cols} anchors on a {g_rows}x{g_cols} grid: some regions hold no anchor")
+    a_rows, a_cols = contract.anchor_shape(geometry, g_rows, g_cols)
 
     def queries(s):
         a = anchor_sql(s["anchors"], args.layout, g_rows, g_cols, a_rows, a_cols, bound)
@@ -204,53 +177,28 @@ def main():
 
     # Check first: the very query that is timed.
     _, _, result = run_query(con, full_q)
-    want = contract.tessera_regions(tessera, bound, args.data)
-    check = contract.check_regions(result, want)
-    print(f"duckdb check ({n} scenes, {result.num_rows} regions, layout {args.layout}): {json.dumps(check)}")
-    if not check["ok"]:
-        print(json.dumps({"peer": "duckdb", "ok": False, "check": check}))
-        sys.exit(1)
-    fp = contract.fingerprint(result)
-    del result, want
+    check, fp = contract.check_peer("duckdb", result, tessera, bound, args.data, n, args.layout)
+    del result
 
     same = lambda table: contract.same_fingerprint(contract.fingerprint(table), fp)  # noqa: E731
     scan_bytes = sum(contract.scanned_bytes(p, bound) for p in files.values())
     par = contract.timed("duckdb, from parquet", lambda: run_query(con, full_q), args.runs, n, same)
-    out = {
-        "peer": "duckdb",
-        "ok": True,
-        "version": duckdb.__version__,
-        "threads": int(con.sql("SELECT current_setting('threads')").fetchall()[0][0]),
-        "layout": args.layout,
-        "scenes": n,
-        "regions": check["rows"],
-        **par,
-        "parquet_bytes": scan_bytes,
-        "parquet_bytes_per_s": scan_bytes / par["median_s"],
-        "max_rel_err": check["max_rel_err"],
-        "max_abs_err": check["max_abs_err"],
-        "tolerance": {"rtol": contract.RTOL, "atol": contract.ATOL, "est_actors": "exact"},
-    }
+    threads = int(con.sql("SELECT current_setting('threads')").fetchall()[0][0])
+    out = contract.peer_result("duckdb", duckdb.__version__, threads, args.layout, n, check, par, scan_bytes)
     if args.part_runs > 0:
         # The engine's own Parquet-scan floor: every column of the anchor file read and summed.
         cols = ", ".join(f"sum({c})" for c in con.sql(f"SELECT * FROM {src['anchors']} LIMIT 0").columns)
         scan_q = f"SELECT count(*), {cols} FROM {src['anchors']} WHERE scene_id <= {bound}"
-        anchor_bytes = contract.scanned_bytes(files["anchors"], bound)
-        label = "duckdb, scan floor: sum every anchor column"
-        scan = contract.timed(label, lambda: run_query(con, scan_q), args.part_runs, n)
-        out["scan_floor"] = {
-            **scan,
-            "parquet_bytes": anchor_bytes,
-            "parquet_bytes_per_s": anchor_bytes / scan["median_s"],
-        }
-        out["parts"] = {
-            "anchors": contract.timed(
-                "duckdb, anchor part alone, from parquet", lambda: run_query(con, anchors_q), args.part_runs, n
-            ),
-            "detections": contract.timed(
-                "duckdb, detection part alone, from parquet", lambda: run_query(con, dets_q), args.part_runs, n
-            ),
-        }
+        out["scan_floor"], out["parts"] = contract.timed_parts(
+            "duckdb",
+            lambda: run_query(con, scan_q),
+            lambda: run_query(con, anchors_q),
+            lambda: run_query(con, dets_q),
+            args.part_runs,
+            n,
+            files["anchors"],
+            bound,
+        )
     if args.memory_runs > 0:
         t = time.perf_counter()
         for k, v in src.items():

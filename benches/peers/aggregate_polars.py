@@ -14,7 +14,8 @@ the scenes table.
 Entropies are computed in f32 (the input type, and Tessera's), `ln(1 - p)` as `log1p(-p)`,
 0 at p = 0 and 1 (`when/then`); sums are Polars' f32 sums.
 
-Check, fingerprints of timed runs and tolerance: as in the DuckDB peer (shared in
+Check, fingerprints of timed runs and tolerance: as in the DuckDB peer; the command line, the
+check, the timing and the JSON line are shared with it (the contract section of
 predictions_to_parquet.py). Timed variants: `parquet` (`scan_parquet`, warm page cache) and
 `memory` (the same lazy query over DataFrames read beforehand); also, from Parquet, the anchor
 part and the detection part alone, and the engine's scan floor (every anchor column summed).
@@ -25,37 +26,19 @@ Usage: aggregate_polars.py --data DIR [--tessera DATASET] [--scenes N] [--runs 5
 Last line: one JSON object (`"peer": "polars"`).
 """
 
-import argparse
 import json
 import os
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import predictions_to_parquet as contract  # noqa: E402
 
-def parse_args():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="output directory of predictions_to_parquet.py")
-    ap.add_argument("--tessera", help="Tessera dataset to check against (default: the manifest's)")
-    ap.add_argument("--scenes", type=int, help="the first N scenes by id (default: all converted)")
-    ap.add_argument("--runs", type=int, default=5, help="timed runs per variant (default 5)")
-    ap.add_argument("--threads", type=int, default=2, help="Polars threads (default 2)")
-    ap.add_argument("--layout", choices=("wide", "long"), default="wide", help="anchor layout (default wide)")
-    ap.add_argument("--grid", default="20x20", help="region grid HxW (default 20x20)")
-    ap.add_argument("--per-actor", type=float, default=1.0, help="cost model: cost per actor")
-    ap.add_argument("--class-weights", default="1,1,1", help="cost model: vehicle,pedestrian,cyclist")
-    ap.add_argument("--memory-runs", type=int, default=3, help="runs of the in-memory variant (0: skip)")
-    ap.add_argument("--part-runs", type=int, default=3, help="runs of the anchor and detection parts alone (0: skip)")
-    return ap.parse_args()
-
-
-ARGS = parse_args() if __name__ == "__main__" else None
+ARGS = contract.peer_args(__doc__, "Polars") if __name__ == "__main__" else None
 if ARGS is not None:
     os.environ["POLARS_MAX_THREADS"] = str(ARGS.threads)
 
 import polars as pl  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import predictions_to_parquet as contract  # noqa: E402
 
 CLASSES = ("vehicle", "pedestrian", "cyclist")
 EPS = 1e-6  # TOUCH_EPSILON of tessera-core
@@ -219,30 +202,12 @@ def run(frame):
 
 
 def main(args):
-    g_rows, g_cols = (int(x) for x in args.grid.lower().split("x"))
-    weights = [float(x) for x in args.class_weights.split(",")]
-    manifest = contract.load_manifest(args.data)
-    tessera = args.tessera or manifest.get("tessera")
-    if not tessera:
-        sys.exit("no Tessera dataset to check against: pass --tessera")
-    if args.layout not in manifest["layouts"]:
-        sys.exit(f"layout {args.layout} not converted in {args.data} (have {manifest['layouts']})")
-    n, bound = contract.scene_bound(args.data, args.scenes)
-    path = lambda name: os.path.join(args.data, name)  # noqa: E731
-    files = {
-        "anchors": path(f"anchors_{args.layout}.parquet"),
-        "detections": path("detections.parquet"),
-        "scenes": path("scenes.parquet"),
-    }
+    g_rows, g_cols, weights, tessera, n, bound, files = contract.peer_inputs(args)
     scans = {k: pl.scan_parquet(v) for k, v in files.items()}
     geometry = (
         scans["scenes"].filter(pl.col("scene_id") <= bound).select("anchor_rows", "anchor_cols").unique().collect()
     )
-    if geometry.height != 1:
-        sys.exit(f"the scenes have {geometry.height} anchor-map shapes; this peer needs one")
-    a_rows, a_cols = geometry.row(0)
-    if a_rows < g_rows or a_cols < g_cols:
-        sys.exit(f"{a_rows}x{a_cols} anchors on a {g_rows}x{g_cols} grid: some regions hold no anchor")
+    a_rows, a_cols = contract.anchor_shape(geometry.rows(), g_rows, g_cols)
 
     def frames(s):
         a = anchor_frame(s["anchors"], args.layout, g_rows, g_cols, a_rows, a_cols, bound)
@@ -253,52 +218,26 @@ def main(args):
 
     _, _, result = run(full_q)
     got = result.to_arrow()
-    want = contract.tessera_regions(tessera, bound, args.data)
-    check = contract.check_regions(got, want)
-    print(f"polars check ({n} scenes, {got.num_rows} regions, layout {args.layout}): {json.dumps(check)}")
-    if not check["ok"]:
-        print(json.dumps({"peer": "polars", "ok": False, "check": check}))
-        sys.exit(1)
-    fp = contract.fingerprint(got)
-    del result, got, want
+    check, fp = contract.check_peer("polars", got, tessera, bound, args.data, n, args.layout)
+    del result, got
 
     same = lambda df: contract.same_fingerprint(contract.fingerprint(df.to_arrow()), fp)  # noqa: E731
     scan_bytes = sum(contract.scanned_bytes(p, bound) for p in files.values())
     par = contract.timed("polars, from parquet", lambda: run(full_q), args.runs, n, same)
-    out = {
-        "peer": "polars",
-        "ok": True,
-        "version": pl.__version__,
-        "threads": pl.thread_pool_size(),
-        "layout": args.layout,
-        "scenes": n,
-        "regions": check["rows"],
-        **par,
-        "parquet_bytes": scan_bytes,
-        "parquet_bytes_per_s": scan_bytes / par["median_s"],
-        "max_rel_err": check["max_rel_err"],
-        "max_abs_err": check["max_abs_err"],
-        "tolerance": {"rtol": contract.RTOL, "atol": contract.ATOL, "est_actors": "exact"},
-    }
+    out = contract.peer_result("polars", pl.__version__, pl.thread_pool_size(), args.layout, n, check, par, scan_bytes)
     if args.part_runs > 0:
         # The engine's own Parquet-scan floor: every column of the anchor file read and summed.
         scan_q = scans["anchors"].filter(pl.col("scene_id") <= bound).select(pl.len(), pl.all().sum())
-        anchor_bytes = contract.scanned_bytes(files["anchors"], bound)
-        label = "polars, scan floor: sum every anchor column"
-        scan = contract.timed(label, lambda: run(scan_q), args.part_runs, n)
-        out["scan_floor"] = {
-            **scan,
-            "parquet_bytes": anchor_bytes,
-            "parquet_bytes_per_s": anchor_bytes / scan["median_s"],
-        }
-        out["parts"] = {
-            "anchors": contract.timed(
-                "polars, anchor part alone, from parquet", lambda: run(anchors_q), args.part_runs, n
-            ),
-            "detections": contract.timed(
-                "polars, detection part alone, from parquet", lambda: run(dets_q), args.part_runs, n
-            ),
-        }
+        out["scan_floor"], out["parts"] = contract.timed_parts(
+            "polars",
+            lambda: run(scan_q),
+            lambda: run(anchors_q),
+            lambda: run(dets_q),
+            args.part_runs,
+            n,
+            files["anchors"],
+            bound,
+        )
     if args.memory_runs > 0:
         t = time.perf_counter()
         mem = {k: v.filter(pl.col("scene_id") <= bound).collect().rechunk().lazy() for k, v in scans.items()}

@@ -26,9 +26,11 @@ layout). Files are written with pyarrow defaults a user would keep (snappy; `--c
 to change), dictionary encoding only on the integer key columns (dictionary attempts on the
 float probabilities only waste write time), 1 Mi-row row groups (the unit of parallel scans).
 
-The second half of this module is what the two peers import from it: the scene selection
+The second half of this module is what the two peers import from it: their command line and
+the inputs it names (`peer_args`, `peer_inputs`, `anchor_shape`), the scene selection
 (`--scenes N`: the N smallest scene ids), the check against Tessera's committed regions table
-(tolerance `RTOL`, `ATOL`), the fingerprint every timed run must reproduce, and the timing.
+(tolerance `RTOL`, `ATOL`; `check_peer`), the fingerprint every timed run must reproduce, the
+timing (`timed`, `timed_parts`) and the peers' JSON line (`peer_result`).
 
 Usage: predictions_to_parquet.py --logs DIR --out DIR [--scenes N] [--layouts wide[,long]]
        [--tessera DATASET] [--compression snappy|zstd|none]
@@ -150,10 +152,12 @@ class AnchorWriter:
 
 
 # ---------------------------------------------------------------------------------------------
-# The data contract shared by the aggregation peers: where the converted tables are, which
-# scenes a run covers, the check against Tessera's committed regions table, and the timing
-# summary. (Kept here, beside the writer of the tables, so that both peers read the same
-# contract and apply the same check.)
+# The data contract shared by the aggregation peers: their command line, where the converted
+# tables are, which scenes a run covers, the check against Tessera's committed regions table,
+# the timing summary and the JSON line. (Kept here, beside the writer of the tables, so that
+# both peers read the same contract, apply the same check and report the same keys.) Only
+# numpy and pyarrow are imported: the Polars peer parses its arguments with `peer_args`
+# before it imports Polars.
 
 #: The regions table's score columns compared with Tessera's (schemas/tables/regions.json).
 SCORE_COLUMNS = (
@@ -328,6 +332,110 @@ def timed(label, run, runs, scenes, verify=None):
         flush=True,
     )
     return s
+
+
+def peer_args(doc, engine):
+    """The aggregation peers' command line. `doc`: the peer's docstring (its first line is the
+    description); `engine`: the engine's name, for the help of --threads."""
+    ap = argparse.ArgumentParser(description=doc.split("\n")[0])
+    ap.add_argument("--data", required=True, help="output directory of predictions_to_parquet.py")
+    ap.add_argument("--tessera", help="Tessera dataset to check against (default: the manifest's)")
+    ap.add_argument("--scenes", type=int, help="the first N scenes by id (default: all converted)")
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per variant (default 5)")
+    ap.add_argument("--threads", type=int, default=2, help=f"{engine} threads (default 2)")
+    ap.add_argument("--layout", choices=("wide", "long"), default="wide", help="anchor layout (default wide)")
+    ap.add_argument("--grid", default="20x20", help="region grid HxW (default 20x20)")
+    ap.add_argument("--per-actor", type=float, default=1.0, help="cost model: cost per actor")
+    ap.add_argument("--class-weights", default="1,1,1", help="cost model: vehicle,pedestrian,cyclist")
+    ap.add_argument("--memory-runs", type=int, default=3, help="runs of the in-memory variant (0: skip)")
+    ap.add_argument("--part-runs", type=int, default=3, help="runs of the anchor and detection parts alone (0: skip)")
+    return ap.parse_args()
+
+
+def peer_inputs(args):
+    """What a peer's arguments name: (g_rows, g_cols, class weights, the Tessera dataset to
+    check against, number of scenes, scene bound (`scene_bound`), the Parquet files
+    {"anchors", "detections", "scenes"} of the layout). Exits when there is no Tessera dataset
+    or the layout was not converted."""
+    g_rows, g_cols = (int(x) for x in args.grid.lower().split("x"))
+    weights = [float(x) for x in args.class_weights.split(",")]
+    manifest = load_manifest(args.data)
+    tessera = args.tessera or manifest.get("tessera")
+    if not tessera:
+        sys.exit("no Tessera dataset to check against: pass --tessera")
+    if args.layout not in manifest["layouts"]:
+        sys.exit(f"layout {args.layout} not converted in {args.data} (have {manifest['layouts']})")
+    n, bound = scene_bound(args.data, args.scenes)
+    path = lambda name: os.path.join(args.data, name)  # noqa: E731
+    files = {
+        "anchors": path(f"anchors_{args.layout}.parquet"),
+        "detections": path("detections.parquet"),
+        "scenes": path("scenes.parquet"),
+    }
+    return g_rows, g_cols, weights, tessera, n, bound, files
+
+
+def anchor_shape(shapes, g_rows, g_cols):
+    """The one anchor-map shape (a_rows, a_cols) of the distinct `shapes` of the scenes; exits
+    when there are several, or when some region of the g_rows x g_cols grid holds no anchor."""
+    if len(shapes) != 1:
+        sys.exit(f"the scenes have {len(shapes)} anchor-map shapes; this peer needs one")
+    a_rows, a_cols = shapes[0]
+    if a_rows < g_rows or a_cols < g_cols:
+        sys.exit(f"{a_rows}x{a_cols} anchors on a {g_rows}x{g_cols} grid: some regions hold no anchor")
+    return a_rows, a_cols
+
+
+def check_peer(peer, got, tessera, bound, data_dir, scenes, layout):
+    """Checks a peer's full result (an Arrow table) against Tessera's regions rows
+    (`check_regions`) and prints the outcome; on a mismatch prints the peer's JSON line
+    (`"ok": false`) and exits 1. Returns the check and the fingerprint of `got`."""
+    want = tessera_regions(tessera, bound, data_dir)
+    check = check_regions(got, want)
+    print(f"{peer} check ({scenes} scenes, {got.num_rows} regions, layout {layout}): {json.dumps(check)}")
+    if not check["ok"]:
+        print(json.dumps({"peer": peer, "ok": False, "check": check}))
+        sys.exit(1)
+    return check, fingerprint(got)
+
+
+def peer_result(peer, version, threads, layout, scenes, check, par, scan_bytes):
+    """The peer's JSON object: what ran, the checked result, the timing from Parquet (`par`,
+    a `summary`), the bytes it scanned and the check's errors and tolerance."""
+    return {
+        "peer": peer,
+        "ok": True,
+        "version": version,
+        "threads": threads,
+        "layout": layout,
+        "scenes": scenes,
+        "regions": check["rows"],
+        **par,
+        "parquet_bytes": scan_bytes,
+        "parquet_bytes_per_s": scan_bytes / par["median_s"],
+        "max_rel_err": check["max_rel_err"],
+        "max_abs_err": check["max_abs_err"],
+        "tolerance": {"rtol": RTOL, "atol": ATOL, "est_actors": "exact"},
+    }
+
+
+def timed_parts(peer, scan, anchors, detections, runs, scenes, anchor_file, bound):
+    """The engine's scan floor (`scan`: every column of the anchor file read and summed) and
+    the anchor and detection parts of the query alone, each `run` -> (wall s, cpu s, result)
+    timed `runs` times. Returns the JSON entries `scan_floor` (with the anchor bytes scanned)
+    and `parts`."""
+    anchor_bytes = scanned_bytes(anchor_file, bound)
+    floor = timed(f"{peer}, scan floor: sum every anchor column", scan, runs, scenes)
+    scan_floor = {
+        **floor,
+        "parquet_bytes": anchor_bytes,
+        "parquet_bytes_per_s": anchor_bytes / floor["median_s"],
+    }
+    parts = {
+        "anchors": timed(f"{peer}, anchor part alone, from parquet", anchors, runs, scenes),
+        "detections": timed(f"{peer}, detection part alone, from parquet", detections, runs, scenes),
+    }
+    return scan_floor, parts
 
 
 def main():

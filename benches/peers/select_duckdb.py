@@ -1,31 +1,23 @@
 """The DuckDB peer of `tessera select` (strategy fine): the same greedy, as a user would write it.
 
 Reads the committed Parquet score tables (`DIR/{scenes,regions,detections}/model=<v>/date=<d>/`)
-with DuckDB SQL and reproduces Tessera's default fine-grained selection exactly (see
-`benches/peers/README-select.md`):
+with DuckDB SQL and reproduces Tessera's default fine-grained selection exactly: the
+configuration and every rule are in `select_common.py` (and `benches/peers/README-select.md`).
+In DuckDB:
 
-* strategy `fine`, criterion `prediction` (region column `pred_entropy`), M = `--min-actors`
-  (default 5), ranking `score`, fill on; the paper's cost model (1 per actor, no overheads,
-  `min_cost` 1); no ledger (nothing labeled before); one model version.
-* M-chunk per scene: repeatedly the scene's region of highest marginal value
-  `score / max(marginal cost, 1)` (marginal cost: detections touching the region not counted
-  yet; ties by lower cell) until `min(M, U)` new actors are covered (`U`: the scene's
-  detections touching some region); at least one region; candidates have a positive score
-  or an uncounted detection. Done for all scenes at once: one *round* (one region per scene)
-  per group of SQL statements over temporary tables, until every scene's chunk is complete.
-* Walk: scenes by scene score (sum of all region scores) descending, then scene id; a chunk
-  with score <= 0 or no region is skipped; a chunk that fits the remaining budget is taken,
-  one that does not is skipped (skip-and-continue). A Python loop over the query's rows.
-* Fill: the region-level lazy greedy (value desc, scene id, cell) over the opened scenes with
-  what is left, marginal costs updated as regions are taken: DuckDB sorts the candidates that
-  fit, Python walks them merged with a heap of the regions whose cost fell.
+* M-chunks: done for all scenes at once, one *round* (one region per scene) per group of SQL
+  statements over temporary tables, until every scene's chunk is complete.
+* Walk: a Python loop over the query's ranked (scene, chunk cost) rows.
+* Fill: DuckDB sorts the candidates that fit, Python walks them merged with a heap of the
+  regions whose cost fell.
 
 M = 0 (`--min-actors 0`) is the same region greedy over every scene (no chunks, no walk).
+Every run's batch is checked against Tessera's (`--batch`) before its time is printed; exits
+1 if it differs.
 
-Before any timing is printed, the batch of the first run is compared with the batch Tessera
-wrote (`--batch`: the `<batch_id>.parquet` or `.jsonl` of `tessera select`, or the file the
-`paper_scale` bench kept): the same set of (scene_id, region_row, region_col). Exits 1 if it
-differs.
+The command line, the walk, the fill's lazy greedy loop, that check, the timed runs and the
+output are shared with the Polars peer (`select_common.py`); the SQL (scan, chunk rounds,
+ranking, the fill's candidate tables) is here.
 
 Usage: select_duckdb.py --data DIR --batch FILE [--budget 20000] [--min-actors 5]
                         [--runs 3] [--threads 2] [--model V] [--verbose]
@@ -33,57 +25,23 @@ Prints progress lines and a final JSON line:
   {"peer": "duckdb", "scenes": ..., "median_s": ..., "runs": [...], "identical": true, ...}
 """
 
-import argparse
 import bisect
-import glob
-import heapq
-import json
 import os
-import resource
-import statistics
 import sys
 import time
 
 import duckdb
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import select_common as common  # noqa: E402
+
 SCORE = "pred_entropy"  # criterion `prediction`
 MODEL = None  # --model
 
 
-def parse_args():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="dataset directory (scenes/, regions/, detections/)")
-    ap.add_argument("--batch", required=True, help="Tessera's batch (.parquet or .jsonl) to compare with")
-    ap.add_argument("--budget", type=float, default=20000.0)
-    ap.add_argument("--min-actors", type=int, default=5, help="sparsity regularizer M (0: unconstrained)")
-    ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--model", help="model version (default: the only one in the dataset)")
-    ap.add_argument("--threads", type=int, default=2, help="engine threads (SET threads)")
-    ap.add_argument("--verbose", action="store_true", help="per-phase times of every run")
-    return ap.parse_args()
-
-
-def files(data, table, model=None):
-    """The committed Parquet files of one table and model version (hidden names skipped)."""
-    models = sorted(glob.glob(os.path.join(data, table, "model=*")))
-    if model is not None:
-        models = [m for m in models if os.path.basename(m) == f"model={model}"]
-    if len(models) != 1:
-        where = os.path.join(data, table)
-        sys.exit(f"select_duckdb: need exactly one model partition under {where}, found {models}")
-    out = sorted(
-        f
-        for f in glob.glob(os.path.join(models[0], "**", "*.parquet"), recursive=True)
-        if not any(part.startswith((".", "_")) for part in os.path.relpath(f, models[0]).split(os.sep))
-    )
-    if not out:
-        sys.exit(f"select_duckdb: no Parquet files under {models[0]}")
-    return out
-
-
 def parquet(data, table):
     """A `read_parquet([...])` table expression over one table's files."""
-    quoted = ("'" + f.replace("'", "''") + "'" for f in files(data, table, MODEL))
+    quoted = ("'" + f.replace("'", "''") + "'" for f in common.files(data, table, MODEL, "select_duckdb"))
     return "read_parquet([" + ", ".join(quoted) + "])"
 
 
@@ -190,41 +148,6 @@ def chunks(con, m):
     return rounds - 1
 
 
-def walk(ranked_cost, budget):
-    """Skip-and-continue over (s, chunk cost) in rank order: the scenes taken, the spend."""
-    spent, taken = 0.0, []
-    for s, cost in ranked_cost:
-        if spent + cost <= budget:
-            spent += cost
-            taken.append(s)
-    return taken, spent
-
-
-class SceneState:
-    """Uncounted detections and candidate scores of one scene, for the fill's cost updates."""
-
-    def __init__(self, det_rows, cand_rows):
-        self.keys_of = {}
-        self.dets_of = {}
-        for k, d in det_rows:
-            self.keys_of.setdefault(d, []).append(k)
-            self.dets_of.setdefault(k, []).append(d)
-        self.counted = set()
-        self.score = dict(cand_rows)
-
-    def marginal(self, key):
-        return float(sum(1 for d in self.dets_of.get(key, ()) if d not in self.counted))
-
-    def take(self, key):
-        """Counts the detections of region `key`; returns the regions whose cost fell."""
-        affected = set()
-        for d in self.dets_of.get(key, ()):
-            if d not in self.counted:
-                self.counted.add(d)
-                affected.update(self.keys_of[d])
-        return affected
-
-
 class Slices:
     """The rows of one scene (keys `s * H*W ..< (s + 1) * H*W`) of rows sorted by key."""
 
@@ -240,61 +163,30 @@ class Slices:
 
 
 def region_greedy(con, cand, up, spent, budget, hw):
-    """The lazy region greedy (value desc, then key = scene index, cell; a region that does not
-    fit is dropped until its cost falls). `cand`: a table (key, score, cost) of every
-    selectable positive-score region in scope with its current marginal cost; `up`: a table
-    of the uncounted (key, d) pairs of the scope. Returns the picked keys and the spend.
+    """The fill's lazy region greedy (`select_common.lazy_greedy`) over a scope. `cand`: a
+    table (key, score, cost) of every selectable positive-score region in scope with its
+    current marginal cost; `up`: a table of the uncounted (key, d) pairs of the scope.
+    Returns the picked keys and the spend.
 
     DuckDB sorts the candidates that fit by value; Python walks that list, merged with a heap
-    of the regions whose cost fell since (pushed again with their new value; the older entry
-    is then stale and skipped). A scene's costs only change when one of its regions with
-    uncounted detections is taken: only then is its state built (from the engine's tables)."""
+    of the regions whose cost fell. A scene's state is built (from the engine's tables, read
+    sorted by key once, when the first scene needs it) only when one of its regions with
+    uncounted detections is taken."""
     fits = con.execute(
         f"""SELECT key, score / greatest(cost, 1.0) AS value, score, cost FROM {cand}
             WHERE cost + ? <= ? ORDER BY value DESC, key""",
         [spent, budget],
     ).fetchall()
-    n, i = len(fits), 0
-    heap = []
     up_rows = cand_rows = None
-    states = {}
-    taken = set()
-    while True:
-        if heap and (i == n or heap[0][:2] < (-fits[i][1], fits[i][0])):
-            negv, k, sc, m = heapq.heappop(heap)
-        elif i < n:
-            k, v, sc, m = fits[i]
-            negv = -v
-            i += 1
-        else:
-            break
-        if k in taken:
-            continue
-        s = k // hw
-        st = states.get(s)
-        if st is not None:
-            m = st.marginal(k)
-            if sc / max(m, 1.0) > -negv:
-                continue  # stale: a newer entry carries the current value
-        if spent + m > budget:
-            continue
-        spent += m
-        taken.add(k)
-        if m == 0:
-            continue  # nothing newly counted: no cost changes
-        if st is None:
-            if up_rows is None:
-                up_rows = Slices(con.execute(f"SELECT key, d FROM {up} ORDER BY key").fetchall(), hw)
-                cand_rows = Slices(con.execute(f"SELECT key, score FROM {cand} ORDER BY key").fetchall(), hw)
-            st = states[s] = SceneState(up_rows.of(s), cand_rows.of(s))
-        for k2 in st.take(k):
-            sc2 = st.score.get(k2)
-            if sc2 is None or k2 in taken:
-                continue  # score <= 0, selected in a chunk, or taken
-            m2 = st.marginal(k2)
-            if spent + m2 <= budget:
-                heapq.heappush(heap, (-(sc2 / max(m2, 1.0)), k2, sc2, m2))
-    return taken, spent
+
+    def scene_state(s):
+        nonlocal up_rows, cand_rows
+        if up_rows is None:
+            up_rows = Slices(con.execute(f"SELECT key, d FROM {up} ORDER BY key").fetchall(), hw)
+            cand_rows = Slices(con.execute(f"SELECT key, score FROM {cand} ORDER BY key").fetchall(), hw)
+        return common.SceneState(up_rows.of(s), cand_rows.of(s))
+
+    return common.lazy_greedy(fits, spent, budget, hw, scene_state)
 
 
 def select(data, budget, m, threads, timings):
@@ -323,7 +215,7 @@ def select(data, budget, m, threads, timings):
            JOIN (SELECT s, sum(cost) AS ccost, sum(score) AS cscore FROM chunk GROUP BY s) t USING (s)
            WHERE t.cscore > 0 ORDER BY sscore DESC, scene_id"""
     ).fetchall()
-    taken, spent = walk(ranked, budget)
+    taken, spent = common.walk(ranked, budget)
     timings["walk"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     con.execute("CREATE TEMP TABLE opened AS SELECT unnest(?::UINTEGER[]) AS s", [taken])
@@ -352,52 +244,16 @@ def select(data, budget, m, threads, timings):
 
 def main():
     global MODEL
-    args = parse_args()
+    args = common.parse_args(__doc__, "engine threads (SET threads)")
     MODEL = args.model
     expected = read_batch(args.batch)
     n_scenes = duckdb.connect().execute(f"SELECT count(*) FROM {parquet(args.data, 'scenes')}").fetchall()
     n_scenes = n_scenes[0][0]
-    runs = []
-    identical = None
-    for k in range(args.runs):
-        timings = {}
-        t = time.perf_counter()
-        got, spent, info = select(args.data, args.budget, args.min_actors, args.threads, timings)
-        runs.append(time.perf_counter() - t)
-        same = got == expected
-        if identical is None:
-            print(
-                f"duckdb: {len(got)} regions, spend {spent:.2f}, {info}; Tessera: {len(expected)} regions; "
-                f"identical: {same}",
-                flush=True,
-            )
-        identical = same if identical is None else identical and same
-        if not same:
-            print(
-                f"duckdb: run {k + 1}: DIFFERENT batch: {len(got - expected)} regions only here, "
-                f"{len(expected - got)} only in Tessera's; e.g. {sorted(got ^ expected)[:5]}",
-                file=sys.stderr,
-            )
-            sys.exit(1)
-        if args.verbose:
-            phases = json.dumps({p: round(v, 3) for p, v in timings.items()})
-            print(f"duckdb: run {k + 1}: {runs[-1]:.3f} s {phases}")
-    result = {
-        "peer": "duckdb",
-        "version": duckdb.__version__,
-        "scenes": n_scenes,
-        "budget": args.budget,
-        "min_actors": args.min_actors,
-        "threads": args.threads,
-        "regions": len(expected),
-        "median_s": round(statistics.median(runs), 4),
-        "min_s": round(min(runs), 4),
-        "max_s": round(max(runs), 4),
-        "runs": [round(r, 4) for r in runs],
-        "identical": identical,
-        "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-    }
-    print(json.dumps(result))
+
+    def run(timings):
+        return select(args.data, args.budget, args.min_actors, args.threads, timings)
+
+    common.run_peer("duckdb", duckdb.__version__, args, expected, n_scenes, run)
 
 
 if __name__ == "__main__":

@@ -37,6 +37,10 @@ pub struct AggregateArgs {
     /// Commit a partition's file after this many seconds.
     #[arg(long, default_value_t = 30.0)]
     roll_secs: f64,
+    /// Most scenes held uncommitted over all partitions (bounds memory); beyond it the
+    /// oldest partitions are committed early.
+    #[arg(long, default_value_t = 8192)]
+    max_pending: usize,
     /// Cost model (JSON, unknown fields refused); default: 1 per actor.
     #[arg(long)]
     cost_model: Option<PathBuf>,
@@ -68,6 +72,7 @@ pub fn run(args: AggregateArgs) -> Result<()> {
     let mut dataset = DatasetConfig::new(&args.out);
     dataset.roll_scenes = args.roll_scenes.max(1);
     dataset.roll_age = seconds("--roll-secs", args.roll_secs)?;
+    dataset.max_pending_scenes = args.max_pending.max(1);
     let config = AggregateConfig {
         transport,
         dataset,

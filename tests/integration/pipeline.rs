@@ -215,6 +215,32 @@ fn issue_5_sigterm_drains_and_commits() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A signal that is neither SIGINT nor SIGTERM (here a stop and continue, which makes the
+/// WaitSet's `epoll_wait` fail with EINTR, as a debugger attaching does) must not stop the
+/// service: a regression found when `strace` attached to a running aggregator ended it.
+#[test]
+fn issue_5_an_interrupted_wait_is_not_a_shutdown() {
+    let dir = temp_dir("pipeline-eintr");
+    let config = sim_config(&dir);
+    let svc = service("eintr");
+    let out = dir.join("dataset");
+    let agg = aggregator(&out, &svc, Some(10), 120);
+    std::thread::sleep(Duration::from_millis(500));
+    let pid = agg.id().to_string();
+    for sig in ["-STOP", "-CONT", "-CHLD"] {
+        assert!(Command::new("kill").args([sig, &pid]).status().unwrap().success());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let w = wait(worker(&svc, 1, 0, 10, &config), "worker");
+    assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+    let o = wait(agg, "aggregator");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("expected scenes committed"), "stopped for the right reason: {err}");
+    assert_exactly_once(&out, 0..10);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn issue_4_replayed_prediction_logs_score_like_the_live_worker() {
     let dir = temp_dir("pipeline-replay");

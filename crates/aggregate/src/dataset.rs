@@ -26,6 +26,10 @@ pub struct DatasetConfig {
     pub roll_scenes: usize,
     /// Commit a partition once its oldest pending scene is this old.
     pub roll_age: Duration,
+    /// Most scenes pending (accepted, not committed) over all partitions; beyond it the
+    /// oldest partitions are committed early. Bounds the aggregator's memory when scenes
+    /// spread over many partitions (dates) that would otherwise each wait for `roll_age`.
+    pub max_pending_scenes: usize,
     /// Scenes gathered into one Arrow batch before it is encoded into the partition's open
     /// files (Parquet encodes a large batch about twice as fast per row as one scene's).
     pub batch_scenes: usize,
@@ -34,12 +38,14 @@ pub struct DatasetConfig {
 }
 
 impl DatasetConfig {
-    /// Defaults: 2,048 scenes (≈ 820,000 region rows) or 30 s per file, 64-scene batches.
+    /// Defaults: 2,048 scenes (≈ 820,000 region rows) or 30 s per file, at most 8,192 scenes
+    /// pending, 64-scene batches.
     pub fn new(root: impl Into<PathBuf>) -> Self {
         Self {
             root: root.into(),
             roll_scenes: 2048,
             roll_age: Duration::from_secs(30),
+            max_pending_scenes: 8192,
             batch_scenes: 64,
             write: WriteOptions::default(),
         }
@@ -295,7 +301,8 @@ impl Dataset {
         self.pending.values().map(|p| p.since + self.config.roll_age).min()
     }
 
-    /// Commits every partition that is full or old enough.
+    /// Commits every partition that is full or old enough, then, while more than
+    /// [`DatasetConfig::max_pending_scenes`] are pending, the oldest partitions.
     pub fn commit_due(&mut self, now: Instant) -> Result<Vec<Committed>, DatasetError> {
         let due: Vec<Partition> = self
             .pending
@@ -305,7 +312,14 @@ impl Dataset {
             })
             .map(|(k, _)| k.clone())
             .collect();
-        due.into_iter().map(|k| self.commit_partition(k)).collect()
+        let mut done: Vec<Committed> =
+            due.into_iter().map(|k| self.commit_partition(k)).collect::<Result<_, _>>()?;
+        while self.pending_scenes() > self.config.max_pending_scenes as u64 {
+            let oldest = self.pending.iter().min_by_key(|(_, p)| p.since).map(|(k, _)| k.clone());
+            let Some(k) = oldest else { break };
+            done.push(self.commit_partition(k)?);
+        }
+        Ok(done)
     }
 
     /// Commits everything pending (shutdown, `--expect` reached).

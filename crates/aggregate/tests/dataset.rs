@@ -317,3 +317,26 @@ fn add_as(ds: &mut Dataset, scorer: &mut Scorer, m: &OwnedMessage, model: &str) 
     let added = ds.add(&v, &s, Instant::now()).unwrap();
     (added, ds.commit_due(Instant::now()).unwrap().iter().map(|c| c.commit).collect())
 }
+
+/// Scenes spread over many partitions (one model version each here) never pile up beyond
+/// `max_pending_scenes`: the oldest partitions are committed early, and nothing is lost.
+#[test]
+fn pending_scenes_are_bounded_across_partitions() {
+    let root = temp_dir("bounded");
+    let mut cfg = DatasetConfig::new(&root);
+    (cfg.roll_scenes, cfg.roll_age, cfg.max_pending_scenes, cfg.batch_scenes) =
+        (1000, Duration::from_secs(3600), 3, 2);
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let msgs = messages(8);
+    let (mut ds, _) = Dataset::open(cfg).unwrap();
+    let mut committed = Vec::new();
+    for (i, m) in msgs.iter().enumerate() {
+        let model = format!("m{}", i % 4);
+        committed.extend(add_as(&mut ds, &mut scorer, m, &model).1);
+        assert!(ds.pending_scenes() <= 3, "{} pending after scene {i}", ds.pending_scenes());
+    }
+    assert!(!committed.is_empty(), "the bound forced commits before any partition was due");
+    ds.commit_all().unwrap();
+    assert_eq!(scene_ids(&root).len(), 8, "every scene committed once");
+    std::fs::remove_dir_all(&root).unwrap();
+}

@@ -11,6 +11,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2_bb_posix::signal::{NonFatalFetchableSignal, SignalHandler};
 use tessera_message::{DecodeError, MAGIC, PredictionHeader, SceneView, decode};
 
 use crate::config::{TransportConfig, event_ids};
@@ -252,28 +253,36 @@ impl SceneSubscriber {
         let data = waitset.attach_notification(&ports.listener).map_err(|e| ws_err(&e))?;
         let tick = waitset.attach_interval(state.tick).map_err(|e| ws_err(&e))?;
         state.stop = false;
-        let mut failure = None;
-        let result = waitset.wait_and_process(|id| {
-            let step = if id.has_event_from(&data) {
-                state.on_notification(ports, &mut on_event)
-            } else if id.has_event_from(&tick) {
-                state.on_tick(ports, &mut on_event)
-            } else {
-                Ok(())
-            };
-            if let Err(e) = step {
-                failure = Some(e);
-                state.stop = true;
+        loop {
+            let mut failure = None;
+            let result = waitset.wait_and_process(|id| {
+                let step = if id.has_event_from(&data) {
+                    state.on_notification(ports, &mut on_event)
+                } else if id.has_event_from(&tick) {
+                    state.on_tick(ports, &mut on_event)
+                } else {
+                    Ok(())
+                };
+                if let Err(e) = step {
+                    failure = Some(e);
+                    state.stop = true;
+                }
+                if state.stop { CallbackProgression::Stop } else { CallbackProgression::Continue }
+            });
+            if let Some(e) = failure {
+                return Err(e);
             }
-            if state.stop { CallbackProgression::Stop } else { CallbackProgression::Continue }
-        });
-        if let Some(e) = failure {
-            return Err(e);
-        }
-        match result.map_err(|e| ws_err(&e))? {
-            WaitSetRunResult::Interrupt => Ok(RunOutcome::Interrupted),
-            WaitSetRunResult::TerminationRequest => Ok(RunOutcome::Terminated),
-            WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ok(RunOutcome::Stopped),
+            return match result.map_err(|e| ws_err(&e))? {
+                // The WaitSet reports any interrupted wait (EINTR) as `Interrupt`: a debugger
+                // attaching, SIGCONT, SIGCHLD… Only SIGINT and SIGTERM stop the loop.
+                WaitSetRunResult::Interrupt => match SignalHandler::last_signal() {
+                    Some(NonFatalFetchableSignal::Interrupt) => Ok(RunOutcome::Interrupted),
+                    Some(NonFatalFetchableSignal::Terminate) => Ok(RunOutcome::Terminated),
+                    _ => continue,
+                },
+                WaitSetRunResult::TerminationRequest => Ok(RunOutcome::Terminated),
+                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ok(RunOutcome::Stopped),
+            };
         }
     }
 }

@@ -8,9 +8,23 @@
 //! becomes a centre; a candidate whose cost no longer fits is dropped for good (the
 //! remaining budget only shrinks). Rows carry the distance (not squared) at selection time.
 //!
-//! Time O(N · k · d) for N candidates, k centres (initial and picked), d dimensions; memory
-//! O(N): each candidate keeps only its running distance to the nearest centre, updated with
-//! the newest centre in the same parallel pass that finds the next farthest candidate.
+//! **Lazy evaluation** (exact). A candidate's running minimum distance only falls as centres
+//! are added, so a value computed against the first `j` centres is an upper bound of its
+//! true value. Candidates sit in a max-heap keyed by (running minimum, lower index first),
+//! each remembering how many centres its value has seen. The top is popped; if its cost no
+//! longer fits it is dropped for good; otherwise it catches up with the centres it has not
+//! seen, and if it still ranks at least as high as the next key (an upper bound of every
+//! other candidate) it *is* the farthest candidate — ties resolved by index exactly as a full
+//! scan would — else it goes back into the heap with its new value. Picks and distances are
+//! bit-identical to recomputing every distance every step (a `min` does not depend on the
+//! order of its operands), but most candidates are never compared with most centres.
+//!
+//! Time: one parallel pass against the initial centres, then at most O(N · k · d) and in
+//! practice a small fraction of it (about a tenth at paper scale: 100,000 × 128, k = 1,000);
+//! memory O(N).
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
 
 use rayon::prelude::*;
 
@@ -24,6 +38,34 @@ use crate::rng::Rng;
 /// k-center greedy. See the [module docs](self).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CoreSet;
+
+/// A candidate in the heap: larger distance first, then the lower index (a full scan's
+/// tie-break).
+#[derive(Debug, Clone, Copy)]
+struct Ranked {
+    d: f32,
+    i: u32,
+}
+
+impl Ord for Ranked {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.d.total_cmp(&other.d).then_with(|| other.i.cmp(&self.i))
+    }
+}
+
+impl PartialOrd for Ranked {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl PartialEq for Ranked {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+
+impl Eq for Ranked {}
 
 /// Squared Euclidean distance, summed in eight lanes (a fixed order: the same bits wherever
 /// it is called).
@@ -63,16 +105,6 @@ impl Strategy for CoreSet {
         let cand: Vec<u32> = (0..pool.len() as u32).filter(|&s| !pool.is_opened(s as usize)).collect();
         let centres: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_opened(s as usize)).collect();
         let cost: Vec<f64> = cand.par_iter().map(|&s| scene_totals(pool, ctx, None, s as usize).1).collect();
-        let mut min_d: Vec<f32> = cand
-            .par_iter()
-            .map(|&s| {
-                centres
-                    .iter()
-                    .map(|&c| sq_dist(emb.of(s as usize), emb.of(c as usize)))
-                    .fold(f32::INFINITY, f32::min)
-            })
-            .collect();
-        let mut active = vec![true; cand.len()];
         let mut sel = Selection::default();
         let mut spend = Spend::new(ctx.budget.get());
         let slack = 1e-9 * spend.budget.abs().max(1.0);
@@ -82,43 +114,51 @@ impl Strategy for CoreSet {
             let costs = cost_cells(pool, cm, s, &cells);
             take_set(sel, spend, s, &cells, &costs, |_| score)
         };
-        let mut last: Option<usize> = None;
+        // Pool indices of the centres in the order they became centres.
+        let mut centre_list: Vec<usize> = centres.iter().map(|&c| c as usize).collect();
+        let mut first = None;
         if centres.is_empty() && !cand.is_empty() {
             let i = Rng::new(ctx.seed, "coreset", 0).below(cand.len() as u64) as usize;
             if spend.spent + cost[i] <= spend.budget + slack {
                 take(i, &mut sel, &mut spend, 0.0);
             }
-            active[i] = false;
-            last = Some(i);
+            centre_list.push(cand[i] as usize); // a centre even when it did not fit
+            first = Some(i);
         }
-        loop {
-            let (spent, budget) = (spend.spent, spend.budget);
-            let centre = last.map(|i| emb.of(cand[i] as usize));
-            let best = min_d
-                .par_iter_mut()
-                .zip(active.par_iter_mut())
-                .enumerate()
-                .with_min_len(1024)
-                .filter_map(|(i, (d, act))| {
-                    if !*act {
-                        return None;
-                    }
-                    if let Some(c) = centre {
-                        *d = d.min(sq_dist(emb.of(cand[i] as usize), c));
-                    }
-                    if spent + cost[i] > budget + slack {
-                        *act = false;
-                        return None;
-                    }
-                    Some((*d, i))
-                })
-                .reduce_with(|a, b| if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) { b } else { a });
-            let Some((d, i)) = best else { break };
-            active[i] = false;
+        // One parallel pass against the centres known now; `seen[i]` is how many centres
+        // `min_d[i]` accounts for.
+        let mut min_d: Vec<f32> = cand
+            .par_iter()
+            .map(|&s| {
+                centre_list
+                    .iter()
+                    .map(|&c| sq_dist(emb.of(s as usize), emb.of(c)))
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .collect();
+        let mut seen = vec![centre_list.len() as u32; cand.len()];
+        let mut heap: BinaryHeap<Ranked> = (0..cand.len())
+            .filter(|&i| Some(i) != first)
+            .map(|i| Ranked { d: min_d[i], i: i as u32 })
+            .collect();
+        while let Some(top) = heap.pop() {
+            let i = top.i as usize;
+            if spend.spent + cost[i] > spend.budget + slack {
+                continue; // the remaining budget only shrinks: dropped for good
+            }
+            let point = emb.of(cand[i] as usize);
+            let mut d = min_d[i];
+            for &c in &centre_list[seen[i] as usize..] {
+                d = d.min(sq_dist(point, emb.of(c)));
+            }
+            (min_d[i], seen[i]) = (d, centre_list.len() as u32);
+            let current = Ranked { d, i: top.i };
+            if heap.peek().is_some_and(|next| *next > current) {
+                heap.push(current); // stale: someone else may be farther
+                continue;
+            }
             if take(i, &mut sel, &mut spend, (d as f64).sqrt()) {
-                last = Some(i);
-            } else {
-                last = None;
+                centre_list.push(cand[i] as usize);
             }
         }
         Ok(sel)
