@@ -17,7 +17,8 @@
 //! other candidate) it *is* the farthest candidate — ties resolved by index exactly as a full
 //! scan would — else it goes back into the heap with its new value. Picks and distances are
 //! bit-identical to recomputing every distance every step (a `min` does not depend on the
-//! order of its operands), but most candidates are never compared with most centres.
+//! order of its operands), but most candidates are never compared with most centres; a
+//! catch-up stops as soon as the value falls below the next key.
 //!
 //! Time: one parallel pass against the initial centres, then at most O(N · k · d) and in
 //! practice a small fraction of it (about a tenth at paper scale: 100,000 × 128, k = 1,000);
@@ -146,15 +147,26 @@ impl Strategy for CoreSet {
             if spend.spent + cost[i] > spend.budget + slack {
                 continue; // the remaining budget only shrinks: dropped for good
             }
+            // Catch up with the unseen centres, but only until the value falls below the
+            // next key: then another candidate may be farther, and this one goes back with
+            // the (still upper-bound) value it has so far.
             let point = emb.of(cand[i] as usize);
+            let next = heap.peek().copied();
             let mut d = min_d[i];
-            for &c in &centre_list[seen[i] as usize..] {
-                d = d.min(sq_dist(point, emb.of(c)));
+            let mut upto = seen[i] as usize;
+            let mut beaten = false;
+            while upto < centre_list.len() {
+                d = d.min(sq_dist(point, emb.of(centre_list[upto])));
+                upto += 1;
+                if next.is_some_and(|n| n > (Ranked { d, i: top.i })) {
+                    beaten = true;
+                    break;
+                }
             }
-            (min_d[i], seen[i]) = (d, centre_list.len() as u32);
+            (min_d[i], seen[i]) = (d, upto as u32);
             let current = Ranked { d, i: top.i };
-            if heap.peek().is_some_and(|next| *next > current) {
-                heap.push(current); // stale: someone else may be farther
+            if beaten || next.is_some_and(|n| n > current) {
+                heap.push(current); // someone else may be farther
                 continue;
             }
             if take(i, &mut sel, &mut spend, (d as f64).sqrt()) {
