@@ -42,6 +42,12 @@ fn aggregator(out: &Path, service: &str, expect: Option<u64>, idle: u64) -> Chil
         .expect("aggregator starts")
 }
 
+/// Sends `sig` (a `kill` option such as `-TERM`) to a child process.
+fn signal(child: &Child, sig: &str) {
+    let pid = child.id().to_string();
+    assert!(Command::new("kill").args([sig, &pid]).status().unwrap().success(), "kill {sig} {pid}");
+}
+
 fn worker(service: &str, id: u32, first: u64, scenes: u64, config: &Path) -> Child {
     tessera()
         .args(["worker", "sim", "--service", service, "--worker-id", &id.to_string()])
@@ -207,8 +213,7 @@ fn issue_5_sigterm_drains_and_commits() {
     assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
     // Nothing has rolled yet (one hour); SIGTERM must commit the 25 pending scenes.
     std::thread::sleep(Duration::from_millis(300));
-    let pid = agg.id().to_string();
-    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    signal(&agg, "-TERM");
     let o = wait(agg, "aggregator");
     assert!(o.status.success(), "exit 0 after SIGTERM: {}", String::from_utf8_lossy(&o.stderr));
     assert_exactly_once(&out, 0..25);
@@ -226,9 +231,8 @@ fn issue_5_an_interrupted_wait_is_not_a_shutdown() {
     let out = dir.join("dataset");
     let agg = aggregator(&out, &svc, Some(10), 120);
     std::thread::sleep(Duration::from_millis(500));
-    let pid = agg.id().to_string();
     for sig in ["-STOP", "-CONT", "-CHLD"] {
-        assert!(Command::new("kill").args([sig, &pid]).status().unwrap().success());
+        signal(&agg, sig);
         std::thread::sleep(Duration::from_millis(100));
     }
     let w = wait(worker(&svc, 1, 0, 10, &config), "worker");

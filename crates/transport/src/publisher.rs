@@ -38,6 +38,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use tessera_message::{
     DecodeError, Layout, PredictionHeader, SceneDims, SceneEncoder, SceneMeta, decode, header_for,
 };
@@ -50,6 +51,9 @@ use crate::service::{Ipc, Opened, WireHeader, fail, open};
 const QUICK_RETRIES: u64 = 8;
 /// Sleep between retries of a send blocked by a full subscriber buffer.
 const BACKPRESSURE_PAUSE: Duration = Duration::from_micros(50);
+
+/// A loaned, not yet initialised sample.
+type UninitSample = SampleMutUninit<Ipc, [MaybeUninit<u8>], WireHeader>;
 
 /// A worker's publisher of scenes. Assigns the worker id and the sequence numbers 0, 1, 2,
 /// ... in send order. `Send` (move it to the model's thread) but not `Sync`.
@@ -205,21 +209,9 @@ impl ScenePublisher {
     pub fn loan<'a>(&'a self, meta: &'a SceneMeta, dims: SceneDims) -> Result<LoanedScene<'a>, LoanError> {
         let scene_id = meta.scene_id.0;
         let need = Layout::of(&dims).payload_len;
-        if need > self.max_slice_len {
-            return Err(LoanError::TooLarge { scene_id, need, max_slice_len: self.max_slice_len });
-        }
+        self.check_size(scene_id, need)?;
         header_for(meta, &dims).map_err(|source| LoanError::Encode { scene_id, source })?;
-        let mut sample = self.publisher.loan_slice_uninit(need).map_err(|e| match e {
-            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
-            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
-        })?;
-        let bytes = sample.payload_mut();
-        // SAFETY: `bytes` is the loaned slice of `need` elements; writing zero bytes over it
-        // makes every element initialised, which is what `assume_init` requires.
-        let sample = unsafe {
-            std::ptr::write_bytes(bytes.as_mut_ptr(), 0, bytes.len());
-            sample.assume_init()
-        };
+        let sample = self.loan_zeroed(scene_id, need)?;
         let mut loaned = LoanedScene { publisher: self, sample, meta, dims };
         // The encoder checks size and alignment once here, so `encoder()` cannot fail later.
         SceneEncoder::new(loaned.sample.payload_mut(), meta, dims)
@@ -238,14 +230,8 @@ impl ScenePublisher {
     ) -> Result<FilledScene<'_>, LoanError> {
         let scene_id = header.scene_id;
         decode(header, payload)?;
-        if payload.len() > self.max_slice_len {
-            let max_slice_len = self.max_slice_len;
-            return Err(LoanError::TooLarge { scene_id, need: payload.len(), max_slice_len });
-        }
-        let mut sample = self.publisher.loan_slice_uninit(payload.len()).map_err(|e| match e {
-            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
-            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
-        })?;
+        self.check_size(scene_id, payload.len())?;
+        let mut sample = self.loan_uninit(scene_id, payload.len())?;
         let dst = sample.payload_mut();
         debug_assert_eq!(dst.len(), payload.len());
         // SAFETY: `dst` is the loaned slice of `payload.len()` bytes (in shared memory, so it
@@ -267,23 +253,40 @@ impl ScenePublisher {
     pub fn loan_bytes(&self, header: &PredictionHeader) -> Result<LoanedBytes<'_>, LoanError> {
         let scene_id = header.scene_id;
         let need = usize::try_from(header.payload_len).unwrap_or(usize::MAX);
-        if need > self.max_slice_len {
-            return Err(LoanError::TooLarge { scene_id, need, max_slice_len: self.max_slice_len });
-        }
-        let mut sample = self.publisher.loan_slice_uninit(need).map_err(|e| match e {
-            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
-            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
-        })?;
-        let bytes = sample.payload_mut();
-        // SAFETY: as in `loan`: zeroing every byte of the slice initialises it.
-        let mut sample = unsafe {
-            std::ptr::write_bytes(bytes.as_mut_ptr(), 0, bytes.len());
-            sample.assume_init()
-        };
+        self.check_size(scene_id, need)?;
+        let mut sample = self.loan_zeroed(scene_id, need)?;
         let mut header = *header;
         header.worker_id = self.worker_id;
         *sample.user_header_mut() = WireHeader(header);
         Ok(LoanedBytes { publisher: self, sample })
+    }
+
+    /// `TooLarge` unless `need` payload bytes fit `max_slice_len`.
+    fn check_size(&self, scene_id: u64, need: usize) -> Result<(), LoanError> {
+        if need > self.max_slice_len {
+            return Err(LoanError::TooLarge { scene_id, need, max_slice_len: self.max_slice_len });
+        }
+        Ok(())
+    }
+
+    /// An uninitialised loan of `len` payload bytes, iceoryx2's errors mapped.
+    fn loan_uninit(&self, scene_id: u64, len: usize) -> Result<UninitSample, LoanError> {
+        self.publisher.loan_slice_uninit(len).map_err(|e| match e {
+            iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
+            e => LoanError::SharedMemory { scene_id, source: Box::new(e) },
+        })
+    }
+
+    /// A loan of `len` payload bytes, zeroed (so the padding between sections is defined).
+    fn loan_zeroed(&self, scene_id: u64, len: usize) -> Result<SampleMut<Ipc, [u8], WireHeader>, LoanError> {
+        let mut sample = self.loan_uninit(scene_id, len)?;
+        let bytes = sample.payload_mut();
+        // SAFETY: `bytes` is the loaned slice of `len` elements; writing zero bytes over it
+        // makes every element initialised, which is what `assume_init` requires.
+        Ok(unsafe {
+            std::ptr::write_bytes(bytes.as_mut_ptr(), 0, bytes.len());
+            sample.assume_init()
+        })
     }
 
     /// Waits (until `start + timeout`) for a subscriber that is connected to this
