@@ -64,7 +64,23 @@ pub struct SubscriberStats {
     pub dead_nodes_cleaned: u64,
     /// Publisher-died notifications seen.
     pub publishers_died: u64,
+    /// Wake-ups by a publisher's notification.
+    pub notifications: u64,
+    /// Wake-ups by the tick.
+    pub ticks: u64,
+    /// Scenes received by the tick's drain rather than after a wake-up: a lost iceoryx2
+    /// notification (see `drain_listener`) or a slot freed late. Near zero when healthy.
+    pub received_on_tick: u64,
+    /// Drains that ended because iceoryx2 refused to lend another sample
+    /// (`ExceedsMaxBorrows`), retried on the next tick.
+    pub drains_max_borrows: u64,
+    /// Drains that ended because no in-flight slot was freed within a tick.
+    pub drains_slot_timeout: u64,
 }
+
+/// Listener passes per wake-up at most (see `State::drain_listener`); each pass that finds
+/// events is real work, so the bound only stops a notifier storm from starving the receive.
+const LISTENER_PASSES: usize = 8;
 
 /// In-flight samples: at most `cap` (`subscriber_max_borrowed_samples`) at once.
 #[derive(Debug)]
@@ -305,14 +321,58 @@ impl State {
     }
 
     fn on_notification(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<(), ReceiveError> {
+        self.stats.notifications += 1;
+        self.drain_listener(ports);
+        self.drain(ports, on_event).map(drop)
+    }
+
+    fn on_tick(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<(), ReceiveError> {
+        self.stats.ticks += 1;
+        tracing::debug!(stats = ?self.stats, "tick");
+        self.cleanup(ports);
+        self.update_connections(ports);
+        // Re-arms the listener if iceoryx2's race left it deaf (see `drain_listener`).
+        self.drain_listener(ports);
+        let received = self.drain(ports, on_event)?;
+        if received > 0 {
+            // Scenes no wake-up announced: a lost notification, or a slot freed late.
+            self.stats.received_on_tick += received;
+            tracing::debug!(received, "scenes found by the tick");
+        }
+        if !self.stop {
+            self.emit(on_event, SceneEvent::Tick);
+        }
+        Ok(())
+    }
+
+    /// Takes every pending event off the listener, passes after pass, until a pass finds none.
+    ///
+    /// One pass is not enough (iceoryx2 0.10, `iceoryx2-cal` `event/common.rs`): a listener
+    /// pass resets the shared notification state, *then* empties the socket, then takes the
+    /// event bits. A notifier that sends its datagram inside that window, and marks the state
+    /// "notified" after the reset, leaves the state "notified" with an empty socket; every
+    /// later notifier sees "notified" and skips the socket, so the WaitSet, which watches
+    /// only the socket, sleeps until the tick — with the publishers blocked on a full buffer
+    /// (the 1M-scene stall of issue 5). Such a notifier set its event bit before sending, so
+    /// the pass that ate its datagram also drained a bit: a further pass resets the state
+    /// again, and a pass that drains nothing leaves no such notifier behind. The tick calls
+    /// this too, which re-arms the listener if a pathological interleaving still got through.
+    fn drain_listener(&mut self, ports: &Ports) {
         let (mut created, mut died) = (false, 0u64);
-        let drained = ports.listener.try_wait(|e| match e.id.as_value() {
-            event_ids::PUBLISHER_CREATED => created = true,
-            event_ids::PUBLISHER_DEAD => died += e.count,
-            _ => {}
-        });
-        if let Err(e) = drained {
-            tracing::warn!("draining the listener failed: {e}");
+        for _ in 0..LISTENER_PASSES {
+            let drained = ports.listener.try_wait(|e| match e.id.as_value() {
+                event_ids::PUBLISHER_CREATED => created = true,
+                event_ids::PUBLISHER_DEAD => died += e.count,
+                _ => {}
+            });
+            match drained {
+                Ok(0) => break,
+                Ok(_) => {}
+                Err(e) => {
+                    tracing::warn!("draining the listener failed: {e}");
+                    break;
+                }
+            }
         }
         if died > 0 {
             tracing::warn!(died, "a publisher died");
@@ -322,17 +382,6 @@ impl State {
             // Connect to the new publisher before it can fill our buffer unconnected.
             self.update_connections(ports);
         }
-        self.drain(ports, on_event)
-    }
-
-    fn on_tick(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<(), ReceiveError> {
-        self.cleanup(ports);
-        self.update_connections(ports);
-        self.drain(ports, on_event)?;
-        if !self.stop {
-            self.emit(on_event, SceneEvent::Tick);
-        }
-        Ok(())
     }
 
     /// Connects to new publishers, then confirms that to them (see
@@ -349,17 +398,23 @@ impl State {
     }
 
     /// Receives until the buffer is empty, the callback stops, or no slot frees up within
-    /// a tick (the tick retries).
-    fn drain(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<(), ReceiveError> {
+    /// a tick (the tick retries). Returns how many samples it received.
+    fn drain(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<u64, ReceiveError> {
+        let first = self.stats.received;
         while !self.stop {
             if !self.slots.take(self.tick) {
-                return Ok(());
+                self.stats.drains_slot_timeout += 1;
+                break;
             }
             let slot = SlotGuard(Arc::clone(&self.slots));
             let sample = match ports.subscriber.receive() {
                 Ok(Some(sample)) => sample,
-                Ok(None) => return Ok(()),
-                Err(iceoryx2::port::ReceiveError::ExceedsMaxBorrows) => return Ok(()),
+                Ok(None) => break,
+                Err(iceoryx2::port::ReceiveError::ExceedsMaxBorrows) => {
+                    self.stats.drains_max_borrows += 1;
+                    tracing::debug!("iceoryx2 lends no further sample (ExceedsMaxBorrows)");
+                    break;
+                }
                 Err(e) => {
                     let service = ports.opened.options.service_name.clone();
                     return Err(ReceiveError::Receive { service, source: Box::new(e) });
@@ -384,7 +439,7 @@ impl State {
             };
             self.emit(on_event, event);
         }
-        Ok(())
+        Ok(self.stats.received - first)
     }
 
     fn record(&mut self, event: SequenceEvent) {
@@ -397,3 +452,7 @@ impl State {
         }
     }
 }
+
+#[cfg(test)]
+#[path = "subscriber_tests.rs"]
+mod tests;
