@@ -60,19 +60,26 @@ fn read_messages(files: &[PathBuf]) -> Result<Vec<OwnedMessage>> {
 }
 
 /// One end-to-end run: seconds from the workers' start to the aggregator's exit.
-fn e2e_run(root: &Path, halves: &[PathBuf; 2], n: usize, run: usize, timeout: Duration) -> Result<f64> {
+fn e2e_run(
+    root: &Path,
+    halves: &[PathBuf; 2],
+    n: usize,
+    run: usize,
+    timeout: Duration,
+) -> Result<support::E2e> {
     let service = format!("bench{}r{run}", std::process::id());
     let out = root.join(format!("dataset-{run}"));
     let workers: Vec<Vec<String>> =
         halves.iter().map(|d| vec!["replay".to_owned(), d.display().to_string()]).collect();
     let m = support::e2e(&out, &service, n as u64, &workers, timeout)?;
     let _ = std::fs::remove_dir_all(&out);
-    Ok(m.secs)
+    Ok(m)
 }
 
-/// Scenes/s of decode + score on the rayon pool over in-memory messages.
-fn scoring_parallel(msgs: &[OwnedMessage]) -> f64 {
-    let t = Instant::now();
+/// Scenes/s of decode + score on the rayon pool over in-memory messages, and the CPU
+/// seconds per scene it took.
+fn scoring_parallel(msgs: &[OwnedMessage]) -> (f64, f64) {
+    let (t, cpu) = (Instant::now(), support::self_cpu());
     msgs.par_iter().for_each_init(
         || (Scorer::new(GridShape::PAPER, CostModel::PAPER), None::<SceneScores>),
         |(scorer, scores), m| {
@@ -84,7 +91,8 @@ fn scoring_parallel(msgs: &[OwnedMessage]) -> f64 {
             std::hint::black_box(&scores);
         },
     );
-    msgs.len() as f64 / t.elapsed().as_secs_f64()
+    let n = msgs.len() as f64;
+    (n / t.elapsed().as_secs_f64(), (support::self_cpu() - cpu) / n)
 }
 
 /// Scenes/s of decode + score on this thread; `anchors_only` drops the detections.
@@ -190,14 +198,21 @@ fn main() -> Result<()> {
     );
 
     // (1) End to end beside scoring alone, interleaved run by run.
+    // CPU per scene, in ms: the aggregator's and the workers' in each end-to-end run (their
+    // rusage), scoring alone's (this process's).
     let (mut e2e, mut alone) = (Vec::new(), Vec::new());
+    let (mut agg_cpu, mut workers_cpu, mut alone_cpu) = (Vec::new(), Vec::new(), Vec::new());
     for run in 0..RUNS {
-        let secs = e2e_run(&root_path, &halves, n, run, timeout)?;
-        e2e.push(n as f64 / secs);
-        alone.push(scoring_parallel(&msgs));
+        let m = e2e_run(&root_path, &halves, n, run, timeout)?;
+        e2e.push(n as f64 / m.secs);
+        agg_cpu.push(m.aggregator_cpu * 1e3 / n as f64);
+        workers_cpu.push(m.workers_cpu * 1e3 / n as f64);
+        let (rate, cpu) = scoring_parallel(&msgs);
+        alone.push(rate);
+        alone_cpu.push(cpu * 1e3);
         println!(
-            "run {run}: end to end {:>7.0} scenes/s ({secs:.2} s) | scoring alone {:>7.0} scenes/s",
-            e2e[run], alone[run]
+            "run {run}: end to end {:>7.0} scenes/s ({:.2} s; CPU per scene: aggregator {:.3} ms, workers {:.3} ms) | scoring alone {:>7.0} scenes/s ({:.3} ms CPU per scene)",
+            e2e[run], m.secs, agg_cpu[run], workers_cpu[run], alone[run], alone_cpu[run]
         );
     }
     let (e2e_m, alone_m) = (median(e2e.clone()), median(alone.clone()));
@@ -208,6 +223,15 @@ fn main() -> Result<()> {
     );
     result(json!({"target": "end to end / scoring alone", "value": e2e_m / alone_m, "goal": ">= 0.80",
         "ok": e2e_m / alone_m >= 0.8}));
+    // Where the cores go. The workers share the two cores with the aggregator, so even an
+    // aggregator that cost exactly what scoring alone costs would reach only
+    // score / (score + workers) of scoring alone's rate.
+    let (agg_m, workers_m, alone_cpu_m) =
+        (median(agg_cpu.clone()), median(workers_cpu.clone()), median(alone_cpu));
+    result(json!({"bench": "pipeline", "what": "cpu_ms_per_scene", "aggregator_runs": agg_cpu,
+        "workers_runs": workers_cpu, "aggregator": agg_m, "workers": workers_m, "scoring_alone": alone_cpu_m,
+        "aggregator_over_scoring": agg_m / alone_cpu_m,
+        "bound_on_shared_cores": alone_cpu_m / (alone_cpu_m + workers_m)}));
 
     // (2) Per core: Tessera beside numpy.
     let peer = &msgs[..PEER_MAPS.min(n)];
@@ -232,6 +256,19 @@ fn main() -> Result<()> {
     println!(
         "| end to end: 2 replay workers -> iceoryx2 -> aggregate -> Parquet | {e2e_m:.0} | {:.2} (target >= 0.80) |",
         e2e_m / alone_m
+    );
+    println!();
+    println!("| CPU per scene (median of {RUNS} runs) | ms | vs scoring alone |");
+    println!("|---|---:|---:|");
+    println!("| scoring alone (decode + score_into) | {alone_cpu_m:.3} | 1.00 |");
+    println!(
+        "| aggregator, end to end (receive, score, build rows, encode, commit) | {agg_m:.3} | {:.2} |",
+        agg_m / alone_cpu_m
+    );
+    println!("| both replay workers, end to end | {workers_m:.3} | {:.2} |", workers_m / alone_cpu_m);
+    println!(
+        "| ceiling of end to end / scoring alone on shared cores, score / (score + workers) | | {:.2} |",
+        alone_cpu_m / (alone_cpu_m + workers_m)
     );
     println!();
     println!("| per core ({} maps) | median maps/s | Tessera / numpy |", peer.len());

@@ -71,6 +71,33 @@ pub struct E2e {
     pub peak_rss: u64,
     /// Bytes of the committed dataset.
     pub dataset_bytes: u64,
+    /// CPU seconds (user + system) the aggregator used, start-up and final commit included.
+    pub aggregator_cpu: f64,
+    /// CPU seconds the workers used together.
+    pub workers_cpu: f64,
+}
+
+/// CPU seconds (user + system) of this process's reaped children so far.
+pub fn children_cpu() -> f64 {
+    rusage(libc::RUSAGE_CHILDREN)
+}
+
+/// CPU seconds (user + system) of this process so far, every thread.
+pub fn self_cpu() -> f64 {
+    rusage(libc::RUSAGE_SELF)
+}
+
+fn rusage(who: libc::c_int) -> f64 {
+    // SAFETY: `getrusage` fills the zeroed struct it is given and reads nothing else.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        if libc::getrusage(who, &mut usage) != 0 {
+            return f64::NAN;
+        }
+        usage
+    };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
 fn vm_hwm(pid: u32) -> Option<u64> {
@@ -143,6 +170,8 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
         );
     }
     // Watchdog: poll the aggregator (and its peak memory) until it exits or time is up.
+    // Children's CPU is counted as they are reaped: the aggregator first, then the workers.
+    let cpu_before = children_cpu();
     let mut peak_rss = 0;
     let status = loop {
         if let Some(hwm) = vm_hwm(agg_pid) {
@@ -158,6 +187,7 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
         std::thread::sleep(Duration::from_millis(1));
     };
     let secs = t0.elapsed().as_secs_f64();
+    let cpu_aggregated = children_cpu();
     reader.join().expect("stderr reader");
     lines.extend(rx.try_iter());
     // The workers are done once the aggregator has everything; reap them (bounded).
@@ -169,11 +199,18 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
         let _ = c.kill();
         let _ = c.wait();
     }
+    let cpu_after = children_cpu();
     let last = lines.last().cloned().unwrap_or_default();
     if !status.success() || !last.contains(&format!("; {n} scenes committed")) {
         return Err(format!("aggregator {status}, last line {last:?}").into());
     }
-    Ok(E2e { secs, peak_rss, dataset_bytes: dir_bytes(out) })
+    Ok(E2e {
+        secs,
+        peak_rss,
+        dataset_bytes: dir_bytes(out),
+        aggregator_cpu: cpu_aggregated - cpu_before,
+        workers_cpu: cpu_after - cpu_aggregated,
+    })
 }
 
 /// Prints a machine-readable result line for `benches/report.py`: `RESULT {json}`.

@@ -68,8 +68,9 @@ pub struct SubscriberStats {
     pub notifications: u64,
     /// Wake-ups by the tick.
     pub ticks: u64,
-    /// Scenes received by the tick's drain rather than after a wake-up: a lost iceoryx2
-    /// notification (see `drain_listener`) or a slot freed late. Near zero when healthy.
+    /// Scenes received by the tick's drain rather than after a wake-up. Under load, scenes
+    /// the tick happened to reach first; a growing share of all scenes while the workers
+    /// wait means lost notifications (see `drain_listener`).
     pub received_on_tick: u64,
     /// Drains that ended because iceoryx2 refused to lend another sample
     /// (`ExceedsMaxBorrows`), retried on the next tick.
