@@ -3,7 +3,7 @@
 
 use crate::util::{run, table_spec_path};
 
-const TABLES: [&str; 6] = ["scenes", "regions", "detections", "labels", "ledger", "batches"];
+const TABLES: [&str; 7] = ["scenes", "regions", "detections", "labels", "ledger", "batches", "manifest"];
 
 #[test]
 fn markdown_lists_every_field_of_every_table() {

@@ -1,7 +1,7 @@
 //! The committed dataset: rolling, hive-partitioned Parquet files of the three score tables,
 //! each scene written exactly once per model version, across restarts.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -13,6 +13,7 @@ use tessera_store::{
 };
 
 use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord};
+use crate::keys::SceneKeys;
 use crate::partition::Partition;
 use crate::scored::ScoredScene;
 use crate::tables::ScoreTablesBuilder;
@@ -132,7 +133,7 @@ const TABLES: [Table; 3] = [Table::Scenes, Table::Regions, Table::Detections];
 pub struct Dataset {
     config: DatasetConfig,
     log: CommitLog,
-    seen: HashSet<(u64, String)>,
+    seen: SceneKeys,
     pending: BTreeMap<Partition, Pending>,
     committed_scenes: u64,
     next_file: u64,
@@ -163,7 +164,7 @@ impl Dataset {
         let (log, records, torn) = CommitLog::open(&config.root)?;
         let mut recovery =
             Recovery { commits: records.len() as u64, torn_record: torn, ..Recovery::default() };
-        let mut seen = HashSet::new();
+        let mut seen = SceneKeys::new();
         for r in &records {
             for f in &r.files {
                 let staged = StagedFile {
@@ -178,7 +179,9 @@ impl Dataset {
                 staged.publish()?;
             }
             for (model, ids) in &r.scenes {
-                seen.extend(ids.iter().map(|&id| (id, model.clone())));
+                for &id in ids {
+                    seen.insert(id, model);
+                }
             }
         }
         recovery.scenes = seen.len() as u64;
@@ -218,12 +221,12 @@ impl Dataset {
 
     /// Whether (scene, model version) is committed or pending.
     pub fn contains(&self, scene_id: u64, model_version: &str) -> bool {
-        self.seen.contains(&(scene_id, model_version.to_owned()))
+        self.seen.contains(scene_id, model_version)
     }
 
     /// Every (scene, model version) committed or pending.
-    pub fn keys(&self) -> impl Iterator<Item = (u64, &str)> {
-        self.seen.iter().map(|(id, m)| (*id, m.as_str()))
+    pub fn keys(&self) -> &SceneKeys {
+        &self.seen
     }
 
     /// Adds a scored scene (from its view and scores) unless it is already committed or
@@ -244,7 +247,7 @@ impl Dataset {
     /// into the partition's in-progress files (the only I/O it does; commits are
     /// [`Dataset::commit_due`]'s).
     pub fn add_scored(&mut self, scene: &ScoredScene, now: Instant) -> Result<Added, DatasetError> {
-        if !self.seen.insert((scene.scene_id(), scene.model_version.clone())) {
+        if !self.seen.insert(scene.scene_id(), &scene.model_version) {
             return Ok(Added::Duplicate);
         }
         let partition = Partition::of(&scene.model_version, scene.header.timestamp_us);

@@ -22,6 +22,7 @@
 
 pub mod commit_log;
 pub mod dataset;
+pub mod keys;
 pub mod partition;
 pub mod scored;
 pub mod service;
@@ -29,6 +30,7 @@ pub mod tables;
 pub mod writer;
 
 pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
+pub use keys::SceneKeys;
 pub use scored::{DetectionFields, Recycler, ScoredScene};
 pub use service::{AggregateConfig, AggregateError, Report, Status, StopReason, run};
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -17,7 +17,6 @@
 //! Shutdown: receive stops, waits for scoring to finish, and drops its sender; the writer
 //! sees the channel close, commits everything and returns.
 
-use std::collections::HashSet;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -32,6 +31,7 @@ use tessera_transport::{
 };
 
 use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
+use crate::keys::SceneKeys;
 use crate::scored::Recycler;
 use crate::writer::{Counters, Scored, writer};
 
@@ -126,7 +126,7 @@ pub enum StopReason {
 
 /// The receive side's state.
 struct Loop {
-    seen: HashSet<(u64, String)>,
+    seen: SceneKeys,
     tx: Sender<Scored>,
     forget: Receiver<(u64, String)>,
     done: (Sender<()>, Receiver<()>),
@@ -144,11 +144,11 @@ struct Loop {
 
 impl Loop {
     fn spawn(&mut self, scene: ReceivedScene) {
-        for key in self.forget.try_iter() {
-            self.seen.remove(&key); // refused by the scorer: a corrected resend is welcome
+        for (scene_id, model_version) in self.forget.try_iter() {
+            self.seen.remove(scene_id, &model_version); // refused by the scorer: a corrected resend is welcome
         }
         let view = scene.view();
-        if !self.seen.insert((view.header.scene_id, view.model_version.to_owned())) {
+        if !self.seen.insert(view.header.scene_id, view.model_version) {
             self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
             return;
         }
@@ -216,7 +216,7 @@ impl Loop {
 /// `on_status` is called on every tick (for a status line).
 pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Result<Report, AggregateError> {
     let (dataset, recovery) = Dataset::open(config.dataset.clone())?;
-    let seen: HashSet<(u64, String)> = dataset.keys().map(|(id, m)| (id, m.to_owned())).collect();
+    let seen = dataset.keys().clone();
     let committed_at_open = dataset.committed_scenes();
     let counters = Arc::new(Counters::default());
     counters.committed.store(committed_at_open, Ordering::Relaxed);
