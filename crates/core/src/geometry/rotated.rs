@@ -316,4 +316,57 @@ mod tests {
             assert!(!b.contains(ox, oy));
         }
     }
+
+    /// Every cell of the grid through the separating-axis test, no pruning and no shortcut:
+    /// the second method `cells_touched` (bounding-box candidates, the one-cell shortcut) is
+    /// checked against.
+    fn sat_only(b: &RotatedBox, g: &Grid) -> Vec<RegionId> {
+        let (u, v) = b.axes();
+        let (cx, cy) = (b.x() as f64, b.y() as f64);
+        let (hl, hw) = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
+        let corners = b.corners();
+        let span = |k: usize| {
+            let lo = corners.iter().map(|c| c[k]).fold(f64::MAX, f64::min);
+            (lo, corners.iter().map(|c| c[k]).fold(f64::MIN, f64::max))
+        };
+        let ((ax0, ax1), (ay0, ay1)) = (span(0), span(1));
+        let mut out = Vec::new();
+        for row in 0..g.shape().rows() as u32 {
+            for col in 0..g.shape().cols() as u32 {
+                let (x0, x1) = (g.col_border(col), g.col_border(col + 1));
+                let (y0, y1) = (g.row_border(row), g.row_border(row + 1));
+                let cell = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]];
+                let on_x = x1.min(ax1) - x0.max(ax0) > TOUCH_EPSILON;
+                let on_y = y1.min(ay1) - y0.max(ay0) > TOUCH_EPSILON;
+                if on_x && on_y && overlaps_on(&cell, u, cx, cy, hl) && overlaps_on(&cell, v, cx, cy, hw) {
+                    out.push(RegionId { row: row as u16, col: col as u16 });
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn random_boxes_touch_what_the_separating_axis_test_over_every_cell_finds() {
+        let g = paper_grid();
+        let (mut state, mut strips) = (0x2545_f491_4f6c_dd1d_u64, 0);
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..20_000 {
+            let (x, y) = (-48.0 + 96.0 * next(), -48.0 + 96.0 * next());
+            let (length, width) = (0.3 + 6.0 * next(), 0.2 + 2.5 * next());
+            let heading = std::f64::consts::TAU * next();
+            let b = RotatedBox::new(x as f32, y as f32, length as f32, width as f32, heading as f32).unwrap();
+            let got = cells_touched(&b, &g);
+            let rows: std::collections::BTreeSet<u16> = got.iter().map(|c| c.row).collect();
+            let cols: std::collections::BTreeSet<u16> = got.iter().map(|c| c.col).collect();
+            strips += (got.len() > 1 && (rows.len() == 1 || cols.len() == 1)) as usize;
+            assert_eq!(got, sat_only(&b, &g), "{b:?}");
+        }
+        assert!(strips > 1_000, "the walk covers boxes straddling borders: {strips} in a strip of cells");
+    }
 }
