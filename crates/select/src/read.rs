@@ -408,7 +408,18 @@ fn read_detections(data_dir: &Path, pool: &Pool, progress: Progress<'_>) -> Resu
 }
 
 /// Sentinel of an unwritten score slot: a NaN pattern, never a stored value (NaNs are refused).
+/// Slots hold `bits ^ UNSET`, so zeroed memory (no initialising pass over the 40 M slots of
+/// the paper-scale pool: the allocator hands out zero pages) reads back as unwritten.
 const UNSET: u32 = u32::MAX;
+
+/// `v` seen as atomics, for the scan's tasks to store into concurrently.
+fn as_atomic(v: &mut [u32]) -> &[AtomicU32] {
+    const _: () = assert!(align_of::<AtomicU32>() == align_of::<u32>());
+    // SAFETY: `AtomicU32` has the size and bit validity of `u32` (std docs) and, checked
+    // above, its alignment; the exclusive borrow of `v` lasts as long as the returned
+    // slice, so no plain access overlaps the atomic ones.
+    unsafe { &*(v as *mut [u32] as *const [AtomicU32]) }
+}
 
 fn score_columns(c: Criterion) -> Vec<&'static str> {
     match c {
@@ -432,7 +443,8 @@ fn read_regions(
     let files = files::open(Table::Regions, &paths, &cols)?;
     let hw = pool.hw();
     let (h, w) = (pool.grid.rows(), pool.grid.cols());
-    let slots: Vec<AtomicU32> = (0..pool.len() * hw).map(|_| AtomicU32::new(UNSET)).collect();
+    let mut raw = vec![0u32; pool.len() * hw];
+    let slots = as_atomic(&mut raw);
     let weight = match criterion {
         Criterion::Mix(w) => w as f32,
         _ => 1.0,
@@ -466,14 +478,14 @@ fn read_regions(
                     [x] => x[i],
                     _ => unreachable!("one or two score columns"),
                 };
-                slots[s * hw + r as usize * w as usize + c as usize].store(v.to_bits(), Ordering::Relaxed);
+                slots[s * hw + r as usize * w as usize + c as usize]
+                    .store(v.to_bits() ^ UNSET, Ordering::Relaxed);
             }
             written.fetch_add(b.num_rows() as u64, Ordering::Relaxed);
             Ok(())
         },
     )?;
-    let scores: Vec<u32> = slots.into_iter().map(AtomicU32::into_inner).collect();
-    if let Some(pos) = scores.iter().position(|&b| b == UNSET) {
+    if let Some(pos) = raw.iter().position(|&b| b == 0) {
         let cell = pos % hw;
         return Err(ReadError::MissingRegion {
             scene_id: pool.scenes.id[pos / hw],
@@ -484,7 +496,7 @@ fn read_regions(
     if written.into_inner() != (pool.len() * hw) as u64 {
         return Err(find_duplicate_region(&files, pool));
     }
-    Ok(scores.into_iter().map(f32::from_bits).collect())
+    Ok(raw.into_iter().map(|b| f32::from_bits(b ^ UNSET)).collect())
 }
 
 /// The slow path of an incomplete regions table: reads the keys again, in file order, and

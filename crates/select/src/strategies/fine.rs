@@ -160,13 +160,39 @@ pub(crate) fn build_chunk(
     chunk
 }
 
+/// A scene's place in the walk. With the chunk built up front (`Chunk` ranking), its cost,
+/// score and length; without (`Score` ranking, see [`Fine::keys`]), a lower bound of its cost.
 #[derive(Debug, Clone, Copy)]
 struct SceneKey {
     scene: u32,
     key: f64,
-    chunk_cost: f64,
-    chunk_score: f64,
-    chunk_len: u32,
+    chunk: Option<ChunkSummary>,
+    /// No chunk of this scene costs less (see [`chunk_cost_floor`]).
+    cost_floor: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ChunkSummary {
+    cost: f64,
+    score: f64,
+    len: u32,
+}
+
+/// A lower bound of the cost of scene `s`'s M-chunk, without building it: the chunk opens
+/// the scene (or adds a region to an opened one) and covers at least `min(M, U)` new actors
+/// (`U`: the scene's detections not returned before that touch some region), each costing
+/// at least the cheapest class. (An unreturned detection touches no labeled region, so its
+/// cells stay candidates until it is covered: `build_chunk` always reaches `min(M, U)`.)
+/// Shaded by a relative 1e-12 so that rounding in the chunk's own sum cannot put it above.
+fn chunk_cost_floor(pool: &Pool, cm: &CostModel, s: usize, m: u32) -> f64 {
+    let dets = pool.detections();
+    let unlabeled =
+        dets.of_scene(s).filter(|&d| !pool.labeled().detection(d) && !dets.cells_of(d).is_empty()).count()
+            as u32;
+    let cheapest =
+        tessera_core::ActorClass::ALL.iter().map(|&c| cm.actor_cost(c)).fold(f64::INFINITY, f64::min);
+    let floor = overhead(cm, pool.is_opened(s)) + m.min(unlabeled) as f64 * cheapest;
+    floor * (1.0 - 1e-12)
 }
 
 impl Fine {
@@ -179,7 +205,12 @@ impl Fine {
         sel
     }
 
-    fn keys(&self, pool: &Pool, cm: &CostModel, scores: &[f32]) -> Vec<SceneKey> {
+    /// Every eligible scene's key. With the `Score` ranking and no negative score, chunks are
+    /// not built here: the key is the scene's score, a scene with key 0 has no chunk worth
+    /// taking (its chunk's score is 0), and the walk builds only the chunks it may take —
+    /// the others are skipped on their cost floor exactly where their chunk's cost would
+    /// have skipped them. (At paper scale this built ~100,000 chunks for ~4,000 taken.)
+    fn keys(&self, pool: &Pool, cm: &CostModel, scores: &[f32], lazy: bool) -> Vec<SceneKey> {
         let hw = pool.hw();
         let eligible: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
         eligible
@@ -187,23 +218,26 @@ impl Fine {
             .map_init(Scratch::default, |scratch, &s| {
                 let s = s as usize;
                 let sc = &scores[s * hw..(s + 1) * hw];
+                let scene_score = || match pool.is_opened(s) {
+                    false => sc.iter().map(|&x| x as f64).sum::<f64>(),
+                    true => (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>(),
+                };
+                let cost_floor = chunk_cost_floor(pool, cm, s, self.m);
+                if lazy {
+                    return SceneKey { scene: s as u32, key: scene_score(), chunk: None, cost_floor };
+                }
                 let mut coster = SceneCoster::new(pool, cm, s);
                 let chunk = build_chunk(&mut coster, pool, cm, sc, self.m, scratch);
-                let chunk_cost = chunk.costs.iter().sum::<f64>();
-                let key = match self.ranking {
-                    SceneRanking::Score if !pool.is_opened(s) => sc.iter().map(|&x| x as f64).sum::<f64>(),
-                    SceneRanking::Score => {
-                        (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>()
-                    }
-                    SceneRanking::ChunkValue => cm.value(chunk.score, chunk_cost),
+                let summary = ChunkSummary {
+                    cost: chunk.costs.iter().sum(),
+                    score: chunk.score,
+                    len: chunk.cells.len() as u32,
                 };
-                SceneKey {
-                    scene: s as u32,
-                    key,
-                    chunk_cost,
-                    chunk_score: chunk.score,
-                    chunk_len: chunk.cells.len() as u32,
-                }
+                let key = match self.ranking {
+                    SceneRanking::Score => scene_score(),
+                    SceneRanking::ChunkValue => cm.value(summary.score, summary.cost),
+                };
+                SceneKey { scene: s as u32, key, chunk: Some(summary), cost_floor }
             })
             .collect()
     }
@@ -223,9 +257,18 @@ impl Strategy for Fine {
         if self.m == 0 {
             return Ok(self.unconstrained(pool, ctx, scores));
         }
+        let lazy = self.ranking == SceneRanking::Score && scores.par_iter().all(|&x| x >= 0.0);
+        Ok(self.walk(pool, ctx, scores, lazy))
+    }
+}
+
+impl Fine {
+    /// Steps 1–4 of the module docs for `m > 0`; `lazy` builds chunks only in the walk (see
+    /// [`Fine::keys`]), with the same result.
+    fn walk(&self, pool: &Pool, ctx: &SelectContext, scores: &[f32], lazy: bool) -> Selection {
         let cm = &ctx.cost_model;
         let hw = pool.hw();
-        let keys = self.keys(pool, cm, scores);
+        let keys = self.keys(pool, cm, scores, lazy);
         let first_block = 1024;
         let ranked = Ranked::new(keys, first_block, |a: &SceneKey, b: &SceneKey| {
             b.key.total_cmp(&a.key).then(a.scene.cmp(&b.scene))
@@ -237,10 +280,14 @@ impl Strategy for Fine {
         let mut scratch = Scratch::default();
         let slack = 1e-9 * spend.budget.abs().max(1.0);
         for k in ranked {
-            if k.chunk_len == 0 || k.chunk_score <= 0.0 {
+            let (worthless, cost) = match k.chunk {
+                Some(c) => (c.len == 0 || c.score <= 0.0, c.cost),
+                None => (k.key <= 0.0, k.cost_floor),
+            };
+            if worthless {
                 continue;
             }
-            if spend.spent + k.chunk_cost > spend.budget + slack {
+            if spend.spent + cost > spend.budget + slack {
                 sel.skipped += 1;
                 continue;
             }
@@ -248,6 +295,10 @@ impl Strategy for Fine {
             let mut coster = SceneCoster::new(pool, cm, s);
             let chunk =
                 build_chunk(&mut coster, pool, cm, &scores[s * hw..(s + 1) * hw], self.m, &mut scratch);
+            if k.chunk.is_none() && spend.spent + chunk.costs.iter().sum::<f64>() > spend.budget + slack {
+                sel.skipped += 1; // where the chunk's cost, known up front, would have skipped it
+                continue;
+            }
             match spend.try_spend(chunk.costs.iter().copied()) {
                 Some(total) => {
                     spend.spent = total;
@@ -266,6 +317,10 @@ impl Strategy for Fine {
             let mut greedy = RegionGreedy { pool, cm, scores, states };
             greedy.run(&opened, &mut spend, &mut sel);
         }
-        Ok(sel)
+        sel
     }
 }
+
+#[cfg(test)]
+#[path = "fine_tests.rs"]
+mod tests;
