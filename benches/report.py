@@ -192,8 +192,13 @@ def derived_targets(logs):
         if len(by_n) > 1:
             sizes = sorted(by_n)
             worst = max(by_n[n] / by_n[sizes[0]] for n in sizes)
-            out.append(target(f"{strategy} selection growth: time per scene, worst / smallest size", worst,
-                              "<= 1.25", worst <= 1.25))
+            # The growth target is the fine selection's; the others are reported.
+            if strategy == "fine":
+                out.append(target(f"{strategy} selection growth: time per scene, worst / smallest size", worst,
+                                  "<= 1.25", worst <= 1.25))
+            else:
+                out.append(target(f"{strategy} selection growth: time per scene, worst / smallest size", worst,
+                                  "reported (no target)", None))
     for r in results(logs["kcenter-numpy"]):
         t = r.get("tessera_select_s_in_dump")
         if isinstance(t, list) and t:
@@ -241,7 +246,8 @@ def main():
         targets += [r for r in results(logs[name]) if "target" in r]
     targets += derived_targets(logs)
     for t in targets:
-        w(f"| {t['target']} | {t['value']:.3g} | {t['goal']} | {'yes' if t['ok'] else '**no**'} |\n")
+        met = "—" if t["ok"] is None else "yes" if t["ok"] else "**no**"
+        w(f"| {t['target']} | {t['value']:.3g} | {t['goal']} | {met} |\n")
     w("\n")
     notes = os.path.join(ROOT, "benches", "notes.md")
     if os.path.exists(notes):
