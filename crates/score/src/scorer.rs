@@ -298,7 +298,9 @@ impl Scorer {
         let n = view.detections.len();
         // Every detection's H_P in one vectorised pass (weights were validated by `decode`).
         self.weights.clear();
-        self.weights.extend(view.detections.iter().flat_map(|d| d.mixture_weights().iter().copied()));
+        for d in view.detections.iter() {
+            self.weights.extend_from_slice(d.mixture_weights());
+        }
         self.terms.resize(n * k, 0.0);
         self.entropies.resize(n, 0.0);
         if n > 0 {
