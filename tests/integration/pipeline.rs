@@ -12,6 +12,8 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::UInt64Type;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
+use tessera_testkit::{files_under, parquet_files_under};
+
 use crate::util::{python, repo_root, temp_dir, tessera};
 
 /// Generous: a watchdog, not a performance bound.
@@ -74,15 +76,11 @@ fn wait(mut child: Child, what: &str) -> std::process::Output {
     }
 }
 
-fn parquet_files(dir: &Path) -> Vec<PathBuf> {
-    walk(dir).into_iter().filter(|p| p.extension().is_some_and(|x| x == "parquet")).collect()
-}
-
 /// Scene id → how many times it appears in the committed `table`. Opens every file (an
 /// unreadable one fails the test).
 fn scene_counts(root: &Path, table: &str) -> BTreeMap<u64, usize> {
     let mut counts = BTreeMap::new();
-    for f in parquet_files(&root.join(table)) {
+    for f in parquet_files_under(&root.join(table)) {
         let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&f).unwrap())
             .unwrap_or_else(|e| panic!("{} is unreadable: {e}", f.display()));
         for b in reader.build().unwrap() {
@@ -180,22 +178,9 @@ fn issue_5_aggregator_killed_mid_stream_recovers_exactly_once() {
     assert_exactly_once(&out, 0..200);
     // No in-progress leftovers are visible to a reader.
     let hidden: Vec<_> =
-        walk(&out).into_iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).collect();
+        files_under(&out).into_iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).collect();
     assert!(hidden.is_empty(), "{hidden:?}");
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).into_iter().flatten() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
 }
 
 #[test]
@@ -276,7 +261,7 @@ fn issue_4_replayed_prediction_logs_score_like_the_live_worker() {
     for table in ["regions", "detections"] {
         let rows = |root: &Path| {
             let mut all: Vec<String> = Vec::new();
-            for f in parquet_files(&root.join(table)) {
+            for f in parquet_files_under(&root.join(table)) {
                 for b in
                     ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
                 {
@@ -365,7 +350,7 @@ fn issue_7_select_oracle_ingest_continue() {
     ]);
     assert!(err.contains("recorded: true cost"), "{err}");
     let listing = |d: &str| {
-        let mut v: Vec<(String, Vec<u8>)> = walk(Path::new(d))
+        let mut v: Vec<(String, Vec<u8>)> = files_under(Path::new(d))
             .into_iter()
             .map(|f| (f.display().to_string(), std::fs::read(&f).unwrap()))
             .collect();

@@ -17,6 +17,7 @@ use tessera_message::{OwnedMessage, decode};
 use tessera_schema::Table;
 use tessera_score::{Scorer, reference};
 use tessera_sim::{SimConfig, Simulator, export::encode_scene};
+use tessera_testkit::{files_under, parquet_files_under};
 
 fn messages(n: u64) -> Vec<OwnedMessage> {
     let mut config = SimConfig::default();
@@ -42,15 +43,8 @@ fn add_all(ds: &mut Dataset, msgs: &[OwnedMessage]) -> Vec<Added> {
         .collect()
 }
 
-fn parquet_files(dir: &Path) -> Vec<PathBuf> {
-    let mut out: Vec<PathBuf> =
-        walk(dir).into_iter().filter(|p| p.extension().is_some_and(|x| x == "parquet")).collect();
-    out.sort();
-    out
-}
-
 fn read(root: &Path, table: Table) -> Vec<arrow_array::RecordBatch> {
-    parquet_files(&root.join(table.name()))
+    parquet_files_under(&root.join(table.name()))
         .into_iter()
         .flat_map(|f| {
             ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
@@ -78,7 +72,7 @@ fn committed_rows_equal_the_reference_scores() {
     ds.commit_all().unwrap();
     assert_eq!(scene_ids(&root), (0..12).collect::<Vec<_>>());
     // Files live in hive partitions.
-    let f = &parquet_files(&root.join("regions"))[0];
+    let f = &parquet_files_under(&root.join("regions"))[0];
     let rel = f.strip_prefix(&root).unwrap().to_string_lossy().into_owned();
     assert!(rel.starts_with("regions/model=sim-v1/date=2020-09-13/part-"), "{rel}");
     // Region rows against the scalar reference scorer.
@@ -149,7 +143,7 @@ fn files_roll_by_scene_count_and_by_age() {
     let aged: Vec<u64> =
         ds.commit_due(now + Duration::from_secs(3600)).unwrap().iter().map(|c| c.scenes).collect();
     assert_eq!(aged, vec![2], "age rolls the rest");
-    assert_eq!(parquet_files(&root.join("regions")).len(), 3);
+    assert_eq!(parquet_files_under(&root.join("regions")).len(), 3);
     std::fs::remove_dir_all(&root).unwrap();
 }
 
@@ -179,7 +173,7 @@ fn every_crash_state_recovers_to_complete_committed_files() {
     // State 2: a record whose files were not yet renamed: they are rolled forward.
     let temp = "scenes/model=sim-v1/date=2020-09-13/.inprogress-c00000001.parquet.tmp";
     let dest = "scenes/model=sim-v1/date=2020-09-13/part-00000001.parquet";
-    let src = parquet_files(&root.join("scenes"))[0].clone();
+    let src = parquet_files_under(&root.join("scenes"))[0].clone();
     std::fs::copy(&src, root.join(temp)).unwrap();
     let record = CommitRecord {
         commit: 1,
@@ -226,8 +220,9 @@ fn interleaved_partitions_stream_batches_and_commit_in_any_order() {
     let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
     let msgs = messages(10);
     let mut add = |ds: &mut Dataset, i: usize, model: &str| add_as(ds, &mut scorer, &msgs[i], model);
-    let in_progress =
-        |root: &Path| walk(root).iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).count();
+    let in_progress = |root: &Path| {
+        files_under(root).iter().filter(|p| p.to_string_lossy().contains(".inprogress-")).count()
+    };
     let (mut ds, _) = Dataset::open(cfg.clone()).unwrap();
     for i in 0..3 {
         assert_eq!(add(&mut ds, i, "a"), (Added::Accepted, vec![]));
@@ -250,7 +245,7 @@ fn interleaved_partitions_stream_batches_and_commit_in_any_order() {
     assert_eq!(add(&mut ds, 0, "a").0, Added::Duplicate, "committed before the reopening");
     assert_eq!(add(&mut ds, 5, "b").0, Added::Accepted);
     ds.commit_all().unwrap();
-    let names: Vec<String> = parquet_files(&root.join("scenes"))
+    let names: Vec<String> = parquet_files_under(&root.join("scenes"))
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
@@ -286,27 +281,13 @@ fn file_numbers_after_a_crash_never_collide_with_committed_names() {
     assert_eq!((rec.commits, rec.removed_in_progress), (1, 3));
     add(&mut ds, 2, "b");
     add(&mut ds, 3, "b");
-    let names: Vec<String> = parquet_files(&root.join("scenes"))
+    let names: Vec<String> = parquet_files_under(&root.join("scenes"))
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
     assert_eq!(names, ["part-00000001.parquet", "part-00000002.parquet"]);
     assert_eq!(scene_ids(&root).len(), 4);
     std::fs::remove_dir_all(&root).unwrap();
-}
-
-/// Every file under `dir`, recursively.
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).into_iter().flatten() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
 }
 
 /// Scores message `m` as model version `model`, adds it, and commits what is due.

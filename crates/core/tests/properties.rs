@@ -8,25 +8,7 @@ use tessera_core::entropy::{self, KERNEL_MAX_ABS_ERROR, reference};
 use tessera_core::geometry::GridShape;
 use tessera_core::prelude::*;
 use tessera_core::{MixtureError, ProbabilityError};
-
-/// Cells hit by a lattice of points strictly inside the box, `step` apart in the box frame.
-fn sampled_cells(b: &RotatedBox, grid: &Grid, step: f64) -> BTreeSet<RegionId> {
-    let (l, w) = (b.length() as f64, b.width() as f64);
-    let (nl, nw) = ((l / step).ceil() as usize, (w / step).ceil() as usize);
-    let (s, c) = (b.heading() as f64).sin_cos();
-    let mut cells = BTreeSet::new();
-    for i in 0..nl {
-        let a = -l / 2.0 + (i as f64 + 0.5) * l / nl as f64;
-        for j in 0..nw {
-            let bb = -w / 2.0 + (j as f64 + 0.5) * w / nw as f64;
-            let (x, y) = (b.x() as f64 + a * c - bb * s, b.y() as f64 + a * s + bb * c);
-            if let Some(r) = grid.cell_of(x, y) {
-                cells.insert(r);
-            }
-        }
-    }
-    cells
-}
+use tessera_testkit::sampled_cells;
 
 /// Area of the box clipped to an axis-aligned rectangle (Sutherland–Hodgman).
 fn clipped_area(b: &RotatedBox, r: Rect) -> f64 {

@@ -1,7 +1,6 @@
 //! Shared fixtures.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{ActorClass, Extent, Grid, RegionId, RotatedBox};
@@ -10,32 +9,7 @@ use tessera_select::rng::Rng;
 use tessera_select::{Batch, BatchRow};
 use tessera_store::LabelRow;
 
-/// A directory under the system temp dir, removed on drop.
-pub struct TempDir(pub PathBuf);
-
-impl TempDir {
-    pub fn new(name: &str) -> Self {
-        static N: AtomicU64 = AtomicU64::new(0);
-        let p = std::env::temp_dir().join(format!(
-            "tessera-labels-test-{}-{}-{name}",
-            std::process::id(),
-            N.fetch_add(1, Ordering::Relaxed)
-        ));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+pub use tessera_testkit::TempDir;
 
 /// A ground-truth actor.
 pub fn actor(scene_id: u64, track_id: u64, class: ActorClass, b: RotatedBox) -> LabelRow {

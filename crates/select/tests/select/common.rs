@@ -1,8 +1,5 @@
 //! Shared fixtures: temp dirs, random instances, a reference cost model and brute force.
 
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-
 use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::GridShape;
 use tessera_core::prelude::*;
@@ -10,32 +7,7 @@ use tessera_select::rng::Rng;
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{Criterion, Ledger, LedgerRow, Pool, Selection};
 
-/// A directory under the system temp dir, removed on drop.
-pub struct TempDir(pub PathBuf);
-
-impl TempDir {
-    pub fn new(name: &str) -> Self {
-        static N: AtomicU64 = AtomicU64::new(0);
-        let p = std::env::temp_dir().join(format!(
-            "tessera-select-test-{}-{}-{name}",
-            std::process::id(),
-            N.fetch_add(1, Ordering::Relaxed)
-        ));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+pub use tessera_testkit::TempDir;
 
 /// A random selection problem.
 #[derive(Debug, Clone)]
