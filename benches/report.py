@@ -227,6 +227,9 @@ def main():
     commit = open(commit_file).read().strip() if os.path.exists(commit_file) else "?"
     rerun_file = os.path.join(res_dir, "rerun")
     reruns = [line.split() for line in open(rerun_file)] if os.path.exists(rerun_file) else []
+    # A step re-run more than once: its latest run is the one whose log the report reads.
+    latest = {name: commit for name, commit in reruns}
+    reruns = [(name, latest[name]) for name in dict.fromkeys(name for name, _ in reruns)]
     w = sys.stdout.write
     w("# Benchmark results\n\n")
     w(f"Written by `benches/run` on {datetime.date.today().isoformat()} at commit `{commit}`; every number "
