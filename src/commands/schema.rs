@@ -4,7 +4,7 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use tessera_schema::{Table, TableSpec};
+use tessera_schema::Table;
 
 /// Print the schema of a table Tessera reads or writes (all tables without an argument).
 #[derive(Debug, Args)]
@@ -26,53 +26,55 @@ enum SchemaFormat {
     Arrow,
 }
 
-/// One printable table: the score and selection tables of `tessera-schema`, and the
+/// One printable table: a score or selection table of `tessera-schema`, or the
 /// partial-supervision manifest, whose spec lives with its writer in `tessera-labels`.
-struct Listed {
-    name: &'static str,
-    spec: &'static TableSpec,
-    json: &'static str,
-    /// The Arrow schema, pretty-printed.
-    arrow: String,
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Listed {
+    Table(Table),
+    Manifest,
 }
 
-fn listed() -> Vec<Listed> {
-    let mut all: Vec<Listed> = Table::ALL
-        .iter()
-        .map(|&t| Listed {
-            name: t.name(),
-            spec: t.spec(),
-            json: t.spec_json(),
-            arrow: format!("{:#?}", t.schema()),
-        })
-        .collect();
-    use tessera_labels::manifest;
-    all.push(Listed {
-        name: "manifest",
-        spec: manifest::spec(),
-        json: manifest::SPEC_JSON,
-        arrow: format!("{:#?}", manifest::schema()),
-    });
-    all
+impl Listed {
+    fn all() -> Vec<Listed> {
+        Table::ALL.into_iter().map(Listed::Table).chain([Listed::Manifest]).collect()
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Listed::Table(t) => t.name(),
+            Listed::Manifest => "manifest",
+        }
+    }
+
+    fn text(self, format: SchemaFormat) -> String {
+        use tessera_labels::manifest;
+        match (self, format) {
+            (Listed::Table(t), SchemaFormat::Markdown) => t.spec().to_markdown(),
+            (Listed::Table(t), SchemaFormat::Json) => t.spec_json().to_owned(),
+            (Listed::Table(t), SchemaFormat::Arrow) => format!("{:#?}\n", t.schema()),
+            (Listed::Manifest, SchemaFormat::Markdown) => manifest::spec().to_markdown(),
+            (Listed::Manifest, SchemaFormat::Json) => manifest::SPEC_JSON.to_owned(),
+            (Listed::Manifest, SchemaFormat::Arrow) => format!("{:#?}\n", manifest::schema()),
+        }
+    }
 }
 
 /// Runs `tessera schema`.
 pub fn run(args: SchemaArgs) -> Result<()> {
-    let mut tables = listed();
-    if let Some(name) = args.table.as_deref() {
-        if !tables.iter().any(|t| t.name == name) {
-            let known: Vec<&str> = tables.iter().map(|t| t.name).collect();
-            bail!("unknown table {name:?}; tables are: {}", known.join(", "));
-        }
-        tables.retain(|t| t.name == name);
-    }
+    let all = Listed::all();
+    let tables: Vec<Listed> = match args.table.as_deref() {
+        None => all,
+        Some(name) => match all.iter().find(|t| t.name() == name) {
+            Some(&t) => vec![t],
+            None => {
+                let known: Vec<&str> = all.iter().map(|t| t.name()).collect();
+                bail!("unknown table {name:?}; tables are: {}", known.join(", "));
+            }
+        },
+    };
     let mut out = std::io::stdout().lock();
     for t in tables {
-        let text = match args.format {
-            SchemaFormat::Markdown => t.spec.to_markdown(),
-            SchemaFormat::Json => t.json.to_owned(),
-            SchemaFormat::Arrow => t.arrow + "\n",
-        };
+        let text = t.text(args.format);
         match writeln!(out, "{text}") {
             // A closed pipe (`tessera schema | head`) is the reader's choice, not an error.
             Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),

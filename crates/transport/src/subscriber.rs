@@ -336,7 +336,7 @@ impl State {
         self.drain_listener(ports);
         let received = self.drain(ports, on_event)?;
         if received > 0 {
-            // Scenes no wake-up announced: a lost notification, or a slot freed late.
+            // Reached by the tick before a wake-up did; see `SubscriberStats::received_on_tick`.
             self.stats.received_on_tick += received;
             tracing::debug!(received, "scenes found by the tick");
         }

@@ -160,22 +160,22 @@ pub(crate) fn build_chunk(
     chunk
 }
 
-/// A scene's place in the walk. With the chunk built up front (`Chunk` ranking), its cost,
-/// score and length; without (`Score` ranking, see [`Fine::keys`]), a lower bound of its cost.
+/// A scene's place in the walk.
 #[derive(Debug, Clone, Copy)]
 struct SceneKey {
     scene: u32,
     key: f64,
-    chunk: Option<ChunkSummary>,
-    /// No chunk of this scene costs less (see [`chunk_cost_floor`]).
-    cost_floor: f64,
+    chunk: ChunkPlan,
 }
 
+/// What the walk knows of a scene's chunk before it builds it.
 #[derive(Debug, Clone, Copy)]
-struct ChunkSummary {
-    cost: f64,
-    score: f64,
-    len: u32,
+enum ChunkPlan {
+    /// Built up front (the `ChunkValue` ranking needs it): its cost, score and length.
+    Built { cost: f64, score: f64, len: u32 },
+    /// Not built yet (`Score` ranking, see [`Fine::keys`]): no chunk of the scene costs less
+    /// than this (see [`chunk_cost_floor`]).
+    Floor(f64),
 }
 
 /// A lower bound of the cost of scene `s`'s M-chunk, without building it: the chunk opens
@@ -222,22 +222,22 @@ impl Fine {
                     false => sc.iter().map(|&x| x as f64).sum::<f64>(),
                     true => (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>(),
                 };
-                let cost_floor = chunk_cost_floor(pool, cm, s, self.m);
                 if lazy {
-                    return SceneKey { scene: s as u32, key: scene_score(), chunk: None, cost_floor };
+                    let chunk = ChunkPlan::Floor(chunk_cost_floor(pool, cm, s, self.m));
+                    return SceneKey { scene: s as u32, key: scene_score(), chunk };
                 }
                 let mut coster = SceneCoster::new(pool, cm, s);
                 let chunk = build_chunk(&mut coster, pool, cm, sc, self.m, scratch);
-                let summary = ChunkSummary {
-                    cost: chunk.costs.iter().sum(),
-                    score: chunk.score,
-                    len: chunk.cells.len() as u32,
-                };
+                let (cost, score) = (chunk.costs.iter().sum::<f64>(), chunk.score);
                 let key = match self.ranking {
                     SceneRanking::Score => scene_score(),
-                    SceneRanking::ChunkValue => cm.value(summary.score, summary.cost),
+                    SceneRanking::ChunkValue => cm.value(score, cost),
                 };
-                SceneKey { scene: s as u32, key, chunk: Some(summary), cost_floor }
+                SceneKey {
+                    scene: s as u32,
+                    key,
+                    chunk: ChunkPlan::Built { cost, score, len: chunk.cells.len() as u32 },
+                }
             })
             .collect()
     }
@@ -281,8 +281,8 @@ impl Fine {
         let slack = 1e-9 * spend.budget.abs().max(1.0);
         for k in ranked {
             let (worthless, cost) = match k.chunk {
-                Some(c) => (c.len == 0 || c.score <= 0.0, c.cost),
-                None => (k.key <= 0.0, k.cost_floor),
+                ChunkPlan::Built { cost, score, len } => (len == 0 || score <= 0.0, cost),
+                ChunkPlan::Floor(floor) => (k.key <= 0.0, floor),
             };
             if worthless {
                 continue;
@@ -295,8 +295,10 @@ impl Fine {
             let mut coster = SceneCoster::new(pool, cm, s);
             let chunk =
                 build_chunk(&mut coster, pool, cm, &scores[s * hw..(s + 1) * hw], self.m, &mut scratch);
-            if k.chunk.is_none() && spend.spent + chunk.costs.iter().sum::<f64>() > spend.budget + slack {
-                sel.skipped += 1; // where the chunk's cost, known up front, would have skipped it
+            // Only a floor was checked above: skip where the chunk's cost, known up front,
+            // would have skipped it (a chunk built up front is the same chunk, and passes).
+            if spend.spent + chunk.costs.iter().sum::<f64>() > spend.budget + slack {
+                sel.skipped += 1;
                 continue;
             }
             match spend.try_spend(chunk.costs.iter().copied()) {
