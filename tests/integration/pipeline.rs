@@ -31,6 +31,21 @@ fn sim_config(dir: &Path) -> PathBuf {
     path
 }
 
+/// What a pipeline test sets up: its temporary directory, a small simulator config in it, a
+/// service name of its own, and where the aggregator commits.
+struct Case {
+    dir: PathBuf,
+    config: PathBuf,
+    svc: String,
+    out: PathBuf,
+}
+
+fn case(name: &str) -> Case {
+    let dir = temp_dir(&format!("pipeline-{name}"));
+    let config = sim_config(&dir);
+    Case { out: dir.join("dataset"), config, svc: service(name), dir }
+}
+
 /// An aggregator that stops at `expect` committed scenes, or else `idle` seconds after the
 /// last scene.
 fn aggregator(out: &Path, service: &str, expect: Option<u64>, idle: u64) -> Child {
@@ -103,10 +118,7 @@ fn assert_exactly_once(root: &Path, scenes: std::ops::Range<u64>) {
 
 #[test]
 fn issue_5_several_workers_deliver_every_scene_exactly_once() {
-    let dir = temp_dir("pipeline-many");
-    let config = sim_config(&dir);
-    let svc = service("many");
-    let out = dir.join("dataset");
+    let Case { dir, config, svc, out } = case("many");
     // Stops 5 s after the last scene: an `--expect` would stop it while the overlapping
     // worker is still sending duplicates, and fail that worker's sends (correctly).
     let agg = aggregator(&out, &svc, None, 5);
@@ -151,10 +163,7 @@ fn issue_5_several_workers_deliver_every_scene_exactly_once() {
 
 #[test]
 fn issue_5_aggregator_killed_mid_stream_recovers_exactly_once() {
-    let dir = temp_dir("pipeline-kill");
-    let config = sim_config(&dir);
-    let svc = service("kill");
-    let out = dir.join("dataset");
+    let Case { dir, config, svc, out } = case("kill");
     let mut agg = aggregator(&out, &svc, None, 120);
     let w = worker(&svc, 1, 0, 200, &config);
     // Let some commits happen, then SIGKILL the aggregator mid-stream.
@@ -185,10 +194,7 @@ fn issue_5_aggregator_killed_mid_stream_recovers_exactly_once() {
 
 #[test]
 fn issue_5_sigterm_drains_and_commits() {
-    let dir = temp_dir("pipeline-term");
-    let config = sim_config(&dir);
-    let svc = service("term");
-    let out = dir.join("dataset");
+    let Case { dir, config, svc, out } = case("term");
     let agg = tessera()
         .args(["aggregate", "--out", out.to_str().unwrap(), "--service", &svc, "--roll-secs", "3600"])
         .stderr(Stdio::piped())
@@ -210,10 +216,7 @@ fn issue_5_sigterm_drains_and_commits() {
 /// service: a regression found when `strace` attached to a running aggregator ended it.
 #[test]
 fn issue_5_an_interrupted_wait_is_not_a_shutdown() {
-    let dir = temp_dir("pipeline-eintr");
-    let config = sim_config(&dir);
-    let svc = service("eintr");
-    let out = dir.join("dataset");
+    let Case { dir, config, svc, out } = case("eintr");
     let agg = aggregator(&out, &svc, Some(10), 120);
     std::thread::sleep(Duration::from_millis(500));
     for sig in ["-STOP", "-CONT", "-CHLD"] {
