@@ -160,6 +160,20 @@ fn run_sum(x: &[f32]) -> f32 {
     s
 }
 
+/// The sum in f64 of f32 values, in four independent lanes (one chain of dependent f64 adds
+/// over each class's 400 region sums was ~1 % of scoring).
+fn sum_f64(x: &[f32]) -> f64 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = x.chunks_exact(4);
+    let tail: f64 = chunks.remainder().iter().map(|&v| v as f64).sum();
+    for c in chunks {
+        for (l, &v) in lanes.iter_mut().zip(c) {
+            *l += v as f64;
+        }
+    }
+    (lanes[0] + lanes[2]) + (lanes[1] + lanes[3]) + tail
+}
+
 /// A kernel error with the index shifted from the anchor row to the class map.
 fn score_error(view: &SceneView<'_>, class: usize, offset: usize, source: ProbabilityError) -> ScoreError {
     let source = match source {
@@ -282,7 +296,7 @@ impl Scorer {
                     sums[base + cell_col as usize] += run_sum(&acc[c0..c1]);
                 }
             }
-            total += sums.iter().map(|&s| s as f64).sum::<f64>();
+            total += sum_f64(sums);
         }
         for (i, d) in out.det_entropy.iter_mut().enumerate() {
             *d = out.det_entropy_by_class.iter().map(|c| c[i]).sum();
@@ -310,7 +324,7 @@ impl Scorer {
             let bbox = d.bbox();
             let loss = d.predicted_loss();
             let cost = self.cost.actor_cost(d.class());
-            grid.cells_touched(&bbox, &mut self.touched);
+            let centre = grid.place(&bbox, &mut self.touched);
             let start = out.cells.len();
             for r in &self.touched {
                 let i = r.row as usize * cols + r.col as usize;
@@ -320,11 +334,7 @@ impl Scorer {
                 out.est_cost[i] += cost as f32;
                 out.predicted_loss[i] += loss;
             }
-            out.detections.push(DetectionScore {
-                pred_entropy: h,
-                centre: grid.cell_of(bbox.x() as f64, bbox.y() as f64),
-                cells: start..out.cells.len(),
-            });
+            out.detections.push(DetectionScore { pred_entropy: h, centre, cells: start..out.cells.len() });
             out.totals.pred_entropy += h as f64;
             out.totals.predicted_loss += loss as f64;
             out.totals.est_cost += cost;

@@ -21,6 +21,7 @@
 //!   zero area) does not touch the cell on the other side. See [`cells_touched`].
 
 mod rotated;
+mod touch;
 
 pub use rotated::{BoxError, RotatedBox, TOUCH_EPSILON, cells_touched};
 
@@ -283,6 +284,10 @@ pub struct Grid {
     /// Cell width and height, computed once (every border is `min + i · size`).
     cell_w: f64,
     cell_h: f64,
+    /// Their reciprocals, for the first guess of a point's slot (a multiply, not a divide;
+    /// the guess is corrected against the exact borders either way).
+    inv_w: f64,
+    inv_h: f64,
 }
 
 /// What a [`Grid`] is serialised as (its cell sizes are derived).
@@ -309,7 +314,7 @@ impl Grid {
     pub fn new(extent: Extent, shape: GridShape) -> Self {
         let cell_w = extent.width() / shape.cols as f64;
         let cell_h = extent.height() / shape.rows as f64;
-        Self { extent, shape, cell_w, cell_h }
+        Self { extent, shape, cell_w, cell_h, inv_w: 1.0 / cell_w, inv_h: 1.0 / cell_h }
     }
 
     /// The extent covered.
@@ -390,12 +395,12 @@ impl Grid {
 
     /// The column containing `x` under the half-open rule, for `x` inside `[x_min, x_max]`.
     pub(crate) fn col_of(&self, x: f64) -> u32 {
-        slot_of(x, self.extent.rect().x_min, self.cell_w, self.shape.cols as u32, |c| self.col_border(c))
+        slot_of(x, self.extent.rect().x_min, self.inv_w, self.shape.cols as u32, |c| self.col_border(c))
     }
 
     /// The row containing `y` under the half-open rule, for `y` inside `[y_min, y_max]`.
     pub(crate) fn row_of(&self, y: f64) -> u32 {
-        slot_of(y, self.extent.rect().y_min, self.cell_h, self.shape.rows as u32, |r| self.row_border(r))
+        slot_of(y, self.extent.rect().y_min, self.inv_h, self.shape.rows as u32, |r| self.row_border(r))
     }
 
     /// The region containing a point (for example a detection's centre), or `None` outside
@@ -424,13 +429,14 @@ impl Grid {
     }
 }
 
-/// Index of the half-open slot of `n` equal slots over `[lo, lo + len]` that holds `v`,
-/// made exactly consistent with `border` (the arithmetic estimate can be off by one ulp).
-fn slot_of(v: f64, lo: f64, size: f64, n: u32, border: impl Fn(u32) -> f64) -> u32 {
+/// Index of the half-open slot of `n` equal slots (of size `1 / inv_size`) from `lo` that
+/// holds `v`, made exactly consistent with `border` (the arithmetic estimate can be off by
+/// one ulp).
+fn slot_of(v: f64, lo: f64, inv_size: f64, n: u32, border: impl Fn(u32) -> f64) -> u32 {
     // A first guess (`as` truncates toward zero and saturates: negative and NaN give 0, so
     // this is `floor` and a clamp, without a libm call on baseline x86-64), then corrected
     // against the exact borders.
-    let mut i = (((v - lo) / size) as u32).min(n - 1);
+    let mut i = (((v - lo) * inv_size) as u32).min(n - 1);
     while i > 0 && v < border(i) {
         i -= 1;
     }

@@ -121,7 +121,7 @@ impl RotatedBox {
     }
 
     /// Unit vectors along the length (`u`) and the width (`v`), in f64.
-    fn axes(&self) -> ([f64; 2], [f64; 2]) {
+    pub(super) fn axes(&self) -> ([f64; 2], [f64; 2]) {
         let (s, c) = (self.heading as f64).sin_cos();
         ([c, s], [-s, c])
     }
@@ -133,7 +133,7 @@ impl RotatedBox {
     }
 
     /// The corners from axes already computed by [`Self::axes`].
-    fn corners_on(&self, u: [f64; 2], v: [f64; 2]) -> [[f64; 2]; 4] {
+    pub(super) fn corners_on(&self, u: [f64; 2], v: [f64; 2]) -> [[f64; 2]; 4] {
         let (hl, hw) = (self.length as f64 / 2.0, self.width as f64 / 2.0);
         let (cx, cy) = (self.x as f64, self.y as f64);
         let at = |a: f64, b: f64| [cx + a * u[0] + b * v[0], cy + a * u[1] + b * v[1]];
@@ -159,68 +159,6 @@ pub fn cells_touched(b: &RotatedBox, grid: &Grid) -> Vec<RegionId> {
     let mut out = Vec::new();
     grid.cells_touched(b, &mut out);
     out
-}
-
-impl Grid {
-    /// [`cells_touched`] into a caller's buffer (cleared first), for hot loops.
-    pub fn cells_touched(&self, b: &RotatedBox, out: &mut Vec<RegionId>) {
-        out.clear();
-        // One sin_cos for the corners and the SAT axes.
-        let (u, v) = b.axes();
-        let corners = b.corners_on(u, v);
-        let (mut ax0, mut ax1, mut ay0, mut ay1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for [x, y] in corners {
-            ax0 = ax0.min(x);
-            ax1 = ax1.max(x);
-            ay0 = ay0.min(y);
-            ay1 = ay1.max(y);
-        }
-        let e = self.extent().rect();
-        // Interiors must overlap by more than the epsilon on x and y (the first two axes).
-        let (lo_x, hi_x) = (ax0.max(e.x_min), ax1.min(e.x_max));
-        let (lo_y, hi_y) = (ay0.max(e.y_min), ay1.min(e.y_max));
-        if hi_x - lo_x <= TOUCH_EPSILON || hi_y - lo_y <= TOUCH_EPSILON {
-            return;
-        }
-        let (c0, c1) = (self.col_of(lo_x), self.col_of(hi_x));
-        let (r0, r1) = (self.row_of(lo_y), self.row_of(hi_y));
-        let inside_extent = ax0 >= e.x_min && ax1 <= e.x_max && ay0 >= e.y_min && ay1 <= e.y_max;
-        if c0 == c1 && r0 == r1 && inside_extent {
-            // The whole box lies inside one cell (its bounding box does): a touch, no SAT.
-            out.push(RegionId { row: r0 as u16, col: c0 as u16 });
-            return;
-        }
-        let (cx, cy) = (b.x() as f64, b.y() as f64);
-        let (hl, hw) = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
-        for row in r0..=r1 {
-            let (y0, y1) = (self.row_border(row), self.row_border(row + 1));
-            if y1.min(ay1) - y0.max(ay0) <= TOUCH_EPSILON {
-                continue;
-            }
-            for col in c0..=c1 {
-                let (x0, x1) = (self.col_border(col), self.col_border(col + 1));
-                if x1.min(ax1) - x0.max(ax0) <= TOUCH_EPSILON {
-                    continue;
-                }
-                let cell = [[x0, y0], [x1, y0], [x1, y1], [x0, y1]];
-                if overlaps_on(&cell, u, cx, cy, hl) && overlaps_on(&cell, v, cx, cy, hw) {
-                    out.push(RegionId { row: row as u16, col: col as u16 });
-                }
-            }
-        }
-    }
-}
-
-/// Whether the cell's projection on `axis` (relative to the box centre) overlaps the box's
-/// projection `[-half, half]` by more than the epsilon.
-fn overlaps_on(cell: &[[f64; 2]; 4], axis: [f64; 2], cx: f64, cy: f64, half: f64) -> bool {
-    let (mut lo, mut hi) = (f64::MAX, f64::MIN);
-    for [x, y] in cell {
-        let p = (x - cx) * axis[0] + (y - cy) * axis[1];
-        lo = lo.min(p);
-        hi = hi.max(p);
-    }
-    hi.min(half) - lo.max(-half) > TOUCH_EPSILON
 }
 
 #[cfg(test)]
@@ -317,6 +255,18 @@ mod tests {
         }
     }
 
+    /// Whether the cell's projection on `axis` (relative to the box centre) overlaps the box's
+    /// projection `[-half, half]` by more than the epsilon.
+    fn overlaps_on(cell: &[[f64; 2]; 4], axis: [f64; 2], cx: f64, cy: f64, half: f64) -> bool {
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for [x, y] in cell {
+            let p = (x - cx) * axis[0] + (y - cy) * axis[1];
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+        hi.min(half) - lo.max(-half) > TOUCH_EPSILON
+    }
+
     /// Every cell of the grid through the separating-axis test, no pruning and no shortcut:
     /// the second method `cells_touched` (bounding-box candidates, the one-cell shortcut) is
     /// checked against.
@@ -366,6 +316,9 @@ mod tests {
             let cols: std::collections::BTreeSet<u16> = got.iter().map(|c| c.col).collect();
             strips += (got.len() > 1 && (rows.len() == 1 || cols.len() == 1)) as usize;
             assert_eq!(got, sat_only(&b, &g), "{b:?}");
+            let mut placed = Vec::new();
+            let centre = g.place(&b, &mut placed);
+            assert_eq!((placed, centre), (got, g.cell_of(b.x() as f64, b.y() as f64)), "{b:?}");
         }
         assert!(strips > 1_000, "the walk covers boxes straddling borders: {strips} in a strip of cells");
     }
