@@ -20,6 +20,8 @@
 
 #![allow(clippy::print_stdout)] // A harness-less bench reports on stdout.
 
+#[path = "support/pipeline_floors.rs"]
+mod floors;
 mod support;
 
 use std::fs::File;
@@ -233,6 +235,18 @@ fn main() -> Result<()> {
         "aggregator_over_scoring": agg_m / alone_cpu_m,
         "bound_on_shared_cores": alone_cpu_m / (alone_cpu_m + workers_m)}));
 
+    // The floors: what every pipeline on these cores spends per scene besides scoring.
+    let copy: Vec<f64> = (0..RUNS).map(|_| floors::copy_ms(&msgs)).collect();
+    let encode: Vec<floors::Encode> = (0..RUNS).map(|_| floors::encode(&msgs)).collect::<Result<_>>()?;
+    let copy_m = median(copy.clone());
+    let (rows_runs, encode_runs): (Vec<f64>, Vec<f64>) =
+        encode.iter().map(|e| (e.rows_ms, e.encode_ms)).unzip();
+    let (rows_m, encode_m) = (median(rows_runs.clone()), median(encode_runs.clone()));
+    let floor_bound = alone_cpu_m / (alone_cpu_m + copy_m + encode_m);
+    result(json!({"bench": "pipeline", "what": "floors_ms_per_scene", "copy_runs": copy, "copy": copy_m,
+        "rows_runs": rows_runs, "rows": rows_m, "encode_runs": encode_runs, "encode": encode_m,
+        "encoded_bytes": encode[0].bytes, "scoring_alone": alone_cpu_m, "bound_from_floors": floor_bound}));
+
     // (2) Per core: Tessera beside numpy.
     let peer = &msgs[..PEER_MAPS.min(n)];
     let full: Vec<f64> = (0..RUNS).map(|_| scoring_one_core(peer, false)).collect();
@@ -269,6 +283,21 @@ fn main() -> Result<()> {
     println!(
         "| ceiling of end to end / scoring alone on shared cores, score / (score + workers) | | {:.2} |",
         alone_cpu_m / (alone_cpu_m + workers_m)
+    );
+    println!(
+        "| floor: one copy of each scene's payload into shared-memory-sized slots (one core) | {copy_m:.3} | {:.2} |",
+        copy_m / alone_cpu_m
+    );
+    println!(
+        "| floor: each scene's Parquet encoding, the aggregator's writer, zstd 1 (one core) | {encode_m:.3} | {:.2} |",
+        encode_m / alone_cpu_m
+    );
+    println!(
+        "| (not in the floor) each scene's rows, the aggregator's builders (one core) | {rows_m:.3} | {:.2} |",
+        rows_m / alone_cpu_m
+    );
+    println!(
+        "| ceiling of end to end / scoring alone from the floors, score / (score + copy + encode) | | {floor_bound:.2} |"
     );
     println!();
     println!("| per core ({} maps) | median maps/s | Tessera / numpy |", peer.len());

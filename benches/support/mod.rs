@@ -25,7 +25,12 @@ pub struct TempDir(pub PathBuf);
 impl TempDir {
     /// A fresh directory `<temp>/<name>-<pid>`.
     pub fn new(name: &str) -> Result<Self> {
-        let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+        Self::new_in(std::env::temp_dir(), name)
+    }
+
+    /// A fresh directory `<base>/<name>-<pid>`.
+    pub fn new_in(base: PathBuf, name: &str) -> Result<Self> {
+        let dir = base.join(format!("{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir)?;
         Ok(Self(dir))
