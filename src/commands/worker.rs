@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
-use tessera_message::LogReader;
-use tessera_transport::{LoanError, ScenePublisher, TransportConfig};
+use tessera_message::{LogError, LogReader};
+use tessera_transport::{LoanError, ReadLoanError, ScenePublisher, TransportConfig};
 
 use crate::commands::sim::{SceneRange, SimPool};
 use crate::progress::Progress;
@@ -74,6 +74,29 @@ pub fn run(args: WorkerArgs) -> Result<()> {
     Ok(())
 }
 
+/// Why reading a replayed record's payload stopped: the log's framing, or the read into the
+/// loan.
+#[derive(Debug)]
+enum Step {
+    Log(LogError),
+    Read(ReadLoanError),
+}
+
+impl From<LogError> for Step {
+    fn from(e: LogError) -> Self {
+        Step::Log(e)
+    }
+}
+
+impl std::fmt::Display for Step {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Step::Log(e) => e.fmt(f),
+            Step::Read(e) => e.fmt(f),
+        }
+    }
+}
+
 fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
@@ -85,9 +108,9 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
         bail!("{} holds no prediction logs (*.tpl)", dir.display());
     }
     let (mut sent, mut refused) = (0u64, 0u64);
-    // Each record is read straight into its loaned sample (one copy from the page cache),
-    // then validated before it is sent. A small read buffer: `BufReader` passes the large
-    // payload reads through to the caller's buffer.
+    // Each record is read straight into its loaned sample (one copy from the page cache, no
+    // zeroing: `loan_read`), then validated before it is sent. A small read buffer: the
+    // headers come through it, the payloads are read past it.
     for path in &files {
         let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
         let mut reader = LogReader::new(BufReader::with_capacity(16 << 10, file))
@@ -102,12 +125,18 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
                 }
             };
             let scene_id = header.scene_id;
-            let mut loan =
-                publisher.loan_bytes(&header).with_context(|| format!("loaning for scene {scene_id}"))?;
-            if let Err(e) = reader.read_payload(loan.payload_mut()) {
-                eprintln!("worker: {}: {e}; continuing with the next file", path.display());
-                break;
-            }
+            let loan = match reader
+                .read_payload_with(|input| publisher.loan_read(&header, input).map_err(Step::Read))
+            {
+                Ok(loan) => loan,
+                Err(Step::Read(ReadLoanError::Loan(e))) => {
+                    return Err(e).with_context(|| format!("loaning for scene {scene_id}"));
+                }
+                Err(e) => {
+                    eprintln!("worker: {}: {e}; continuing with the next file", path.display());
+                    break;
+                }
+            };
             let filled = match loan.finish() {
                 Ok(f) => f,
                 Err(LoanError::Invalid(e)) => {

@@ -36,10 +36,6 @@ impl ScoreBatches {
     }
 }
 
-fn list<T: arrow_array::builder::ArrayBuilder + Default>(item: DataType) -> ListBuilder<T> {
-    ListBuilder::new(T::default()).with_field(Arc::new(Field::new_list_field(item, false)))
-}
-
 /// Accumulates scored scenes as rows of `scenes`, `regions` and `detections`.
 #[derive(Debug)]
 pub struct ScoreTablesBuilder {
@@ -81,37 +77,82 @@ impl Default for ScoreTablesBuilder {
     }
 }
 
+/// Rows (and list values, and string bytes) to allocate for, per table: what the last batch
+/// held, so that a builder refilled batch after batch allocates each column once instead of
+/// growing it by doubling (every doubling a copy, and fresh pages to fault in).
+#[derive(Debug, Clone, Copy, Default)]
+struct Capacity {
+    scenes: usize,
+    embedding_values: usize,
+    regions: usize,
+    detections: usize,
+    cell_values: usize,
+    model_bytes: usize,
+}
+
+fn list_of<T: arrow_array::builder::ArrayBuilder>(values: T, item: DataType, rows: usize) -> ListBuilder<T> {
+    ListBuilder::with_capacity(values, rows).with_field(Arc::new(Field::new_list_field(item, false)))
+}
+
+fn u16s<const N: usize>(n: usize) -> [UInt16Builder; N] {
+    std::array::from_fn(|_| UInt16Builder::with_capacity(n))
+}
+
+fn f32s<const N: usize>(n: usize) -> [Float32Builder; N] {
+    std::array::from_fn(|_| Float32Builder::with_capacity(n))
+}
+
 impl ScoreTablesBuilder {
     /// An empty builder.
     pub fn new() -> Self {
+        Self::with_capacity(Capacity::default())
+    }
+
+    fn with_capacity(c: Capacity) -> Self {
+        let strings = |rows: usize| StringBuilder::with_capacity(rows, c.model_bytes * rows);
+        let (s, r, d) = (c.scenes, c.regions, c.detections);
         Self {
-            s_scene: UInt64Builder::new(),
-            s_model: StringBuilder::new(),
-            s_log: UInt64Builder::new(),
-            s_time: TimestampMicrosecondBuilder::new().with_timezone("UTC"),
-            s_worker: UInt32Builder::new(),
-            s_seq: UInt64Builder::new(),
-            s_grid: Default::default(),
-            s_extent: Default::default(),
-            s_anchor: Default::default(),
-            s_ndet: UInt32Builder::new(),
-            s_totals: Default::default(),
-            s_embedding: list(DataType::Float32),
-            r_scene: UInt64Builder::new(),
-            r_model: StringBuilder::new(),
-            r_cell: Default::default(),
-            r_f32: Default::default(),
-            r_actors: UInt32Builder::new(),
-            r_cost: Float32Builder::new(),
-            r_loss: Float32Builder::new(),
-            d_scene: UInt64Builder::new(),
-            d_model: StringBuilder::new(),
-            d_id: UInt32Builder::new(),
-            d_class: UInt8Builder::new(),
-            d_f32: Default::default(),
-            d_centre: Default::default(),
-            d_cells: list(DataType::UInt32),
+            s_scene: UInt64Builder::with_capacity(s),
+            s_model: strings(s),
+            s_log: UInt64Builder::with_capacity(s),
+            s_time: TimestampMicrosecondBuilder::with_capacity(s).with_timezone("UTC"),
+            s_worker: UInt32Builder::with_capacity(s),
+            s_seq: UInt64Builder::with_capacity(s),
+            s_grid: u16s(s),
+            s_extent: f32s(s),
+            s_anchor: u16s(s),
+            s_ndet: UInt32Builder::with_capacity(s),
+            s_totals: std::array::from_fn(|_| Float64Builder::with_capacity(s)),
+            s_embedding: list_of(Float32Builder::with_capacity(c.embedding_values), DataType::Float32, s),
+            r_scene: UInt64Builder::with_capacity(r),
+            r_model: strings(r),
+            r_cell: u16s(r),
+            r_f32: f32s(r),
+            r_actors: UInt32Builder::with_capacity(r),
+            r_cost: Float32Builder::with_capacity(r),
+            r_loss: Float32Builder::with_capacity(r),
+            d_scene: UInt64Builder::with_capacity(d),
+            d_model: strings(d),
+            d_id: UInt32Builder::with_capacity(d),
+            d_class: UInt8Builder::with_capacity(d),
+            d_f32: f32s(d),
+            d_centre: u16s(d),
+            d_cells: list_of(UInt32Builder::with_capacity(c.cell_values), DataType::UInt32, d),
             scenes: 0,
+        }
+    }
+
+    /// What the rows gathered so far need (the next batch's capacity).
+    fn capacity(&self) -> Capacity {
+        use arrow_array::builder::ArrayBuilder;
+        let rows = self.s_scene.len().max(1);
+        Capacity {
+            scenes: self.s_scene.len(),
+            embedding_values: self.s_embedding.values_ref().len(),
+            regions: self.r_scene.len(),
+            detections: self.d_scene.len(),
+            cell_values: self.d_cells.values_ref().len(),
+            model_bytes: self.s_model.values_slice().len().div_ceil(rows),
         }
     }
 
@@ -189,11 +230,13 @@ impl ScoreTablesBuilder {
         self.scenes += 1;
     }
 
-    /// The rows pushed so far as three batches; the builder is empty again afterwards.
+    /// The rows pushed so far as three batches; the builder is empty again afterwards, with
+    /// room for a batch of the same size.
     pub fn finish(&mut self) -> Result<ScoreBatches, StoreError> {
         fn arr(b: &mut impl arrow_array::builder::ArrayBuilder) -> ArrayRef {
             b.finish()
         }
+        let next = self.capacity();
         let mut scenes: Vec<ArrayRef> = vec![
             arr(&mut self.s_scene),
             arr(&mut self.s_model),
@@ -219,7 +262,7 @@ impl ScoreTablesBuilder {
         detections.extend(self.d_f32.iter_mut().map(arr));
         detections.extend(self.d_centre.iter_mut().map(arr));
         detections.push(arr(&mut self.d_cells));
-        self.scenes = 0;
+        *self = Self::with_capacity(next);
 
         let batch = |table: Table, cols: Vec<ArrayRef>| {
             RecordBatch::try_new(table.schema(), cols)

@@ -66,7 +66,11 @@ fn scene_ids(root: &Path) -> Vec<u64> {
 fn committed_rows_equal_the_reference_scores() {
     let root = temp_dir("rows");
     let msgs = messages(12);
-    let (mut ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    // Batches of 5, 5 and 2 scenes: the builder is refilled after each (with the previous
+    // batch's capacity), and every batch's rows must still match.
+    let mut cfg = DatasetConfig::new(&root);
+    cfg.batch_scenes = 5;
+    let (mut ds, rec) = Dataset::open(cfg).unwrap();
     assert_eq!(rec.commits, 0);
     assert!(add_all(&mut ds, &msgs).iter().all(|a| *a == Added::Accepted));
     ds.commit_all().unwrap();

@@ -225,20 +225,46 @@ impl<R: Read> LogReader<R> {
     ///
     /// If no header is pending or `out` has another length (a caller bug).
     pub fn read_payload(&mut self, out: &mut [u8]) -> Result<(), LogError> {
-        let len = self.pending_payload.take().expect("read_payload follows read_header");
+        let len = self.pending_payload.expect("read_payload follows read_header");
         assert_eq!(out.len() as u64, len, "read_payload needs a buffer of payload_len bytes");
         let offset = self.offset;
-        let io = |source| LogError::Io { offset, source };
+        self.read_payload_with(|input| match read_full(input, out) {
+            Ok((true, _)) => Ok(()),
+            Ok((false, _)) => Err(LogError::TornRecord { offset }),
+            Err(source) => Err(LogError::Io { offset, source }),
+        })
+    }
+
+    /// Like [`Self::read_payload`], but the payload is read by `read`, given the input
+    /// positioned at it, which must consume exactly `payload_len` bytes (for example straight
+    /// into uninitialised shared memory). Its error is returned as it is, and the log is not
+    /// read further after it.
+    ///
+    /// # Panics
+    ///
+    /// If no header is pending (a caller bug).
+    pub fn read_payload_with<T, E: From<LogError>>(
+        &mut self,
+        read: impl FnOnce(&mut R) -> Result<T, E>,
+    ) -> Result<T, E> {
+        let len = self.pending_payload.take().expect("read_payload follows read_header");
+        let offset = self.offset;
+        let value = read(&mut self.input).inspect_err(|_| self.done = true)?;
         let pad = (8 - (len % 8)) % 8;
         let mut padding = [0u8; 8];
-        let ok = read_full(&mut self.input, out).map_err(io)?.0
-            && read_full(&mut self.input, &mut padding[..pad as usize]).map_err(io)?.0;
-        if !ok {
-            self.done = true;
-            return Err(LogError::TornRecord { offset });
+        match read_full(&mut self.input, &mut padding[..pad as usize]) {
+            Ok((true, _)) => {}
+            Ok((false, _)) => {
+                self.done = true;
+                return Err(LogError::TornRecord { offset }.into());
+            }
+            Err(source) => {
+                self.done = true;
+                return Err(LogError::Io { offset, source }.into());
+            }
         }
         self.offset += 8 + HEADER_SIZE as u64 + len + pad;
-        Ok(())
+        Ok(value)
     }
 }
 

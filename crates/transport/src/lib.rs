@@ -34,6 +34,7 @@
 mod config;
 mod error;
 pub mod publisher;
+mod read_loan;
 mod sequence;
 mod service;
 mod subscriber;
@@ -42,6 +43,7 @@ pub mod synthetic;
 pub use config::{Overflow, ServiceOptions, TransportConfig, event_ids};
 pub use error::{ConfigError, LoanError, OpenError, ReceiveError, SendError, Source};
 pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
+pub use read_loan::ReadLoanError;
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
 pub use service::Ipc;
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};

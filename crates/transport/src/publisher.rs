@@ -53,7 +53,7 @@ const QUICK_RETRIES: u64 = 8;
 const BACKPRESSURE_PAUSE: Duration = Duration::from_micros(50);
 
 /// A loaned, not yet initialised sample.
-type UninitSample = SampleMutUninit<Ipc, [MaybeUninit<u8>], WireHeader>;
+pub(crate) type UninitSample = SampleMutUninit<Ipc, [MaybeUninit<u8>], WireHeader>;
 
 /// A worker's publisher of scenes. Assigns the worker id and the sequence numbers 0, 1, 2,
 /// ... in send order. `Send` (move it to the model's thread) but not `Sync`.
@@ -105,12 +105,13 @@ pub struct LoanedScene<'a> {
 /// them. Dropping it returns the sample unsent.
 #[derive(Debug)]
 pub struct LoanedBytes<'a> {
-    publisher: &'a ScenePublisher,
-    sample: SampleMut<Ipc, [u8], WireHeader>,
+    pub(crate) publisher: &'a ScenePublisher,
+    pub(crate) sample: SampleMut<Ipc, [u8], WireHeader>,
 }
 
 impl<'a> LoanedBytes<'a> {
-    /// The payload, `header.payload_len` bytes, zeroed at loan.
+    /// The payload, `header.payload_len` bytes (zeroed at loan by
+    /// [`ScenePublisher::loan_bytes`], read by [`ScenePublisher::loan_read`]).
     pub fn payload_mut(&mut self) -> &mut [u8] {
         self.sample.payload_mut()
     }
@@ -262,7 +263,7 @@ impl ScenePublisher {
     }
 
     /// `TooLarge` unless `need` payload bytes fit `max_slice_len`.
-    fn check_size(&self, scene_id: u64, need: usize) -> Result<(), LoanError> {
+    pub(crate) fn check_size(&self, scene_id: u64, need: usize) -> Result<(), LoanError> {
         if need > self.max_slice_len {
             return Err(LoanError::TooLarge { scene_id, need, max_slice_len: self.max_slice_len });
         }
@@ -270,7 +271,7 @@ impl ScenePublisher {
     }
 
     /// An uninitialised loan of `len` payload bytes, iceoryx2's errors mapped.
-    fn loan_uninit(&self, scene_id: u64, len: usize) -> Result<UninitSample, LoanError> {
+    pub(crate) fn loan_uninit(&self, scene_id: u64, len: usize) -> Result<UninitSample, LoanError> {
         self.publisher.loan_slice_uninit(len).map_err(|e| match e {
             iceoryx2::port::LoanError::ExceedsMaxLoans => LoanError::ExceedsMaxLoans { scene_id },
             e => LoanError::SharedMemory { scene_id, source: Box::new(e) },

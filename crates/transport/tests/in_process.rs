@@ -260,3 +260,74 @@ fn loan_encoded_validates_then_delivers_the_same_bytes() {
         other => panic!("expected one scene, got {other:?}"),
     }
 }
+
+/// What stops reading a record in the `loan_read` test.
+#[derive(Debug)]
+enum Step {
+    Log(#[allow(dead_code)] tessera_message::LogError),
+    Read(ReadLoanError),
+}
+
+impl From<tessera_message::LogError> for Step {
+    fn from(e: tessera_message::LogError) -> Self {
+        Step::Log(e)
+    }
+}
+
+/// `loan_read` (the replay worker's path): a log's payloads are read straight into loans —
+/// through a reader buffer smaller than a payload and one larger than the log — arrive byte
+/// for byte, and a payload cut short by the end of the file is a typed read error.
+#[test]
+fn loan_read_delivers_logged_payloads_and_names_a_torn_one() {
+    use std::io::{BufReader, Write};
+    let _w = Watchdog::new("loan_read");
+    let msgs: Vec<_> = (0..3u64)
+        .map(|i| {
+            let m = synthetic::meta(5, 1, i);
+            tessera_message::OwnedMessage::encode(&m, Preset::Small.dims(i), |e| {
+                synthetic::fill(e, 5, synthetic::scene_id(1, i))
+            })
+            .unwrap()
+        })
+        .collect();
+    let path = std::env::temp_dir().join(format!("tessera-loan-read-{}.tpl", std::process::id()));
+    let mut w = tessera_message::LogWriter::new(std::fs::File::create(&path).unwrap()).unwrap();
+    for m in &msgs {
+        w.append(&m.header, m.payload()).unwrap();
+    }
+    w.finish().unwrap().flush().unwrap();
+    let full = std::fs::metadata(&path).unwrap().len();
+    // The last record loses the end of its payload.
+    std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(full - 24).unwrap();
+
+    let config = unique_config();
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 4).unwrap();
+    events(&mut sub, 0, 1);
+    for capacity in [64, 1 << 20] {
+        let file = std::fs::File::open(&path).unwrap();
+        let mut reader = tessera_message::LogReader::new(BufReader::with_capacity(capacity, file)).unwrap();
+        for (i, m) in msgs.iter().enumerate() {
+            let header = reader.read_header().unwrap().expect("a record");
+            assert_eq!(header, m.header);
+            let loan = reader.read_payload_with(|input| p.loan_read(&header, input).map_err(Step::Read));
+            if i < 2 {
+                loan.unwrap().finish().unwrap().send().unwrap();
+                match &events(&mut sub, 1, 50)[..] {
+                    [SceneEvent::Scene(s)] => assert_eq!(s.payload(), m.payload(), "capacity {capacity}"),
+                    other => panic!("expected one scene, got {other:?}"),
+                }
+            } else {
+                match loan {
+                    Err(Step::Read(ReadLoanError::Read { scene_id, source, .. })) => {
+                        assert_eq!(scene_id, m.header.scene_id);
+                        assert_eq!(source.kind(), std::io::ErrorKind::UnexpectedEof);
+                    }
+                    Err(other) => panic!("expected a torn read, got {other:?}"),
+                    Ok(_) => panic!("a torn payload was read whole"),
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_file(&path);
+}
