@@ -156,6 +156,7 @@ impl CostModel {
     }
 
     /// The cost of one actor of `class`.
+    #[inline]
     pub fn actor_cost(&self, class: ActorClass) -> f64 {
         self.per_actor * self.class_weights.of(class)
     }

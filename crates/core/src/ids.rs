@@ -68,6 +68,7 @@ macro_rules! vocabulary {
             }
 
             /// The variant with this code.
+            #[inline]
             pub fn from_code(code: u32) -> Result<Self, UnknownCode> {
                 match code {
                     $($code => Ok($name::$v),)+

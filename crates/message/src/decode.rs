@@ -207,6 +207,7 @@ pub struct DetectionView<'a> {
     weights: &'a [f32],
 }
 
+#[inline]
 fn word(rec: &[u8], i: usize) -> u32 {
     u32::from_le_bytes([rec[4 * i], rec[4 * i + 1], rec[4 * i + 2], rec[4 * i + 3]])
 }
@@ -223,6 +224,7 @@ impl<'a> Detections<'a> {
     }
 
     /// Detection `i` (panics when `i >= len()`, like slice indexing).
+    #[inline]
     pub fn get(&self, i: usize) -> DetectionView<'a> {
         let size = DETECTION_FIXED_SIZE + 4 * self.k;
         let rec = &self.bytes[i * size..(i + 1) * size];
@@ -238,31 +240,38 @@ impl<'a> Detections<'a> {
 
 impl<'a> DetectionView<'a> {
     /// `det_id`.
+    #[inline]
     pub fn det_id(&self) -> u32 {
         word(self.rec, 0)
     }
     /// Class (validated by [`decode`]).
+    #[inline]
     pub fn class(&self) -> ActorClass {
         ActorClass::from_code(word(self.rec, 1)).unwrap_or(ActorClass::Vehicle)
     }
     /// Confidence.
+    #[inline]
     pub fn score(&self) -> f32 {
         f32::from_bits(word(self.rec, 2))
     }
     /// The box (validated by [`decode`]).
+    #[inline]
     pub fn bbox(&self) -> RotatedBox {
         self.try_bbox()
             .unwrap_or_else(|_| RotatedBox::new(0.0, 0.0, 1.0, 1.0, 0.0).expect("unit box is valid"))
     }
+    #[inline]
     fn try_bbox(&self) -> Result<RotatedBox, BoxError> {
         let f = |i| f32::from_bits(word(self.rec, i));
         RotatedBox::new(f(3), f(4), f(5), f(6), f(7))
     }
     /// Predicted loss.
+    #[inline]
     pub fn predicted_loss(&self) -> f32 {
         f32::from_bits(word(self.rec, 8))
     }
     /// The K mixture weights.
+    #[inline]
     pub fn mixture_weights(&self) -> &'a [f32] {
         self.weights
     }
@@ -297,6 +306,7 @@ impl<'a> DetectionView<'a> {
     }
 }
 
+#[inline]
 fn f32s(bytes: &[u8]) -> &[f32] {
     // SAFETY: every bit pattern is a valid f32. `decode` checked that the payload is 4-byte
     // aligned and that every section offset, length and record size is a multiple of 4, so

@@ -84,6 +84,7 @@ impl From<RotatedBox> for RawBox {
 
 impl RotatedBox {
     /// A validated box.
+    #[inline]
     pub fn new(x: f32, y: f32, length: f32, width: f32, heading: f32) -> Result<Self, BoxError> {
         let fields = [("x", x), ("y", y), ("length", length), ("width", width), ("heading", heading)];
         for (field, value) in fields {
