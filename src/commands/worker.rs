@@ -120,7 +120,11 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
                 Ok(Some(h)) => h,
                 Ok(None) => break,
                 Err(e) => {
-                    eprintln!("worker: {}: {e}; continuing with the next file", path.display());
+                    let at = reader.offset();
+                    eprintln!(
+                        "worker: {}: record at byte {at}: {e}; continuing with the next file",
+                        path.display()
+                    );
                     break;
                 }
             };
@@ -133,7 +137,11 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
                     return Err(e).with_context(|| format!("loaning for scene {scene_id}"));
                 }
                 Err(e) => {
-                    eprintln!("worker: {}: {e}; continuing with the next file", path.display());
+                    let at = reader.offset();
+                    eprintln!(
+                        "worker: {}: record at byte {at}: {e}; continuing with the next file",
+                        path.display()
+                    );
                     break;
                 }
             };

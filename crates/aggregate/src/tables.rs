@@ -69,6 +69,9 @@ pub struct ScoreTablesBuilder {
     d_centre: [UInt16Builder; 2],
     d_cells: ListBuilder<UInt32Builder>,
     scenes: usize,
+    /// The capacity to allocate at the next batch's first push (the last batch's size); not
+    /// allocated at `finish`, so a builder dropped after its last batch costs nothing.
+    reserve: Option<Capacity>,
 }
 
 impl Default for ScoreTablesBuilder {
@@ -139,6 +142,7 @@ impl ScoreTablesBuilder {
             d_centre: u16s(d),
             d_cells: list_of(UInt32Builder::with_capacity(c.cell_values), DataType::UInt32, d),
             scenes: 0,
+            reserve: None,
         }
     }
 
@@ -163,6 +167,9 @@ impl ScoreTablesBuilder {
 
     /// Appends one scored scene: a scenes row, a row per region, a row per detection.
     pub fn push(&mut self, scene: &ScoredScene) {
+        if let Some(c) = self.reserve.take() {
+            *self = Self::with_capacity(c);
+        }
         let h = &scene.header;
         let scores = &scene.scores;
         let id = h.scene_id;
@@ -230,8 +237,8 @@ impl ScoreTablesBuilder {
         self.scenes += 1;
     }
 
-    /// The rows pushed so far as three batches; the builder is empty again afterwards, with
-    /// room for a batch of the same size.
+    /// The rows pushed so far as three batches; the builder is empty again afterwards, and
+    /// allocates room for a batch of the same size at its next push.
     pub fn finish(&mut self) -> Result<ScoreBatches, StoreError> {
         fn arr(b: &mut impl arrow_array::builder::ArrayBuilder) -> ArrayRef {
             b.finish()
@@ -262,7 +269,8 @@ impl ScoreTablesBuilder {
         detections.extend(self.d_f32.iter_mut().map(arr));
         detections.extend(self.d_centre.iter_mut().map(arr));
         detections.push(arr(&mut self.d_cells));
-        *self = Self::with_capacity(next);
+        self.scenes = 0;
+        self.reserve = Some(next);
 
         let batch = |table: Table, cols: Vec<ArrayRef>| {
             RecordBatch::try_new(table.schema(), cols)

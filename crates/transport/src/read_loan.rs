@@ -62,6 +62,7 @@ impl ScenePublisher {
         self.check_size(scene_id, len)?;
         let mut sample = self.loan_uninit(scene_id, len)?;
         let dst = sample.payload_mut();
+        debug_assert_eq!(dst.len(), len, "a loan of len bytes");
         let mut got = 0;
         let buffered = input.buffer();
         let n = buffered.len().min(len);

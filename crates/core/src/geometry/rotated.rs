@@ -201,6 +201,21 @@ mod tests {
         assert_eq!(cells_touched(&b, &paper_grid()), ids(&[(10, 10)]));
     }
 
+    /// A box 1 µm wide inside one cell overlaps it by 1 µm across: within the epsilon, so
+    /// by the rule it touches nothing — the one-cell shortcut used to say it touched the
+    /// cell, while the same box straddling a border touched nothing.
+    #[test]
+    fn issue_5_a_box_thinner_than_the_epsilon_touches_no_cell() {
+        let g = paper_grid();
+        for (x, heading) in [(2.5, 0.0), (2.5, 0.3), (5.0, 0.0)] {
+            let b = RotatedBox::new(x, 2.5, 3.0, 1e-6, heading).unwrap();
+            assert_eq!(cells_touched(&b, &g), sat_only(&b, &g), "{b:?}");
+            assert!(cells_touched(&b, &g).is_empty(), "{b:?}");
+        }
+        let b = RotatedBox::new(2.5, 2.5, 3.0, 3e-6, 0.0).unwrap();
+        assert_eq!(cells_touched(&b, &g), ids(&[(10, 10)]), "3 µm across is more than the epsilon");
+    }
+
     #[test]
     fn an_edge_exactly_on_a_border_does_not_touch_the_neighbour() {
         // Axis-aligned box [0, 5] × [0, 2]: its right edge lies on the border x = 5.
@@ -309,7 +324,13 @@ mod tests {
         };
         for _ in 0..20_000 {
             let (x, y) = (-48.0 + 96.0 * next(), -48.0 + 96.0 * next());
-            let (length, width) = (0.3 + 6.0 * next(), 0.2 + 2.5 * next());
+            let (mut length, mut width) = (0.3 + 6.0 * next(), 0.2 + 2.5 * next());
+            // One box in ten has a side within a few epsilons (the shortcut's edge).
+            match (next() * 20.0) as u32 {
+                0 => length = 1e-9 + 4e-6 * next(),
+                1 => width = 1e-9 + 4e-6 * next(),
+                _ => {}
+            }
             let heading = std::f64::consts::TAU * next();
             let b = RotatedBox::new(x as f32, y as f32, length as f32, width as f32, heading as f32).unwrap();
             let got = cells_touched(&b, &g);

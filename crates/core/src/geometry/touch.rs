@@ -58,13 +58,16 @@ impl Grid {
             row: self.slot_between(cy, r0, r1, |r| self.row_border(r), |y| self.row_of(y)) as u16,
             col: self.slot_between(cx, c0, c1, |c| self.col_border(c), |x| self.col_of(x)) as u16,
         });
+        let half = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
         let inside_extent = ax0 >= e.x_min && ax1 <= e.x_max && ay0 >= e.y_min && ay1 <= e.y_max;
-        if c0 == c1 && r0 == r1 && inside_extent {
-            // The whole box lies inside one cell (its bounding box does): a touch, no SAT.
+        // A box whose bounding box lies inside one cell overlaps it by its own extent on
+        // every axis: a touch, no SAT — unless a side is so thin (at most 2 ε) that the
+        // overlap on that box axis is within the epsilon, which the SAT below decides.
+        let thick = half.0.min(half.1) > TOUCH_EPSILON;
+        if c0 == c1 && r0 == r1 && inside_extent && thick {
             out.push(RegionId { row: r0 as u16, col: c0 as u16 });
             return centre;
         }
-        let half = (b.length() as f64 / 2.0, b.width() as f64 / 2.0);
         let p = Placed { ax: (ax0, ax1), ay: (ay0, ay1), c: (cx, cy), half, u, v };
         if c1 - c0 <= 1 && r1 - r0 <= 1 {
             self.block(&p, (r0, r1), (c0, c1), out);
