@@ -83,8 +83,15 @@ pub fn run(args: AggregateArgs) -> Result<()> {
     };
     let report = tessera_aggregate::run(config, &mut |s| {
         eprintln!(
-            "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s | {} rejected, {} duplicates, {} gaps",
-            s.committed, s.pending, s.scoring, s.rate, s.rejected, s.duplicates, s.gaps
+            "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s | {} rejected, {} duplicates, {} gaps{}",
+            s.committed,
+            s.pending,
+            s.scoring,
+            s.rate,
+            s.rejected,
+            s.duplicates,
+            s.gaps,
+            if s.waiting_for_space { " | the disk is full: waiting for space" } else { "" }
         );
     })
     .with_context(|| format!("aggregating into {}", args.out.display()))?;

@@ -139,7 +139,9 @@ impl CommitLog {
         let mut line = serde_json::to_vec(record).expect("commit records serialise");
         line.push(b'\n');
         let io = |source| CommitLogError::Io { path: self.path.clone(), source };
-        self.file.write_all(&line).map_err(io)?;
+        // A full disk is waited out write by write (`tessera_store::space`): the record is
+        // never left half-written by it.
+        tessera_store::space::Patient::new(&mut self.file, &self.path).write_all(&line).map_err(io)?;
         self.file.sync_data().map_err(io)?;
         self.next += 1;
         Ok(())

@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, Sender, unbounded};
+use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
 use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_score::Scorer;
@@ -34,6 +34,9 @@ use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
 use crate::keys::SceneKeys;
 use crate::scored::Recycler;
 use crate::writer::{Counters, Scored, writer};
+
+/// Scored scenes the writer may have queued (a few batches' worth, ~25 MB).
+const WRITER_BACKLOG: usize = 1024;
 
 /// Everything `tessera aggregate` needs.
 #[derive(Debug, Clone)]
@@ -68,12 +71,23 @@ pub enum AggregateError {
     /// uncommitted is visible).
     #[error("the aggregator's writer thread panicked")]
     WriterPanicked,
+    /// The dataset failed (the disk stayed full until shutdown, say) with scenes accepted
+    /// but not committed: they are not in the dataset, and a restarted aggregator accepts
+    /// them again, exactly once, when they are re-published.
+    #[error("{pending} accepted scenes were not committed: {source}")]
+    Uncommitted {
+        /// Scenes accepted and not committed.
+        pending: u64,
+        /// Why.
+        #[source]
+        source: DatasetError,
+    },
 }
 
 impl tessera_core::ErrorDomain for AggregateError {
     fn domain(&self) -> tessera_core::Domain {
         match self {
-            AggregateError::Dataset(e) => e.domain(),
+            AggregateError::Dataset(e) | AggregateError::Uncommitted { source: e, .. } => e.domain(),
             _ => tessera_core::Domain::External,
         }
     }
@@ -98,6 +112,9 @@ pub struct Status {
     pub gaps: u64,
     /// Scenes per second accepted over the run.
     pub rate: f64,
+    /// Whether the writer is waiting for disk space (nothing is lost meanwhile: the
+    /// workers are back-pressured; see `tessera_store::space`).
+    pub waiting_for_space: bool,
 }
 
 /// How the service ended.
@@ -222,7 +239,10 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
     counters.committed.store(committed_at_open, Ordering::Relaxed);
     counters.in_dataset.store(committed_at_open, Ordering::Relaxed);
     let recycler = Recycler::new(64);
-    let (tx, rx) = unbounded();
+    // Bounded, so that a writer that cannot keep up (or waits for disk space) stops the
+    // scoring tasks, which hold their shared-memory samples, which back-pressures the
+    // workers: memory stays flat and nothing accepted is dropped.
+    let (tx, rx) = bounded(WRITER_BACKLOG);
     let (forget_tx, forget) = unbounded();
     let writer = {
         let (counters, recycler) = (Arc::clone(&counters), recycler.clone());
@@ -249,14 +269,22 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
         stop: None,
     };
     let received = receive(&config, &mut l, &writer, on_status);
+    if matches!(l.stop, Some(StopReason::Interrupted | StopReason::Terminated)) {
+        // Asked to stop: a write waiting for disk space fails instead of holding shutdown
+        // (what it held is reported as not committed).
+        tessera_store::space::give_up_waiting();
+    }
     // Finish what is being scored, then close the channel: the writer commits everything.
     l.wait_for_scoring();
     let Loop { tx, counters, mut status, refused_messages, started, stop, .. } = l;
     drop(tx);
     let written = writer.join().map_err(|_| AggregateError::WriterPanicked)?;
     received?;
-    written?;
     counters.fill(&mut status, refused_messages, started);
+    written.map_err(|source| match status.pending {
+        0 => AggregateError::Dataset(source),
+        pending => AggregateError::Uncommitted { pending, source },
+    })?;
     on_status(&status);
     Ok(Report { recovery, status, reason: stop.expect("the loop ends with a reason") })
 }

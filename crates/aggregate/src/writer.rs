@@ -63,12 +63,15 @@ impl Counters {
         status.rejected = refused_messages + self.refused.load(Ordering::Relaxed);
         status.duplicates = self.duplicates.load(Ordering::Relaxed);
         status.rate = status.accepted as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        status.waiting_for_space = tessera_store::space::waiting_for_space();
     }
 
     /// Blocks until the writer has handled every message sent to it (a few ms at most: it
-    /// only adds rows), or has stopped.
+    /// only adds rows), has stopped, or is waiting for disk space.
     pub fn wait_for_writer(&self) {
-        while self.handled.load(Ordering::Acquire) < self.sent.load(Ordering::Acquire) {
+        while self.handled.load(Ordering::Acquire) < self.sent.load(Ordering::Acquire)
+            && !tessera_store::space::waiting_for_space()
+        {
             std::thread::sleep(Duration::from_micros(200));
         }
     }

@@ -325,3 +325,60 @@ fn pending_scenes_are_bounded_across_partitions() {
     assert_eq!(scene_ids(&root).len(), 8, "every scene committed once");
     std::fs::remove_dir_all(&root).unwrap();
 }
+
+/// The first io::Error in an error's chain.
+fn io_cause<'a>(e: &'a (dyn std::error::Error + 'static)) -> Option<&'a std::io::Error> {
+    let mut cur = Some(e);
+    while let Some(err) = cur {
+        if let Some(io) = err.downcast_ref::<std::io::Error>() {
+            return Some(io);
+        }
+        cur = err.source();
+    }
+    None
+}
+
+/// A full disk (the regions file is `/dev/full`, where every write fails with `ENOSPC`):
+/// the commit waits for space instead of failing; once the process gives up waiting
+/// (shutdown), it fails with the full disk as its cause, and nothing partial is visible —
+/// no published file, no commit record — so a restart accepts the scenes again.
+#[test]
+fn issue_5_a_full_disk_is_waited_for_and_nothing_partial_is_committed() {
+    if !Path::new("/dev/full").exists() {
+        panic!("this test needs /dev/full (Linux)");
+    }
+    let root = temp_dir("disk-full");
+    let msgs = messages(3);
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    // After `open` (which removes in-progress leftovers): the name `ParquetFile::create`
+    // gives file 0's first in-progress file.
+    let dir = root.join("regions/model=sim-v1/date=2020-09-13");
+    std::fs::create_dir_all(&dir).unwrap();
+    let temp = dir.join(format!(".inprogress-{}-part-00000000.parquet.tmp", std::process::id()));
+    std::os::unix::fs::symlink("/dev/full", &temp).unwrap();
+    assert!(add_all(&mut ds, &msgs).iter().all(|a| *a == Added::Accepted));
+    let committing = std::thread::spawn(move || ds.commit_all().map(|_| ()));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !tessera_store::space::waiting_for_space() {
+        assert!(Instant::now() < deadline, "the commit never started waiting for space");
+        if committing.is_finished() {
+            panic!(
+                "the commit ended instead of waiting for space: {:?} {:?}",
+                committing.join().unwrap(),
+                files_under(&root)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(!committing.is_finished(), "still waiting");
+    tessera_store::space::give_up_waiting();
+    let err = committing.join().unwrap().expect_err("a disk that stays full fails the commit");
+    let io = io_cause(&err).unwrap_or_else(|| panic!("no I/O cause in {err}"));
+    assert_eq!(io.kind(), std::io::ErrorKind::StorageFull, "{err}");
+    assert!(parquet_files_under(&root).is_empty(), "nothing published");
+    let (ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!((rec.commits, ds.committed_scenes()), (0, 0), "no commit recorded");
+    assert!(files_under(&root.join("regions")).is_empty(), "in-progress files removed");
+    std::fs::remove_dir_all(&root).unwrap();
+}

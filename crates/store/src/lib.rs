@@ -17,6 +17,7 @@
 
 mod labels;
 mod parquet_file;
+pub mod space;
 
 pub use labels::{LabelReadError, LabelRow, LabelsBuilder};
 pub use parquet_file::{

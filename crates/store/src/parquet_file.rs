@@ -12,6 +12,8 @@ use parquet::schema::types::ColumnPath;
 use tessera_core::{Domain, ErrorDomain};
 use tessera_schema::Table;
 
+use crate::space::{Patient, patiently};
+
 /// Prefix of files being written. Hidden from DuckDB, Polars, pyarrow and Spark readers (a
 /// leading dot), and in-progress names end in `.tmp`, so no `*.parquet` glob matches them.
 pub const IN_PROGRESS_PREFIX: &str = ".inprogress-";
@@ -102,7 +104,7 @@ pub struct ParquetFile {
     table: Table,
     temp: PathBuf,
     dest: PathBuf,
-    writer: Option<ArrowWriter<BufWriter<File>>>,
+    writer: Option<ArrowWriter<BufWriter<Patient<File>>>>,
     rows: u64,
 }
 
@@ -121,13 +123,14 @@ impl ParquetFile {
     pub fn create(table: Table, dest: impl Into<PathBuf>, options: WriteOptions) -> Result<Self, StoreError> {
         let dest = dest.into();
         let dir = dest.parent().map(Path::to_owned).unwrap_or_else(|| PathBuf::from("."));
-        fs::create_dir_all(&dir).map_err(io("creating directory", &dir))?;
+        patiently("creating directory", &dir, || fs::create_dir_all(&dir))
+            .map_err(io("creating directory", &dir))?;
         if dest.exists() {
             return Err(StoreError::Exists(dest));
         }
         let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let temp = dir.join(format!("{IN_PROGRESS_PREFIX}{}-{name}.tmp", std::process::id()));
-        let file = File::create(&temp).map_err(io("creating", &temp))?;
+        let file = patiently("creating", &temp, || File::create(&temp)).map_err(io("creating", &temp))?;
         let zstd = ZstdLevel::try_new(options.zstd_level)
             .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
         // Dictionary encoding pays off for the repetitive string columns (model version,
@@ -145,9 +148,12 @@ impl ParquetFile {
             }
         }
         let props = props.build();
-        let writer =
-            ArrowWriter::try_new(BufWriter::with_capacity(1 << 20, file), table.schema(), Some(props))
-                .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
+        let writer = ArrowWriter::try_new(
+            BufWriter::with_capacity(1 << 20, Patient::new(file, &temp)),
+            table.schema(),
+            Some(props),
+        )
+        .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
         Ok(Self { table, temp, dest, writer: Some(writer), rows: 0 })
     }
 
@@ -192,11 +198,14 @@ impl ParquetFile {
         let writer = self.writer.take().expect("writer present until commit");
         let buffered =
             writer.into_inner().map_err(|source| StoreError::Parquet { path: self.temp.clone(), source })?;
-        let file = buffered.into_inner().map_err(|e| StoreError::Io {
-            action: "flushing",
-            path: self.temp.clone(),
-            source: e.into_error(),
-        })?;
+        let file = buffered
+            .into_inner()
+            .map_err(|e| StoreError::Io {
+                action: "flushing",
+                path: self.temp.clone(),
+                source: e.into_error(),
+            })?
+            .into_inner();
         file.sync_all().map_err(io("syncing", &self.temp))?;
         let bytes = file.metadata().map_err(io("reading metadata of", &self.temp))?.len();
         Ok(StagedFile { temp: self.temp.clone(), dest: self.dest.clone(), rows: self.rows, bytes })
@@ -214,7 +223,7 @@ impl ParquetFile {
         let mut f = Self::create(table, dest, options)?;
         let temp = f.dest.with_file_name(temp_name);
         debug_assert!(temp_name.starts_with(IN_PROGRESS_PREFIX));
-        fs::rename(&f.temp, &temp).map_err(io("renaming", &temp))?;
+        patiently("renaming", &temp, || fs::rename(&f.temp, &temp)).map_err(io("renaming", &temp))?;
         f.temp = temp;
         Ok(f)
     }
@@ -243,7 +252,8 @@ impl StagedFile {
         if self.dest.exists() {
             return Err(StoreError::Exists(self.dest));
         }
-        fs::rename(&self.temp, &self.dest).map_err(io("renaming into place", &self.dest))?;
+        patiently("renaming into place", &self.dest, || fs::rename(&self.temp, &self.dest))
+            .map_err(io("renaming into place", &self.dest))?;
         sync_dir(self.dest.parent().unwrap_or(Path::new(".")))?;
         Ok(CommittedFile { path: self.dest, rows: self.rows, bytes: self.bytes })
     }
