@@ -97,6 +97,11 @@ impl std::fmt::Display for Step {
     }
 }
 
+/// Reports why the rest of a log is skipped: the record at byte `at` could not be read.
+fn skip_rest(path: &std::path::Path, at: u64, e: &dyn std::fmt::Display) {
+    eprintln!("worker: {}: record at byte {at}: {e}; continuing with the next file", path.display());
+}
+
 fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
@@ -120,11 +125,7 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
                 Ok(Some(h)) => h,
                 Ok(None) => break,
                 Err(e) => {
-                    let at = reader.offset();
-                    eprintln!(
-                        "worker: {}: record at byte {at}: {e}; continuing with the next file",
-                        path.display()
-                    );
+                    skip_rest(path, reader.offset(), &e);
                     break;
                 }
             };
@@ -137,11 +138,7 @@ fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
                     return Err(e).with_context(|| format!("loaning for scene {scene_id}"));
                 }
                 Err(e) => {
-                    let at = reader.offset();
-                    eprintln!(
-                        "worker: {}: record at byte {at}: {e}; continuing with the next file",
-                        path.display()
-                    );
+                    skip_rest(path, reader.offset(), &e);
                     break;
                 }
             };

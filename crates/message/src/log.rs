@@ -135,6 +135,16 @@ fn read_full<R: Read>(r: &mut R, buf: &mut [u8]) -> io::Result<(bool, usize)> {
     Ok((true, got))
 }
 
+/// Reads a part of the record at `offset` that must be there whole: the input ending first
+/// is a torn record.
+fn read_record_part<R: Read>(r: &mut R, buf: &mut [u8], offset: u64) -> Result<(), LogError> {
+    match read_full(r, buf) {
+        Ok((true, _)) => Ok(()),
+        Ok((false, _)) => Err(LogError::TornRecord { offset }),
+        Err(source) => Err(LogError::Io { offset, source }),
+    }
+}
+
 impl<R: Read> LogReader<R> {
     /// Opens a log (reads and checks the file header).
     pub fn new(mut input: R) -> Result<Self, LogError> {
@@ -208,9 +218,7 @@ impl<R: Read> LogReader<R> {
         }
         let payload_len = u64::from_le_bytes(len);
         let mut header = [0u8; HEADER_SIZE];
-        if !read_full(&mut self.input, &mut header).map_err(io)?.0 {
-            return Err(LogError::TornRecord { offset });
-        }
+        read_record_part(&mut self.input, &mut header, offset)?;
         let header = PredictionHeader::from_bytes(&header);
         if payload_len != header.payload_len || payload_len > MAX_LOG_PAYLOAD {
             return Err(LogError::BadLength { offset, payload_len, header_len: header.payload_len });
@@ -228,11 +236,7 @@ impl<R: Read> LogReader<R> {
         let len = self.pending_payload.expect("read_payload follows read_header");
         assert_eq!(out.len() as u64, len, "read_payload needs a buffer of payload_len bytes");
         let offset = self.offset;
-        self.read_payload_with(|input| match read_full(input, out) {
-            Ok((true, _)) => Ok(()),
-            Ok((false, _)) => Err(LogError::TornRecord { offset }),
-            Err(source) => Err(LogError::Io { offset, source }),
-        })
+        self.read_payload_with(|input| read_record_part(input, out, offset))
     }
 
     /// Like [`Self::read_payload`], but the payload is read by `read`, given the input
@@ -252,17 +256,8 @@ impl<R: Read> LogReader<R> {
         let value = read(&mut self.input).inspect_err(|_| self.done = true)?;
         let pad = (8 - (len % 8)) % 8;
         let mut padding = [0u8; 8];
-        match read_full(&mut self.input, &mut padding[..pad as usize]) {
-            Ok((true, _)) => {}
-            Ok((false, _)) => {
-                self.done = true;
-                return Err(LogError::TornRecord { offset }.into());
-            }
-            Err(source) => {
-                self.done = true;
-                return Err(LogError::Io { offset, source }.into());
-            }
-        }
+        read_record_part(&mut self.input, &mut padding[..pad as usize], offset)
+            .inspect_err(|_| self.done = true)?;
         self.offset += 8 + HEADER_SIZE as u64 + len + pad;
         Ok(value)
     }
