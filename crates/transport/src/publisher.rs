@@ -241,9 +241,7 @@ impl ScenePublisher {
             std::ptr::copy_nonoverlapping(payload.as_ptr(), dst.as_mut_ptr() as *mut u8, payload.len());
             sample.assume_init()
         };
-        let mut header = *header;
-        header.worker_id = self.worker_id;
-        *sample.user_header_mut() = WireHeader(header);
+        self.stamp(&mut sample, header);
         Ok(FilledScene { publisher: self, sample })
     }
 
@@ -253,13 +251,25 @@ impl ScenePublisher {
     /// validated by [`LoanedBytes::finish`].
     pub fn loan_bytes(&self, header: &PredictionHeader) -> Result<LoanedBytes<'_>, LoanError> {
         let scene_id = header.scene_id;
-        let need = usize::try_from(header.payload_len).unwrap_or(usize::MAX);
+        let need = Self::announced_len(header);
         self.check_size(scene_id, need)?;
         let mut sample = self.loan_zeroed(scene_id, need)?;
+        self.stamp(&mut sample, header);
+        Ok(LoanedBytes { publisher: self, sample })
+    }
+
+    /// Writes an already-encoded message's header into its sample, with this publisher's
+    /// worker id (the sequence number is assigned by `send`).
+    pub(crate) fn stamp(&self, sample: &mut SampleMut<Ipc, [u8], WireHeader>, header: &PredictionHeader) {
         let mut header = *header;
         header.worker_id = self.worker_id;
         *sample.user_header_mut() = WireHeader(header);
-        Ok(LoanedBytes { publisher: self, sample })
+    }
+
+    /// The payload bytes an already-encoded message's header announces (saturated, so that
+    /// an absurd length is refused by [`Self::check_size`]).
+    pub(crate) fn announced_len(header: &PredictionHeader) -> usize {
+        usize::try_from(header.payload_len).unwrap_or(usize::MAX)
     }
 
     /// `TooLarge` unless `need` payload bytes fit `max_slice_len`.

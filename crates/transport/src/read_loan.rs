@@ -16,7 +16,6 @@ use tessera_message::PredictionHeader;
 
 use crate::error::LoanError;
 use crate::publisher::{LoanedBytes, ScenePublisher};
-use crate::service::WireHeader;
 
 /// Reading a scene's payload into a loan failed.
 #[derive(Debug, thiserror::Error)]
@@ -58,7 +57,7 @@ impl ScenePublisher {
         input: &mut BufReader<File>,
     ) -> Result<LoanedBytes<'_>, ReadLoanError> {
         let scene_id = header.scene_id;
-        let len = usize::try_from(header.payload_len).unwrap_or(usize::MAX);
+        let len = Self::announced_len(header);
         self.check_size(scene_id, len)?;
         let mut sample = self.loan_uninit(scene_id, len)?;
         let dst = sample.payload_mut();
@@ -94,9 +93,7 @@ impl ScenePublisher {
         // SAFETY: every one of the `len` bytes was written above, by the copy of the
         // buffered prefix or by `read(2)`.
         let mut sample = unsafe { sample.assume_init() };
-        let mut header = *header;
-        header.worker_id = self.worker_id();
-        *sample.user_header_mut() = WireHeader(header);
+        self.stamp(&mut sample, header);
         Ok(LoanedBytes { publisher: self, sample })
     }
 }
