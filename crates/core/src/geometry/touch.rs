@@ -99,15 +99,10 @@ impl Grid {
         let mut hits = [RegionId { row: 0, col: 0 }; 4];
         let mut n = 0;
         for (i, row) in rows.iter().enumerate() {
-            let (uy, vy) = (row.terms(p.u[1]), row.terms(p.v[1]));
+            let y = p.row_terms(row);
             for (j, col) in cols.iter().enumerate() {
-                let (ux, vx) = (col.terms(p.u[0]), col.terms(p.v[0]));
                 let candidate = (r0 + i as u32 <= r1) & (c0 + j as u32 <= c1);
-                let hit = candidate
-                    & row.on_bbox
-                    & col.on_bbox
-                    & overlaps(ux, uy, p.half.0)
-                    & overlaps(vx, vy, p.half.1);
+                let hit = candidate & row.on_bbox & col.on_bbox & p.on_box_axes(y, col);
                 hits[n] = RegionId { row: (r0 + i as u32) as u16, col: (c0 + j as u32) as u16 };
                 n += hit as usize;
             }
@@ -122,18 +117,27 @@ impl Grid {
             if !band.on_bbox {
                 continue;
             }
-            let (uy, vy) = (band.terms(p.u[1]), band.terms(p.v[1]));
+            let y = p.row_terms(&band);
             for col in c0..=c1 {
                 let col_band = Band::new(self.col_border(col), self.col_border(col + 1), p.ax, p.c.0);
-                if !col_band.on_bbox {
-                    continue;
-                }
-                let (ux, vx) = (col_band.terms(p.u[0]), col_band.terms(p.v[0]));
-                if overlaps(ux, uy, p.half.0) && overlaps(vx, vy, p.half.1) {
+                if col_band.on_bbox && p.on_box_axes(y, &col_band) {
                     out.push(RegionId { row: row as u16, col: col as u16 });
                 }
             }
         }
+    }
+}
+
+impl Placed {
+    /// A row band's y terms on the box's two axes (computed once per row).
+    fn row_terms(&self, row: &Band) -> [(f64, f64); 2] {
+        [row.terms(self.u[1]), row.terms(self.v[1])]
+    }
+
+    /// Whether the cell of a row (its [`Self::row_terms`]) and a column band overlaps the box
+    /// on both of the box's axes — the SAT's last two axes (x and y are `Band::on_bbox`).
+    fn on_box_axes(&self, y: [(f64, f64); 2], col: &Band) -> bool {
+        overlaps(col.terms(self.u[0]), y[0], self.half.0) & overlaps(col.terms(self.v[0]), y[1], self.half.1)
     }
 }
 
