@@ -19,7 +19,8 @@ mod support;
 use std::time::Duration;
 
 use serde_json::json;
-use support::{Result, TempDir, env_or, result};
+use support::{Result, env_or, result};
+use tessera_testkit::TempDir;
 
 fn main() -> Result<()> {
     let sizes: Vec<u64> = std::env::var("TESSERA_GROWTH_SIZES")
@@ -28,7 +29,7 @@ fn main() -> Result<()> {
         .map(|s| s.trim().parse())
         .collect::<std::result::Result<_, _>>()?;
     let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 3600));
-    let root = TempDir::new("tessera-growth")?;
+    let root = TempDir::new("growth");
     let mut rows = Vec::new();
     for &n in &sizes {
         let half = n / 2;

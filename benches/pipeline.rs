@@ -32,11 +32,12 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 use serde_json::json;
-use support::{REPO, Result, TESSERA, TempDir, env_or, median, result};
+use support::{REPO, Result, TESSERA, env_or, median, result};
 use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_message::{LogReader, OwnedMessage, decode};
 use tessera_score::{SceneScores, Scorer};
+use tessera_testkit::TempDir;
 
 const RUNS: usize = 3;
 /// Maps compared and timed against numpy.
@@ -167,7 +168,7 @@ fn main() -> Result<()> {
     // `cargo bench` passes `--bench`; a filter argument is accepted and ignored.
     let n: usize = env_or("TESSERA_BENCH_SCENES", 4000);
     let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 300));
-    let root = TempDir::new("tessera-pipeline")?;
+    let root = TempDir::new("pipeline");
     let root_path = root.0.clone();
 
     // Simulate once.

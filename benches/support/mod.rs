@@ -6,7 +6,7 @@
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -18,30 +18,6 @@ pub const REPO: &str = env!("CARGO_MANIFEST_DIR");
 
 /// Errors of a bench run.
 pub type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
-
-/// A temporary directory removed on drop (also when the bench panics).
-pub struct TempDir(pub PathBuf);
-
-impl TempDir {
-    /// A fresh directory `<temp>/<name>-<pid>`.
-    pub fn new(name: &str) -> Result<Self> {
-        Self::new_in(std::env::temp_dir(), name)
-    }
-
-    /// A fresh directory `<base>/<name>-<pid>`.
-    pub fn new_in(base: PathBuf, name: &str) -> Result<Self> {
-        let dir = base.join(format!("{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir)?;
-        Ok(Self(dir))
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// An environment variable parsed, or the default.
 pub fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {

@@ -15,7 +15,7 @@
 //! (the rows are reported apart and left out of that bound, which is generous: a writer
 //! could in principle encode straight from the scores).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use tessera_aggregate::{ScoreTablesBuilder, ScoredScene};
@@ -26,7 +26,9 @@ use tessera_schema::Table;
 use tessera_score::{SceneScores, Scorer};
 use tessera_store::{ParquetFile, WriteOptions};
 
-use crate::support::{Result, TempDir};
+use tessera_testkit::{TempDir, memory_backed_temp_dir};
+
+use crate::support::Result;
 
 /// Shared-memory slots of one publisher in the pipeline's configuration (buffer 8, two in
 /// flight, two spare): the destinations the copy cycles through.
@@ -64,7 +66,7 @@ pub struct Encode {
 
 /// The rows and the encoding of every scene, timed apart.
 pub fn encode(msgs: &[OwnedMessage]) -> Result<Encode> {
-    let dir = TempDir::new_in(shm_or_tmp(), "tessera-pipeline-floors")?;
+    let dir = TempDir::new_in(&memory_backed_temp_dir(), "pipeline-floors");
     let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
     let mut scores: Vec<SceneScores> = (0..BATCH).map(|_| SceneScores::empty()).collect();
     let (mut rows, mut encode, mut bytes) = (0.0, 0.0, 0u64);
@@ -108,9 +110,4 @@ fn create(dir: &Path, batch: usize) -> Result<Vec<ParquetFile>> {
         files.push(ParquetFile::create(table, dest, WriteOptions::default())?);
     }
     Ok(files)
-}
-
-fn shm_or_tmp() -> PathBuf {
-    let shm = PathBuf::from("/dev/shm");
-    if shm.is_dir() { shm } else { std::env::temp_dir() }
 }

@@ -38,28 +38,16 @@ use tessera_score::Scorer;
 use tessera_sim::export::encode_scene;
 use tessera_sim::{SimConfig, Simulator};
 use tessera_store::{ParquetFile, WriteOptions};
+use tessera_testkit::{TempDir, memory_backed_temp_dir};
 
 const TABLES: [Table; 3] = [Table::Scenes, Table::Regions, Table::Detections];
 /// Rows per decoded batch (what `tessera-select` asks for).
 const DECODE_BATCH_ROWS: usize = 64 * 1024;
 
-/// A directory removed on drop.
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 fn bench_dir() -> TempDir {
-    let base = std::env::var_os("TESSERA_BENCH_DIR").map(PathBuf::from).unwrap_or_else(|| {
-        let shm = PathBuf::from("/dev/shm");
-        if shm.is_dir() { shm } else { std::env::temp_dir() }
-    });
-    let dir = base.join(format!("tessera-bench-parquet-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("creating the bench directory");
-    TempDir(dir)
+    let base =
+        std::env::var_os("TESSERA_BENCH_DIR").map(PathBuf::from).unwrap_or_else(memory_backed_temp_dir);
+    TempDir::new_in(&base, "bench-parquet")
 }
 
 /// The score tables of `n` simulated scenes, built by the aggregator's builders.

@@ -18,9 +18,14 @@ pub struct TempDir(pub PathBuf);
 impl TempDir {
     /// Creates `<temp>/tessera-test-<pid>-<n>-<name>`.
     pub fn new(name: &str) -> Self {
+        Self::new_in(&std::env::temp_dir(), name)
+    }
+
+    /// Creates `<base>/tessera-test-<pid>-<n>-<name>`.
+    pub fn new_in(base: &Path, name: &str) -> Self {
         static N: AtomicU64 = AtomicU64::new(0);
         let n = N.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!("tessera-test-{}-{n}-{name}", std::process::id()));
+        let dir = base.join(format!("tessera-test-{}-{n}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("creating a temporary directory");
         Self(dir)
@@ -36,6 +41,13 @@ impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
+}
+
+/// Where scratch files cost no disk work (`fsync` is free): `/dev/shm` where it exists, else
+/// the system temp dir — for benchmarks that measure an encoder, not a disk.
+pub fn memory_backed_temp_dir() -> PathBuf {
+    let shm = PathBuf::from("/dev/shm");
+    if shm.is_dir() { shm } else { std::env::temp_dir() }
 }
 
 /// Every file under `dir`, recursively (hidden ones included), sorted; none if `dir` is
