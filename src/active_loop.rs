@@ -77,7 +77,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
         }
         report.batches += 1;
         report.estimated += outcome.summary.estimated_spend;
-        report.true_cost += label(ctx, &Request::from_pool(&outcome.batch, ctx.pool)?)?;
+        report.true_cost += label(ctx, &Request::from_batch(&outcome.batch, |id| ctx.pool.extent_of(id))?)?;
     }
     Ok(report)
 }
@@ -118,5 +118,5 @@ pub fn label_initial_set(ctx: &LoopContext<'_>, target_actors: u64, region_level
         cost_model: ctx.cost_model,
     };
     let set = initial_set(&scenes, ctx.truth, &config)?;
-    label(ctx, &Request::from_pool(&set.batch, ctx.pool)?)
+    label(ctx, &Request::from_batch(&set.batch, |id| ctx.pool.extent_of(id))?)
 }

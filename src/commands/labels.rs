@@ -5,9 +5,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle, read_batch, read_returned};
+use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle, read_returned};
 use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
+use tessera_store::tables::read_batch;
 use tessera_store::{LabelsBuilder, ParquetFile, WriteOptions};
 
 use crate::commands::aggregate::load_cost_model;
@@ -67,7 +68,7 @@ fn request(batch: &Path, data: &Path) -> Result<Request> {
     let needs = Needs { scores: None, embeddings: false };
     let pool = Pool::load(data, Some(&batch.model_version), needs, &no_progress)
         .with_context(|| format!("reading the dataset {}", data.display()))?;
-    Ok(Request::from_pool(&batch, &pool)?)
+    Ok(Request::from_batch(&batch, |id| pool.extent_of(id))?)
 }
 
 /// Runs `tessera oracle`.
@@ -84,7 +85,7 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
     let committed = file.commit()?;
     eprintln!(
         "oracle: {} labels ({} distinct actors) for {} regions of batch {} -> {}",
-        committed.rows,
+        answer.rows.len(),
         answer.unique().len(),
         request.region_count(),
         request.batch_id,

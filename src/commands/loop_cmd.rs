@@ -93,7 +93,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
         let rows = manifest::build(&state, extent, args.anchors.rows(), args.anchors.cols())?;
         let path = args.out.join("manifest").join(format!("iteration-{iteration}.parquet"));
         std::fs::create_dir_all(path.parent().expect("has a parent"))?;
-        manifest::write(&path, &rows)?;
+        tessera_store::tables::write_manifest(&path, &rows)?;
         eprintln!("loop: manifest {} ({} scenes)", path.display(), rows.len());
         if let Some(cmd) = &args.retrain {
             let status = Command::new("sh")

@@ -26,55 +26,29 @@ enum SchemaFormat {
     Arrow,
 }
 
-/// One printable table: a score or selection table of `tessera-schema`, or the
-/// partial-supervision manifest, whose spec lives with its writer in `tessera-labels`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Listed {
-    Table(Table),
-    Manifest,
-}
-
-impl Listed {
-    fn all() -> Vec<Listed> {
-        Table::ALL.into_iter().map(Listed::Table).chain([Listed::Manifest]).collect()
-    }
-
-    fn name(self) -> &'static str {
-        match self {
-            Listed::Table(t) => t.name(),
-            Listed::Manifest => "manifest",
-        }
-    }
-
-    fn text(self, format: SchemaFormat) -> String {
-        use tessera_labels::manifest;
-        match (self, format) {
-            (Listed::Table(t), SchemaFormat::Markdown) => t.spec().to_markdown(),
-            (Listed::Table(t), SchemaFormat::Json) => t.spec_json().to_owned(),
-            (Listed::Table(t), SchemaFormat::Arrow) => format!("{:#?}\n", t.schema()),
-            (Listed::Manifest, SchemaFormat::Markdown) => manifest::spec().to_markdown(),
-            (Listed::Manifest, SchemaFormat::Json) => manifest::SPEC_JSON.to_owned(),
-            (Listed::Manifest, SchemaFormat::Arrow) => format!("{:#?}\n", manifest::schema()),
-        }
+fn text(table: Table, format: SchemaFormat) -> String {
+    match format {
+        SchemaFormat::Markdown => table.spec().to_markdown(),
+        SchemaFormat::Json => table.spec_json().to_owned(),
+        SchemaFormat::Arrow => format!("{:#?}\n", table.schema()),
     }
 }
 
 /// Runs `tessera schema`.
 pub fn run(args: SchemaArgs) -> Result<()> {
-    let all = Listed::all();
-    let tables: Vec<Listed> = match args.table.as_deref() {
-        None => all,
-        Some(name) => match all.iter().find(|t| t.name() == name) {
-            Some(&t) => vec![t],
+    let tables: Vec<Table> = match args.table.as_deref() {
+        None => Table::ALL.to_vec(),
+        Some(name) => match Table::from_name(name) {
+            Some(t) => vec![t],
             None => {
-                let known: Vec<&str> = all.iter().map(|t| t.name()).collect();
+                let known: Vec<&str> = Table::ALL.iter().map(|t| t.name()).collect();
                 bail!("unknown table {name:?}; tables are: {}", known.join(", "));
             }
         },
     };
     let mut out = std::io::stdout().lock();
     for t in tables {
-        let text = t.text(args.format);
+        let text = text(t, args.format);
         match writeln!(out, "{text}") {
             // A closed pipe (`tessera schema | head`) is the reader's choice, not an error.
             Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => return Ok(()),

@@ -8,13 +8,13 @@ use std::time::{Duration, Instant};
 use tessera_message::SceneView;
 use tessera_schema::Table;
 use tessera_score::SceneScores;
+use tessera_store::layout::{Partition, part_file_name, part_file_number, table_dir};
 use tessera_store::{
     IN_PROGRESS_PREFIX, ParquetFile, StagedFile, StoreError, WriteOptions, clean_in_progress,
 };
 
 use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord};
 use crate::keys::SceneKeys;
-use crate::partition::Partition;
 use crate::scored::ScoredScene;
 use crate::tables::ScoreTablesBuilder;
 
@@ -148,15 +148,6 @@ impl std::fmt::Debug for Dataset {
     }
 }
 
-fn table_dir(table: Table) -> &'static str {
-    table.name()
-}
-
-/// The number in a file name `…/part-<number>.parquet`.
-fn file_number(dest: &str) -> Option<u64> {
-    dest.rsplit('/').next()?.strip_prefix("part-")?.strip_suffix(".parquet")?.parse().ok()
-}
-
 impl Dataset {
     /// Opens the dataset at `config.root`: reads the commit log, rolls recorded commits
     /// forward, removes in-progress files no commit names.
@@ -167,12 +158,8 @@ impl Dataset {
         let mut seen = SceneKeys::new();
         for r in &records {
             for f in &r.files {
-                let staged = StagedFile {
-                    temp: config.root.join(&f.temp),
-                    dest: config.root.join(&f.dest),
-                    rows: f.rows,
-                    bytes: 0,
-                };
+                let staged =
+                    StagedFile { temp: config.root.join(&f.temp), dest: config.root.join(&f.dest), bytes: 0 };
                 if staged.temp.exists() {
                     recovery.rolled_forward += 1;
                 }
@@ -195,7 +182,7 @@ impl Dataset {
         let next_file = records
             .iter()
             .flat_map(|r| &r.files)
-            .filter_map(|f| file_number(&f.dest))
+            .filter_map(|f| part_file_number(f.dest.rsplit('/').next()?))
             .map(|n| n + 1)
             .max()
             .unwrap_or(0)
@@ -279,7 +266,7 @@ impl Dataset {
             let mut files = Vec::with_capacity(TABLES.len());
             for table in TABLES {
                 let rel_dir = format!("{}/{}", table_dir(table), partition.dir());
-                let dest = format!("{rel_dir}/part-{number:08}.parquet");
+                let dest = format!("{rel_dir}/{}", part_file_name(number));
                 let temp = format!("{rel_dir}/{IN_PROGRESS_PREFIX}c{number:08}.parquet.tmp");
                 let temp_name = temp.rsplit('/').next().expect("has a file name");
                 let f = ParquetFile::create_staged(
@@ -340,8 +327,9 @@ impl Dataset {
         let mut staged = Vec::with_capacity(open.files.len());
         let mut files = Vec::with_capacity(open.files.len());
         for (table, temp, dest, f) in open.files {
+            let rows = f.rows();
             let s = f.stage()?;
-            files.push(FileRecord { table: table.name().to_owned(), temp, dest, rows: s.rows });
+            files.push(FileRecord { table: table.name().to_owned(), temp, dest, rows });
             staged.push(s);
         }
         let scenes = p.keys.len() as u64;

@@ -23,7 +23,6 @@
 pub mod commit_log;
 pub mod dataset;
 pub mod keys;
-pub mod partition;
 pub mod scored;
 pub mod service;
 pub mod tables;

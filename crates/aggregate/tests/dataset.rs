@@ -350,11 +350,11 @@ fn issue_5_a_full_disk_is_waited_for_and_nothing_partial_is_committed() {
     let root = temp_dir("disk-full");
     let msgs = messages(3);
     let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
-    // After `open` (which removes in-progress leftovers): the name `ParquetFile::create`
-    // gives file 0's first in-progress file.
+    // After `open` (which removes in-progress leftovers): the in-progress name the commit
+    // log gives file 0 of the regions table.
     let dir = root.join("regions/model=sim-v1/date=2020-09-13");
     std::fs::create_dir_all(&dir).unwrap();
-    let temp = dir.join(format!(".inprogress-{}-part-00000000.parquet.tmp", std::process::id()));
+    let temp = dir.join(".inprogress-c00000000.parquet.tmp");
     std::os::unix::fs::symlink("/dev/full", &temp).unwrap();
     assert!(add_all(&mut ds, &msgs).iter().all(|a| *a == Added::Accepted));
     let committing = std::thread::spawn(move || ds.commit_all().map(|_| ()));

@@ -28,6 +28,66 @@ impl fmt::Display for LogId {
     }
 }
 
+/// A labeling batch: names its files (`<id>.parquet`, the ledger's `batch-<id>.parquet`), so
+/// it is non-empty, uses only `[A-Za-z0-9._-]` and does not start with `.` or `_` (names
+/// readers hide).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct BatchId(String);
+
+/// A string that cannot be a [`BatchId`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("batch id {0:?} must be non-empty and use only [A-Za-z0-9._-], not starting with '.' or '_'")]
+pub struct BatchIdError(pub String);
+
+impl crate::ErrorDomain for BatchIdError {
+    fn domain(&self) -> crate::Domain {
+        crate::Domain::User
+    }
+}
+
+impl BatchId {
+    /// The id, if `id` can name a file.
+    pub fn new(id: impl Into<String>) -> Result<Self, BatchIdError> {
+        let id = id.into();
+        let ok = !id.is_empty()
+            && !id.starts_with(['.', '_'])
+            && id.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
+        if ok { Ok(BatchId(id)) } else { Err(BatchIdError(id)) }
+    }
+
+    /// The id as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for BatchId {
+    type Error = BatchIdError;
+    fn try_from(id: String) -> Result<Self, BatchIdError> {
+        BatchId::new(id)
+    }
+}
+
+impl From<BatchId> for String {
+    fn from(id: BatchId) -> String {
+        id.0
+    }
+}
+
+impl std::str::FromStr for BatchId {
+    type Err = BatchIdError;
+    fn from_str(s: &str) -> Result<Self, BatchIdError> {
+        BatchId::new(s)
+    }
+}
+
+impl fmt::Display for BatchId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
 /// A numeric code that names no variant of a closed vocabulary.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{code} is not a valid {vocabulary} code (valid: 0..={max})")]
@@ -155,5 +215,18 @@ mod tests {
             let json = serde_json::to_string(a).unwrap();
             assert_eq!(json, format!("\"{}\"", a.name()));
         }
+    }
+
+    #[test]
+    fn batch_ids_must_name_a_visible_file() {
+        for ok in ["fine-it1-b716cacf74cb3fe8", "a", "A.b_c-9"] {
+            assert_eq!(BatchId::new(ok).unwrap().as_str(), ok);
+        }
+        for bad in ["", ".hidden", "_meta", "a/b", "a b", "ü"] {
+            assert_eq!(BatchId::new(bad), Err(BatchIdError(bad.to_owned())), "{bad:?}");
+        }
+        let id: BatchId = serde_json::from_str("\"x-1\"").unwrap();
+        assert_eq!(serde_json::to_string(&id).unwrap(), "\"x-1\"");
+        assert!(serde_json::from_str::<BatchId>("\"../x\"").is_err());
     }
 }

@@ -25,13 +25,14 @@ pub mod entropy;
 pub mod error;
 pub mod geometry;
 pub mod ids;
+pub mod rng;
 pub mod time;
 
 pub use cost::{Budget, CostModel, CostModelError, LabelCount};
 pub use entropy::{MixtureError, ProbabilityError};
 pub use error::{Domain, ErrorDomain};
 pub use geometry::{BoxError, Extent, ExtentError, Grid, GridError, Rect, RegionId, RotatedBox};
-pub use ids::{Action, ActorClass, LogId, SceneId, UnknownCode};
+pub use ids::{Action, ActorClass, BatchId, BatchIdError, LogId, SceneId, UnknownCode};
 
 /// The names almost every user of the core needs, in one import.
 pub mod prelude {

@@ -9,9 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use tessera_core::{Domain, ErrorDomain};
-use tessera_store::{LabelReadError, LabelRow};
-
-use crate::files::{self, FileError};
+use tessera_store::{LabelReadError, LabelRow, TableReadError, layout, read_parquet};
 
 /// Full-scene labels, by scene.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -24,7 +22,7 @@ pub struct GroundTruth {
 pub enum GroundTruthError {
     /// A file could not be read.
     #[error(transparent)]
-    File(#[from] FileError),
+    File(#[from] TableReadError),
     /// A row is not a valid label.
     #[error("{path}: {source}")]
     Row {
@@ -77,9 +75,9 @@ impl GroundTruth {
     /// `only` are then declared covered.
     pub fn read_dir(dir: &Path, only: Option<&BTreeSet<u64>>) -> Result<Self, GroundTruthError> {
         let mut g = Self::default();
-        for path in files::parquet_files(dir)? {
+        for path in layout::parquet_files(dir)? {
             let mut seen = BTreeSet::new();
-            for batch in files::read_parquet(&path)? {
+            for batch in read_parquet(&path)? {
                 let rows = LabelRow::from_batch(&batch)
                     .map_err(|source| GroundTruthError::Row { path: path.clone(), source })?;
                 for r in rows {

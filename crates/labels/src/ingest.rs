@@ -21,18 +21,16 @@ use std::fmt;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use crate::jsonl::{CodeOrName, JsonLabel, Num, quote_non_finite};
+use crate::oracle::Answer;
+use crate::request::Request;
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt8Type};
 use arrow_array::{Array, RecordBatch};
 use arrow_schema::DataType;
 use tessera_core::{Action, ActorClass, BoxError, Domain, ErrorDomain, RegionId, RotatedBox};
 use tessera_schema::Table;
-use tessera_store::LabelRow;
-
-use crate::files::{self, FileError};
-use crate::jsonl::{CodeOrName, JsonLabel, Num, quote_non_finite};
-use crate::oracle::Answer;
-use crate::request::Request;
+use tessera_store::{LabelRow, TableReadError, read_parquet};
 
 /// Where in a file a row is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,7 +56,7 @@ impl fmt::Display for Location {
 pub enum IngestError {
     /// The file could not be read.
     #[error(transparent)]
-    File(#[from] FileError),
+    File(#[from] TableReadError),
     /// The extension is neither `.parquet` nor `.jsonl`.
     #[error("{path}: unsupported label file (expected *.parquet or *.jsonl)")]
     UnsupportedFormat {
@@ -279,7 +277,11 @@ fn box_error(path: &Path, at: Location, e: BoxError) -> IngestError {
 type Located = Vec<(Location, LabelRow)>;
 
 fn read_jsonl_rows(path: &Path) -> Result<(Located, BTreeSet<String>), IngestError> {
-    let text = fs::read_to_string(path).map_err(files::io("reading", path))?;
+    let text = fs::read_to_string(path).map_err(|source| TableReadError::Io {
+        action: "reading",
+        path: path.to_owned(),
+        source,
+    })?;
     let mut rows = Vec::new();
     let mut ignored = BTreeSet::new();
     for (i, line) in text.lines().enumerate() {
@@ -388,7 +390,7 @@ fn read_parquet_rows(path: &Path) -> Result<Located, IngestError> {
     let schema = Table::Labels.schema();
     let mut rows = Vec::new();
     let mut first = 0u64;
-    for batch in files::read_parquet(path)? {
+    for batch in read_parquet(path)? {
         for field in schema.fields() {
             let column = |problem: String| IngestError::Column {
                 path: path.to_owned(),

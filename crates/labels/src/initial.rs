@@ -16,9 +16,9 @@
 use std::collections::BTreeSet;
 
 use tessera_core::geometry::GridShape;
+use tessera_core::rng::Rng;
 use tessera_core::{CostModel, Domain, ErrorDomain, Extent, Grid, RegionId};
-use tessera_select::rng::Rng;
-use tessera_select::{Batch, BatchRow};
+use tessera_store::tables::{Batch, BatchRow};
 
 use crate::ground_truth::GroundTruth;
 

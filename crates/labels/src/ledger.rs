@@ -3,15 +3,11 @@
 //!
 //! # Layout
 //!
-//! ```text
-//! LEDGER_DIR/batch-<batch_id>.parquet           ledger rows of one batch (the commit point)
-//! LEDGER_DIR/_labels/batch-<batch_id>.parquet   the batch's returned labels (`labels` table)
-//! ```
-//!
-//! The selector reads `LEDGER_DIR/*.parquet` (hidden names and sub-directories skipped;
-//! `tessera_select::Ledger::read`), so it sees exactly the committed batches. Any other
-//! visible `*.parquet` file of the `ledger` table in the directory (a hand-made initial set)
-//! counts too; its actors are unknown (no labels file).
+//! The directory's layout, its row type and its files are `tessera_store::tables::ledger`'s:
+//! `LEDGER_DIR/batch-<batch_id>.parquet` (ledger rows of one batch, the commit point) and
+//! `LEDGER_DIR/_labels/batch-<batch_id>.parquet` (the batch's returned labels). The selector
+//! reads the same files through the store, so it sees exactly the committed batches. A
+//! hand-made `ledger` file in the directory counts too; its actors are unknown (no labels).
 //!
 //! # Atomicity and idempotence
 //!
@@ -32,60 +28,18 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-use arrow_array::cast::AsArray;
-use arrow_array::types::{Float64Type, TimestampMicrosecondType, UInt16Type, UInt32Type, UInt64Type};
-use arrow_array::{
-    Array, ArrayRef, Float64Array, RecordBatch, StringArray, TimestampMicrosecondArray, UInt16Array,
-    UInt32Array, UInt64Array,
-};
-use tessera_core::geometry::GridShape;
-use tessera_core::{CostModel, Domain, ErrorDomain, RegionId};
+use tessera_core::{BatchId, BatchIdError, CostModel, Domain, ErrorDomain, RegionId};
 use tessera_schema::Table;
-use tessera_store::{LabelReadError, LabelRow, LabelsBuilder, ParquetFile, StoreError, WriteOptions};
+use tessera_store::tables::{
+    LABELS_SUBDIR, LedgerEntry, labels_file, ledger_batch, ledger_file, read_labels, read_ledger,
+    read_ledger_dir,
+};
+use tessera_store::{LabelRow, LabelsBuilder, ParquetFile, StoreError, TableReadError, WriteOptions, layout};
 
 use crate::cost::{PriorLabels, TrueCost, true_cost};
-use crate::files::{self, FileError};
 use crate::ingest::Returned;
 use crate::request::Request;
-
-/// Sub-directory of the returned labels (hidden from the selector and dataset readers).
-pub const LABELS_SUBDIR: &str = "_labels";
-
-/// One ledger row.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LedgerEntry {
-    /// Iteration.
-    pub iteration: u32,
-    /// Batch.
-    pub batch_id: String,
-    /// Strategy.
-    pub strategy: String,
-    /// Scene.
-    pub scene_id: u64,
-    /// Model version.
-    pub model_version: String,
-    /// Grid shape of the region.
-    pub grid: GridShape,
-    /// Region.
-    pub region: RegionId,
-    /// Estimated cost.
-    pub est_cost: f64,
-    /// True cost, once labels returned.
-    pub true_cost: Option<f64>,
-    /// Commit time, µs since the Unix epoch (UTC).
-    pub recorded_at: i64,
-}
-
-impl LedgerEntry {
-    fn same_request(&self, o: &LedgerEntry) -> bool {
-        (self.iteration, &self.batch_id, &self.strategy, self.scene_id, &self.model_version)
-            == (o.iteration, &o.batch_id, &o.strategy, o.scene_id, &o.model_version)
-            && (self.grid, self.region) == (o.grid, o.region)
-            && self.est_cost.to_bits() == o.est_cost.to_bits()
-    }
-}
 
 /// Spend of one iteration.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -166,40 +120,25 @@ pub enum Recorded {
 /// Why the ledger could not be opened, read or appended to.
 #[derive(Debug, thiserror::Error)]
 pub enum LedgerError {
-    /// A file could not be read or written.
-    #[error(transparent)]
-    File(#[from] FileError),
-    /// A ledger column is missing or has the wrong type.
-    #[error("ledger {path}: column {column}: {problem}")]
-    Column {
-        /// The file.
+    /// A ledger or labels file could not be read (missing column, wrong type, invalid row…).
+    #[error("reading the ledger: {0}")]
+    Read(#[from] TableReadError),
+    /// A ledger or labels file could not be written.
+    #[error("writing the ledger: {0}")]
+    Write(#[from] StoreError),
+    /// The directory could not be created or cleaned.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done.
+        action: &'static str,
+        /// The path.
         path: PathBuf,
-        /// The column.
-        column: &'static str,
-        /// What is wrong.
-        problem: String,
-    },
-    /// A ledger row is invalid (grid out of range, region outside its grid, null).
-    #[error("ledger {path}: row {row}: {problem}")]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// Row in the file.
-        row: u64,
-        /// What is wrong.
-        problem: String,
-    },
-    /// A stored labels file is invalid.
-    #[error("labels {path}: {source}")]
-    Labels {
-        /// The file.
-        path: PathBuf,
-        /// Row and problem.
-        source: LabelReadError,
+        /// The OS error.
+        source: std::io::Error,
     },
     /// The batch id cannot name a file.
-    #[error("batch id {0:?} must be non-empty and use only [A-Za-z0-9._-], not starting with '.' or '_'")]
-    BatchId(String),
+    #[error(transparent)]
+    BatchId(#[from] BatchIdError),
     /// The returned labels answer another batch than the request.
     #[error("returned labels are for batch {returned:?}, the request is batch {request:?}")]
     BatchMismatch {
@@ -235,15 +174,11 @@ pub enum LedgerError {
 impl ErrorDomain for LedgerError {
     fn domain(&self) -> Domain {
         match self {
-            LedgerError::File(e) => e.domain(),
+            LedgerError::Read(e) => e.domain(),
+            LedgerError::Write(e) => e.domain(),
+            LedgerError::Io { .. } => Domain::External,
             _ => Domain::User,
         }
-    }
-}
-
-impl From<StoreError> for LedgerError {
-    fn from(e: StoreError) -> Self {
-        LedgerError::File(FileError::Store(e))
     }
 }
 
@@ -251,13 +186,6 @@ impl From<StoreError> for LedgerError {
 pub fn now_us() -> i64 {
     let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
     d.as_micros() as i64
-}
-
-/// Whether a batch id can name a file (the selector's rule).
-pub fn valid_batch_id(id: &str) -> bool {
-    !id.is_empty()
-        && !id.starts_with(['.', '_'])
-        && id.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))
 }
 
 /// A ledger directory. See the [module docs](self).
@@ -273,12 +201,16 @@ impl LedgerDir {
     pub fn open(dir: impl Into<PathBuf>) -> Result<(Self, usize), LedgerError> {
         let dir = dir.into();
         let labels = dir.join(LABELS_SUBDIR);
-        fs::create_dir_all(&labels).map_err(files::io("creating directory", &labels))?;
+        let io = |action, path: &Path| {
+            let path = path.to_owned();
+            move |source| LedgerError::Io { action, path, source }
+        };
+        fs::create_dir_all(&labels).map_err(io("creating directory", &labels))?;
         let mut removed = tessera_store::clean_in_progress(&dir)?;
-        for path in files::parquet_files(&labels)? {
+        for path in layout::parquet_files(&labels)? {
             let name = path.file_name().expect("listed files have names");
             if !dir.join(name).exists() {
-                fs::remove_file(&path).map_err(files::io("removing", &path))?;
+                fs::remove_file(&path).map_err(io("removing", &path))?;
                 tracing::warn!(path = %path.display(), "removed labels of a batch whose ingest did not commit");
                 removed += 1;
             }
@@ -293,20 +225,20 @@ impl LedgerDir {
 
     /// `LEDGER_DIR/batch-<batch_id>.parquet`.
     pub fn ledger_path(&self, batch_id: &str) -> PathBuf {
-        self.dir.join(format!("batch-{batch_id}.parquet"))
+        ledger_file(&self.dir, batch_id)
     }
 
     /// `LEDGER_DIR/_labels/batch-<batch_id>.parquet`.
     pub fn labels_path(&self, batch_id: &str) -> PathBuf {
-        self.dir.join(LABELS_SUBDIR).join(format!("batch-{batch_id}.parquet"))
+        labels_file(&self.dir, batch_id)
     }
 
     /// Every committed ledger row and returned label.
     pub fn read(&self) -> Result<LedgerState, LedgerError> {
         let mut state = LedgerState::default();
-        for path in files::parquet_files(&self.dir)? {
-            state.entries.extend(read_entries(&path)?);
-            let labels = self.dir.join(LABELS_SUBDIR).join(path.file_name().expect("named"));
+        for file in read_ledger_dir(&self.dir)? {
+            let labels = self.dir.join(LABELS_SUBDIR).join(file.path.file_name().expect("named"));
+            state.entries.extend(file.entries);
             if labels.exists() {
                 state.labels.extend(read_labels(&labels)?);
             }
@@ -325,9 +257,7 @@ impl LedgerDir {
         recorded_at: i64,
     ) -> Result<Recorded, LedgerError> {
         let batch_id = &request.batch_id;
-        if !valid_batch_id(batch_id) {
-            return Err(LedgerError::BatchId(batch_id.clone()));
-        }
+        BatchId::new(batch_id.as_str())?;
         if &returned.batch_id != batch_id {
             let returned = returned.batch_id.clone();
             return Err(LedgerError::BatchMismatch { request: batch_id.clone(), returned });
@@ -358,7 +288,11 @@ impl LedgerDir {
         let cost = true_cost(request, returned, cost_model, &state.prior());
         if labels.exists() {
             // A labels file without its ledger file is what a crash left: not committed.
-            fs::remove_file(&labels).map_err(files::io("removing", &labels))?;
+            fs::remove_file(&labels).map_err(|source| LedgerError::Io {
+                action: "removing",
+                path: labels.clone(),
+                source,
+            })?;
         }
         let mut b = LabelsBuilder::new();
         returned.rows.iter().for_each(|r| b.push(r));
@@ -367,7 +301,7 @@ impl LedgerDir {
         f.commit()?;
         let entries = entries_of(request, Some(&cost), recorded_at);
         let mut f = ParquetFile::create(Table::Ledger, &ledger, WriteOptions::default())?;
-        f.write(&entries_batch(&entries)?)?;
+        f.write(&ledger_batch(&entries)?)?;
         f.commit()?;
         tracing::info!(batch = %batch_id, regions = entries.len(), true_cost = cost.total, "batch recorded in the ledger");
         Ok(Recorded::Appended { ledger, labels, cost })
@@ -385,7 +319,7 @@ impl LedgerDir {
             path: ledger.to_owned(),
             detail,
         };
-        let stored = read_entries(ledger)?;
+        let stored = read_ledger(ledger)?;
         let expected = entries_of(request, None, 0);
         if stored.len() != expected.len() {
             return Err(conflict(format!(
@@ -438,123 +372,4 @@ pub fn entries_of(request: &Request, cost: Option<&TrueCost>, recorded_at: i64) 
         }
     }
     out
-}
-
-/// Ledger rows as a record batch of the `ledger` table.
-pub fn entries_batch(entries: &[LedgerEntry]) -> Result<RecordBatch, StoreError> {
-    let s = |f: fn(&LedgerEntry) -> &str| {
-        Arc::new(StringArray::from_iter_values(entries.iter().map(f))) as ArrayRef
-    };
-    let u16s = |f: fn(&LedgerEntry) -> u16| {
-        Arc::new(UInt16Array::from_iter_values(entries.iter().map(f))) as ArrayRef
-    };
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(UInt32Array::from_iter_values(entries.iter().map(|e| e.iteration))),
-        s(|e| &e.batch_id),
-        s(|e| &e.strategy),
-        Arc::new(UInt64Array::from_iter_values(entries.iter().map(|e| e.scene_id))),
-        s(|e| &e.model_version),
-        u16s(|e| e.grid.rows()),
-        u16s(|e| e.grid.cols()),
-        u16s(|e| e.region.row),
-        u16s(|e| e.region.col),
-        Arc::new(Float64Array::from_iter_values(entries.iter().map(|e| e.est_cost))),
-        Arc::new(Float64Array::from_iter(entries.iter().map(|e| e.true_cost))),
-        Arc::new(
-            TimestampMicrosecondArray::from_iter_values(entries.iter().map(|e| e.recorded_at))
-                .with_timezone("UTC"),
-        ),
-    ];
-    RecordBatch::try_new(Table::Ledger.schema(), columns)
-        .map_err(|source| StoreError::Arrow { table: "ledger", source })
-}
-
-fn read_labels(path: &Path) -> Result<Vec<LabelRow>, LedgerError> {
-    let mut out = Vec::new();
-    for b in files::read_parquet(path)? {
-        out.extend(
-            LabelRow::from_batch(&b)
-                .map_err(|source| LedgerError::Labels { path: path.to_owned(), source })?,
-        );
-    }
-    Ok(out)
-}
-
-/// Reads one ledger file.
-pub fn read_entries(path: &Path) -> Result<Vec<LedgerEntry>, LedgerError> {
-    let mut out = Vec::new();
-    let mut first = 0u64;
-    for b in files::read_parquet(path)? {
-        let col = |column: &'static str| {
-            let c = b.column_by_name(column).ok_or_else(|| LedgerError::Column {
-                path: path.to_owned(),
-                column,
-                problem: "missing".into(),
-            })?;
-            let required = Table::Ledger.schema().field_with_name(column).is_ok_and(|f| !f.is_nullable());
-            if required && c.null_count() > 0 {
-                let row = first + (0..c.len()).find(|&i| c.is_null(i)).unwrap_or(0) as u64;
-                let problem = format!("null in required column {column}");
-                return Err(LedgerError::Invalid { path: path.to_owned(), row, problem });
-            }
-            Ok(c.clone())
-        };
-        let wrong = |column: &'static str| LedgerError::Column {
-            path: path.to_owned(),
-            column,
-            problem: "wrong type".into(),
-        };
-        macro_rules! prim {
-            ($name:literal, $t:ty) => {
-                col($name)?.as_primitive_opt::<$t>().ok_or_else(|| wrong($name))?.clone()
-            };
-        }
-        macro_rules! string {
-            ($name:literal) => {
-                col($name)?.as_string_opt::<i32>().ok_or_else(|| wrong($name))?.clone()
-            };
-        }
-        let (it, bid, strat, scene, model) = (
-            prim!("iteration", UInt32Type),
-            string!("batch_id"),
-            string!("strategy"),
-            prim!("scene_id", UInt64Type),
-            string!("model_version"),
-        );
-        let (gr, gc, rr, rc) = (
-            prim!("grid_rows", UInt16Type),
-            prim!("grid_cols", UInt16Type),
-            prim!("region_row", UInt16Type),
-            prim!("region_col", UInt16Type),
-        );
-        let (est, tc, at) = (
-            prim!("est_cost", Float64Type),
-            prim!("true_cost", Float64Type),
-            prim!("recorded_at", TimestampMicrosecondType),
-        );
-        for i in 0..b.num_rows() {
-            let row = first + i as u64;
-            let invalid = |problem: String| LedgerError::Invalid { path: path.to_owned(), row, problem };
-            let grid =
-                GridShape::new(gr.value(i) as u64, gc.value(i) as u64).map_err(|e| invalid(e.to_string()))?;
-            let region = RegionId { row: rr.value(i), col: rc.value(i) };
-            if region.row >= grid.rows() || region.col >= grid.cols() {
-                return Err(invalid(format!("{region} is outside the {grid} grid")));
-            }
-            out.push(LedgerEntry {
-                iteration: it.value(i),
-                batch_id: bid.value(i).to_owned(),
-                strategy: strat.value(i).to_owned(),
-                scene_id: scene.value(i),
-                model_version: model.value(i).to_owned(),
-                grid,
-                region,
-                est_cost: est.value(i),
-                true_cost: tc.is_valid(i).then(|| tc.value(i)),
-                recorded_at: at.value(i),
-            });
-        }
-        first += b.num_rows() as u64;
-    }
-    Ok(out)
 }

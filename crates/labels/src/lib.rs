@@ -6,8 +6,8 @@
 //!
 //! A batch's life here is a chain of small steps, each a module with its own error type:
 //!
-//! 1. **Request** ([`Request`], `request`): the selector's [`Batch`](tessera_select::Batch)
-//!    plus each scene's extent becomes, per scene, the grid over that extent and the
+//! 1. **Request** ([`Request`], `request`): the selector's batch
+//!    ([`Batch`](tessera_store::tables::Batch)) plus each scene's extent becomes, per scene, the grid over that extent and the
 //!    requested regions (sorted, deduplicated, bounds checked against the grid).
 //! 2. **Oracle** ([`oracle::answer`], pure): the simulated annotators return every actor of
 //!    the [`GroundTruth`] whose box has *any part* inside a requested region — exactly
@@ -22,7 +22,8 @@
 //!    per region, the cost of the actors first attributed to it (lowest region index).
 //! 5. **Ledger** ([`LedgerDir`], `ledger`): one Parquet file of `ledger` rows per batch
 //!    (named by batch id, so a re-ingest is a verified no-op), plus the batch's labels,
-//!    both committed atomically; the selector's ledger reader reads the same directory.
+//!    both committed atomically; the row types and files are `tessera_store::tables`'s, which
+//!    the selector reads too.
 //! 6. **Manifest** ([`manifest`]): per labeled scene the labeled-region mask and what the
 //!    trainer needs to expand it to the anchor resolution, so losses are applied only inside
 //!    labeled regions (eq. 6); `python/tessera_manifest` reads it.
@@ -33,9 +34,7 @@
 //! Everything is deterministic: requests are sorted, the oracle's rows are ordered, random
 //! choices come from seeded streams, and the only clock (`recorded_at`) is a parameter.
 
-pub mod batch_file;
 pub mod cost;
-pub mod files;
 pub mod ground_truth;
 pub mod ingest;
 pub mod initial;
@@ -45,15 +44,11 @@ pub mod manifest;
 pub mod oracle;
 pub mod request;
 
-pub use batch_file::{BatchReadError, read_batch};
 pub use cost::{PriorLabels, RegionCost, TrueCost, true_cost};
-pub use files::FileError;
 pub use ground_truth::{GroundTruth, GroundTruthError};
 pub use ingest::{IngestError, Location, Returned, from_answer, read_returned};
 pub use initial::{InitialConfig, InitialError, InitialMode, InitialScene, InitialSet, initial_set};
-pub use ledger::{
-    IterationSpend, LABELS_SUBDIR, LedgerDir, LedgerEntry, LedgerError, LedgerState, Recorded, now_us,
-};
+pub use ledger::{IterationSpend, LedgerDir, LedgerError, LedgerState, Recorded, now_us};
 pub use manifest::{ManifestError, ManifestRow};
 pub use oracle::{Answer, OracleError};
 pub use request::{Request, RequestError, RequestedRegion, SceneRequest};

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{Domain, ErrorDomain, Extent, Grid, RegionId};
-use tessera_select::{Batch, Pool};
+use tessera_store::tables::Batch;
 
 /// One requested region.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -202,11 +202,6 @@ impl Request {
             shape: batch.grid,
             scenes,
         })
-    }
-
-    /// The request of `batch`, with the extents of the pool it was selected from.
-    pub fn from_pool(batch: &Batch, pool: &Pool) -> Result<Self, RequestError> {
-        Self::from_batch(batch, |id| pool.scene_index(id).map(|s| pool.extent(s)))
     }
 
     /// The scene with this id, if requested.

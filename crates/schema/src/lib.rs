@@ -44,12 +44,21 @@ pub enum Table {
     Ledger,
     /// Labeling batches (selector output).
     Batches,
+    /// The partial-supervision manifest for a trainer: labeled-region masks per scene.
+    Manifest,
 }
 
 impl Table {
     /// Every table.
-    pub const ALL: [Table; 6] =
-        [Table::Scenes, Table::Regions, Table::Detections, Table::Labels, Table::Ledger, Table::Batches];
+    pub const ALL: [Table; 7] = [
+        Table::Scenes,
+        Table::Regions,
+        Table::Detections,
+        Table::Labels,
+        Table::Ledger,
+        Table::Batches,
+        Table::Manifest,
+    ];
 
     /// The table name, as in `schemas/tables/<name>.json`.
     pub fn name(self) -> &'static str {
@@ -60,6 +69,7 @@ impl Table {
             Table::Labels => "labels",
             Table::Ledger => "ledger",
             Table::Batches => "batches",
+            Table::Manifest => "manifest",
         }
     }
 
@@ -82,6 +92,7 @@ impl Table {
             Table::Labels => include_str!("../../../schemas/tables/labels.json"),
             Table::Ledger => include_str!("../../../schemas/tables/ledger.json"),
             Table::Batches => include_str!("../../../schemas/tables/batches.json"),
+            Table::Manifest => include_str!("../../../schemas/tables/manifest.json"),
         }
     }
 

@@ -143,5 +143,23 @@ pub fn fields(table: Table) -> Vec<Field> {
             ["x_min", "x_max", "y_min", "y_max"].iter().map(|n| req(n, Float32)).collect(),
             vec![req("est_cost", Float64), req("score", Float64)],
         ]),
+        Table::Manifest => cat(vec![
+            vec![req("scene_id", UInt64), req("last_iteration", UInt32)],
+            grid(),
+            ["extent_x_min", "extent_x_max", "extent_y_min", "extent_y_max"]
+                .iter()
+                .map(|n| req(n, Float32))
+                .collect(),
+            vec![
+                req("region_mask", list_type(UInt8)),
+                req("labeled_regions", UInt32),
+                req("anchor_rows", UInt16),
+                req("anchor_cols", UInt16),
+                req("anchor_row_cell", list_type(UInt16)),
+                req("anchor_col_cell", list_type(UInt16)),
+                req("track_ids", list_type(UInt64)),
+                req("batch_ids", list_type(Utf8)),
+            ],
+        ]),
     }
 }

@@ -32,8 +32,8 @@ use std::time::Instant;
 use criterion::{Criterion, Throughput, black_box, criterion_group};
 use rayon::prelude::*;
 use tessera_core::geometry::GridShape;
+use tessera_core::rng::Rng;
 use tessera_core::{Budget, CostModel, Extent};
-use tessera_select::rng::Rng;
 use tessera_select::strategies::sq_dist;
 use tessera_select::{CoreSet, Pool, PoolBuilder, SceneSpec, SelectContext, Selection, Strategy};
 

@@ -39,8 +39,8 @@ use std::time::Instant;
 
 use serde_json::Value;
 use tessera_core::geometry::GridShape;
+use tessera_core::rng::Rng;
 use tessera_core::{ActorClass, Budget, CostModel};
-use tessera_select::rng::Rng;
 use tessera_select::testing::{DetectionRow, RegionScores, SceneRows, write_dataset};
 use tessera_select::{
     Criterion, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig, load_pool, no_progress, run, select,

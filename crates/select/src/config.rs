@@ -225,12 +225,7 @@ impl SelectConfig {
         self.strategy.validate()?;
         self.cost_model.validate()?;
         if let Some(id) = &self.batch_id {
-            let ok = !id.is_empty()
-                && !id.starts_with(['.', '_'])
-                && id.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'));
-            if !ok {
-                return Err(ConfigError::BatchId(id.clone()));
-            }
+            tessera_core::BatchId::new(id.as_str())?;
         }
         Ok(())
     }

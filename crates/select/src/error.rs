@@ -4,16 +4,16 @@
 //! |---|---|
 //! | checking a [`SelectConfig`](crate::SelectConfig) | [`ConfigError`] |
 //! | loading the pool from Parquet ([`Pool::load`](crate::Pool::load)) | [`ReadError`] |
-//! | reading and applying the ledger ([`Ledger`](crate::Ledger)) | [`LedgerError`] |
+//! | reading and applying the ledger ([`Ledger`](crate::Ledger)) | [`ExcludeError`] |
 //! | running a strategy ([`Strategy::select`](crate::Strategy::select)) | [`StrategyError`] |
-//! | writing a batch ([`Batch::write`](crate::Batch::write)) | [`OutputError`] |
+//! | writing a batch ([`write_batch`](crate::write_batch)) | [`OutputError`] |
 //! | the whole job ([`run`](crate::run)) | [`SelectError`] |
 
 use std::path::PathBuf;
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{CostModelError, Domain, ErrorDomain};
-use tessera_store::StoreError;
+use tessera_store::{StoreError, TableReadError};
 
 /// Why a configuration was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -31,9 +31,9 @@ pub enum ConfigError {
     /// The cost model or the budget is invalid.
     #[error("cost model: {0}")]
     Cost(#[from] CostModelError),
-    /// The batch id given is empty or contains a character unsafe in a file name.
-    #[error("batch id {0:?} must be non-empty and use only [A-Za-z0-9._-], not starting with '.' or '_'")]
-    BatchId(String),
+    /// The batch id given cannot name a file.
+    #[error(transparent)]
+    BatchId(#[from] tessera_core::BatchIdError),
 }
 
 impl ErrorDomain for ConfigError {
@@ -45,24 +45,9 @@ impl ErrorDomain for ConfigError {
 /// Why the pool could not be loaded from the dataset directory.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
-    /// A directory or file could not be listed or opened.
-    #[error("{action} {path}: {source}")]
-    Io {
-        /// What was being done.
-        action: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The Parquet decoder failed on a file.
-    #[error("reading parquet {path}: {source}")]
-    Parquet {
-        /// The file.
-        path: PathBuf,
-        /// The decoder's error.
-        source: parquet::errors::ParquetError,
-    },
+    /// A directory or file could not be listed, opened or decoded.
+    #[error(transparent)]
+    File(#[from] TableReadError),
     /// A table directory (`scenes/`, `regions/`, `detections/`) holds no committed file.
     #[error("no committed {table} files under {dir}")]
     NoFiles {
@@ -207,43 +192,18 @@ pub enum ReadError {
 impl ErrorDomain for ReadError {
     fn domain(&self) -> Domain {
         match self {
-            ReadError::Io { .. } => Domain::External,
+            ReadError::File(e) => e.domain(),
             _ => Domain::User,
         }
     }
 }
 
-/// Why the ledger could not be read or applied.
+/// Why the ledger could not be read or applied to the pool.
 #[derive(Debug, thiserror::Error)]
-pub enum LedgerError {
-    /// The ledger directory or a file in it could not be listed or opened.
-    #[error("{action} {path}: {source}")]
-    Io {
-        /// What was being done.
-        action: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The Parquet decoder failed.
-    #[error("reading ledger {path}: {source}")]
-    Parquet {
-        /// The file.
-        path: PathBuf,
-        /// The decoder's error.
-        source: parquet::errors::ParquetError,
-    },
-    /// A ledger column is absent or has the wrong type.
-    #[error("ledger {path}: column {column}: {detail}")]
-    Column {
-        /// The file.
-        path: PathBuf,
-        /// The column.
-        column: &'static str,
-        /// Missing, or the type found.
-        detail: String,
-    },
+pub enum ExcludeError {
+    /// A ledger file could not be listed or read, or a row is invalid.
+    #[error("reading the ledger: {0}")]
+    Read(#[from] TableReadError),
     /// A ledger row was recorded on another grid shape than the pool's.
     #[error("ledger {path}: row {row}: scene {scene_id} was labeled on a {found} grid, the pool uses {pool}")]
     GridMismatch {
@@ -254,31 +214,17 @@ pub enum LedgerError {
         /// The scene.
         scene_id: u64,
         /// The ledger row's shape.
-        found: String,
+        found: GridShape,
         /// The pool's shape.
         pool: GridShape,
     },
-    /// A ledger row's region lies outside its own grid.
-    #[error("ledger {path}: row {row}: region ({region_row}, {region_col}) is outside the {grid} grid")]
-    OutsideGrid {
-        /// The file.
-        path: PathBuf,
-        /// Row in the file.
-        row: u64,
-        /// Region row.
-        region_row: u16,
-        /// Region column.
-        region_col: u16,
-        /// The row's grid.
-        grid: String,
-    },
 }
 
-impl ErrorDomain for LedgerError {
+impl ErrorDomain for ExcludeError {
     fn domain(&self) -> Domain {
         match self {
-            LedgerError::Io { .. } => Domain::External,
-            _ => Domain::User,
+            ExcludeError::Read(e) => e.domain(),
+            ExcludeError::GridMismatch { .. } => Domain::User,
         }
     }
 }
@@ -317,20 +263,10 @@ impl ErrorDomain for StrategyError {
 /// Why a batch could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    /// Writing or committing the Parquet file failed (including: it already exists).
-    #[error("batch parquet: {0}")]
+    /// Writing or committing a file of the batch failed.
+    #[error("writing the batch: {0}")]
     Store(#[from] StoreError),
-    /// Writing the JSONL or summary file failed.
-    #[error("{action} {path}: {source}")]
-    Io {
-        /// What was being done.
-        action: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// A JSONL or summary file of this batch already exists; batches are never overwritten.
+    /// A file of the batch exists already: batches are never overwritten.
     #[error("{0} already exists; batches are never overwritten")]
     Exists(PathBuf),
 }
@@ -339,7 +275,6 @@ impl ErrorDomain for OutputError {
     fn domain(&self) -> Domain {
         match self {
             OutputError::Store(e) => e.domain(),
-            OutputError::Io { .. } => Domain::External,
             OutputError::Exists(_) => Domain::User,
         }
     }
@@ -356,7 +291,7 @@ pub enum SelectError {
     Read(#[from] ReadError),
     /// The ledger could not be read or applied.
     #[error("ledger: {0}")]
-    Ledger(#[from] LedgerError),
+    Ledger(#[from] ExcludeError),
     /// The strategy failed.
     #[error("selection: {0}")]
     Strategy(#[from] StrategyError),

@@ -1,12 +1,10 @@
-//! Finding committed Parquet files and reading projected columns from them in parallel.
-//!
-//! Files and directories whose names start with `.` or `_` are never read: in-progress files
-//! of the store (`.inprogress-…`) and metadata (`_tessera/`). A table is read as one task per
+//! Reading projected columns from committed Parquet files in parallel (which files a reader
+//! sees is `tessera_store::layout`'s rule). A table is read as one task per
 //! (file, row group), run on the rayon pool, each task reading only the projected columns;
 //! the tasks' results come back in (file path, row group) order, so what a reader builds from
 //! them does not depend on the scheduling.
 
-use std::fs::{self, File};
+use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -16,6 +14,8 @@ use parquet::arrow::ProjectionMask;
 use parquet::arrow::arrow_reader::{ArrowReaderMetadata, ParquetRecordBatchReaderBuilder};
 use rayon::prelude::*;
 use tessera_schema::Table;
+
+use tessera_store::TableReadError;
 
 use crate::error::ReadError;
 
@@ -60,81 +60,8 @@ pub type Progress<'a> = &'a (dyn Fn(ProgressEvent) + Sync);
 /// A progress callback that ignores everything.
 pub fn no_progress(_: ProgressEvent) {}
 
-pub(crate) fn hidden(name: &str) -> bool {
-    name.starts_with('.') || name.starts_with('_')
-}
-
 fn io<'p>(action: &'static str, path: &'p Path) -> impl FnOnce(std::io::Error) -> ReadError + 'p {
-    move |source| ReadError::Io { action, path: path.to_owned(), source }
-}
-
-/// Decodes `%XX` escapes of a hive partition value.
-pub(crate) fn decode_partition(v: &str) -> String {
-    let b = v.as_bytes();
-    let mut out = Vec::with_capacity(b.len());
-    let mut i = 0;
-    while i < b.len() {
-        if b[i] == b'%'
-            && i + 2 < b.len()
-            && let Some(x) =
-                std::str::from_utf8(&b[i + 1..i + 3]).ok().and_then(|h| u8::from_str_radix(h, 16).ok())
-        {
-            out.push(x);
-            i += 3;
-            continue;
-        }
-        out.push(b[i]);
-        i += 1;
-    }
-    String::from_utf8_lossy(&out).into_owned()
-}
-
-/// Visible sub-directories `key=value` of `dir`, as (decoded value, path), sorted by value.
-/// A missing `dir` gives nothing.
-pub(crate) fn partitions(dir: &Path, key: &str) -> Result<Vec<(String, PathBuf)>, ReadError> {
-    let entries = match fs::read_dir(dir) {
-        Ok(e) => e,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
-        Err(e) => return Err(ReadError::Io { action: "listing", path: dir.to_owned(), source: e }),
-    };
-    let mut out = Vec::new();
-    for entry in entries {
-        let entry = entry.map_err(io("listing", dir))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if hidden(&name) || !entry.path().is_dir() {
-            continue;
-        }
-        if let Some(v) = name.strip_prefix(key).and_then(|r| r.strip_prefix('=')) {
-            out.push((decode_partition(v), entry.path()));
-        }
-    }
-    out.sort();
-    Ok(out)
-}
-
-/// Every visible `*.parquet` file under `dir`, recursively, sorted by path.
-pub(crate) fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>, ReadError> {
-    let mut out = Vec::new();
-    walk(dir, &mut out)?;
-    out.sort();
-    Ok(out)
-}
-
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), ReadError> {
-    for entry in fs::read_dir(dir).map_err(io("listing", dir))? {
-        let entry = entry.map_err(io("listing", dir))?;
-        let name = entry.file_name().to_string_lossy().into_owned();
-        if hidden(&name) {
-            continue;
-        }
-        let path = entry.path();
-        if entry.file_type().map_err(io("inspecting", &path))?.is_dir() {
-            walk(&path, out)?;
-        } else if name.ends_with(".parquet") {
-            out.push(path);
-        }
-    }
-    Ok(())
+    move |source| TableReadError::Io { action, path: path.to_owned(), source }.into()
 }
 
 /// Whether a file's column type matches the table's (list item names and nullability aside).
@@ -181,7 +108,7 @@ pub(crate) fn open(
         .map(|path| {
             let file = File::open(path).map_err(io("opening", path))?;
             let meta = ArrowReaderMetadata::load(&file, Default::default())
-                .map_err(|source| ReadError::Parquet { path: path.clone(), source })?;
+                .map_err(|source| TableReadError::Parquet { path: path.clone(), source })?;
             let mut roots = Vec::with_capacity(columns.len());
             for &column in columns {
                 let expected = schema.field_with_name(column).expect("column of the table").data_type();
@@ -240,7 +167,7 @@ where
         .par_iter()
         .map(|t| {
             let f = &files[t.file];
-            let parquet_err = |source| ReadError::Parquet { path: f.path.clone(), source };
+            let parquet_err = |source| TableReadError::Parquet { path: f.path.clone(), source };
             let file = File::open(&f.path).map_err(io("opening", &f.path))?;
             let reader = ParquetRecordBatchReaderBuilder::new_with_metadata(file, f.meta.clone())
                 .with_projection(f.mask.clone())
@@ -252,7 +179,7 @@ where
             let mut row = t.first_row;
             for batch in reader {
                 let batch =
-                    batch.map_err(|e| ReadError::Parquet { path: f.path.clone(), source: e.into() })?;
+                    batch.map_err(|e| TableReadError::Parquet { path: f.path.clone(), source: e.into() })?;
                 fold(&mut acc, &BatchOrigin { path: &f.path, file: t.file, first_row: row }, &batch)?;
                 row += batch.num_rows() as u64;
                 let n = done.fetch_add(batch.num_rows() as u64, Ordering::Relaxed) + batch.num_rows() as u64;
@@ -316,17 +243,4 @@ pub(crate) fn finite(
         row: origin.first_row + i as u64,
         value: values[i] as f64,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn partition_values_are_decoded() {
-        assert_eq!(decode_partition("v1%2F2"), "v1/2");
-        assert_eq!(decode_partition("plain"), "plain");
-        assert_eq!(decode_partition("bad%zz"), "bad%zz");
-        assert_eq!(decode_partition("end%2"), "end%2");
-    }
 }

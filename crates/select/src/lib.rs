@@ -25,8 +25,9 @@
 //!    Budget cutoffs never sort all regions: the region greedy loads candidates in value
 //!    bands found by a radix histogram, scene rankings are consumed through a partial sort.
 //!    The result is checked independently ([`verify`]) before anything is written.
-//! 4. **Write** ([`Batch`], [`Summary`]). Parquet (`batches` table, atomic via
-//!    tessera-store), JSONL with the same fields, and a JSON summary.
+//! 4. **Write** ([`batch_of`], [`Summary`], [`write_batch`]). The batch's files — Parquet
+//!    (`batches` table), JSONL with the same fields, and a JSON summary — are
+//!    `tessera_store::tables::batches`'s, published as one unit.
 //!
 //! [`run`] does all four from a [`SelectConfig`]. A top-up after labels returned with true
 //! costs (`--continue`) is the same call with the remaining budget: the ledger then holds
@@ -44,16 +45,17 @@ pub mod ledger;
 pub mod output;
 pub mod pool;
 mod read;
-pub mod rng;
 mod run;
+// The random streams are the core's (`tessera_core::rng`); strategies name them `crate::rng`.
+pub(crate) use tessera_core::rng;
 pub mod strategies;
 pub mod testing;
 
 pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig};
-pub use error::{ConfigError, LedgerError, OutputError, ReadError, SelectError, StrategyError};
+pub use error::{ConfigError, ExcludeError, OutputError, ReadError, SelectError, StrategyError};
 pub use files::{Progress, ProgressEvent, no_progress};
-pub use ledger::{Exclusion, Ledger, LedgerRow};
-pub use output::{Batch, BatchFiles, BatchRow, Summary};
+pub use ledger::{Exclusion, Ledger};
+pub use output::{Summary, batch_of, write_batch};
 pub use pool::{Needs, Pool, PoolBuilder, SceneSpec};
 pub use read::model_versions;
 pub use run::{SelectOutcome, default_batch_id, load_pool, run, select};
@@ -61,3 +63,4 @@ pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
     from_config, verify,
 };
+pub use tessera_store::tables::{Batch, BatchFiles, BatchRow};

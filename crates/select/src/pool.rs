@@ -227,6 +227,12 @@ impl Pool {
         Extent::new(x0 as f64, x1 as f64, y0 as f64, y1 as f64).expect("extents are validated at load")
     }
 
+    /// The extent of the scene with this id, if it is in the pool (what a batch's request
+    /// needs of the pool).
+    pub fn extent_of(&self, scene_id: u64) -> Option<Extent> {
+        self.scene_index(scene_id).map(|s| self.extent(s))
+    }
+
     /// Marks region `cell` of scene `s` labeled, and the detections touching it returned.
     /// (The ledger does this; tests and in-memory callers may too.)
     pub fn mark_labeled(&mut self, s: usize, cell: usize) {

@@ -25,21 +25,26 @@ use tessera_core::{ActorClass, Extent};
 use tessera_schema::Table;
 
 use crate::config::Criterion;
+use tessera_store::layout;
+
 use crate::error::ReadError;
 use crate::files::{self, BatchOrigin, OpenFile, Progress, column, finite, no_nulls};
 use crate::pool::{Detections, Embeddings, Labeled, Needs, Pool, Scenes};
 
 /// The model versions present in `data_dir/scenes/model=<v>` partitions, sorted.
 pub fn model_versions(data_dir: &Path) -> Result<Vec<String>, ReadError> {
-    Ok(files::partitions(&data_dir.join("scenes"), "model")?.into_iter().map(|(v, _)| v).collect())
+    Ok(layout::partitions(&data_dir.join(layout::table_dir(Table::Scenes)), layout::MODEL_KEY)?
+        .into_iter()
+        .map(|(v, _)| v)
+        .collect())
 }
 
 fn table_files(data_dir: &Path, table: Table, model: &str) -> Result<Vec<PathBuf>, ReadError> {
-    let dir = data_dir.join(table.name());
+    let dir = data_dir.join(layout::table_dir(table));
     let mut out = Vec::new();
-    for (v, path) in files::partitions(&dir, "model")? {
+    for (v, path) in layout::partitions(&dir, layout::MODEL_KEY)? {
         if v == model {
-            out.extend(files::parquet_files(&path)?);
+            out.extend(layout::parquet_files_recursive(&path)?);
         }
     }
     if out.is_empty() {

@@ -6,10 +6,11 @@ use crate::config::SelectConfig;
 use crate::error::SelectError;
 use crate::files::{Progress, ProgressEvent};
 use crate::ledger::{Exclusion, Ledger};
-use crate::output::{Batch, BatchFiles, Summary};
+use crate::output::{Summary, batch_of, write_batch};
 use crate::pool::Pool;
-use crate::rng::fnv1a;
 use crate::strategies::{self, SelectContext, Selection};
+use tessera_core::rng::fnv1a;
+use tessera_store::tables::{Batch, BatchFiles};
 
 /// What a job produced.
 #[derive(Debug, Clone)]
@@ -36,7 +37,7 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
     let strategy = strategies::from_config(&config.strategy);
     let mut pool = Pool::load(&config.data_dir, config.model_version.as_deref(), strategy.needs(), progress)?;
     let ledger = match &config.ledger_dir {
-        Some(dir) => Ledger::read(dir, progress)?,
+        Some(dir) => Ledger::read(dir)?,
         None => Ledger::empty(),
     };
     let exclusion = pool.exclude(&ledger, progress)?;
@@ -64,7 +65,7 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
     let (pool, exclusion) = load_pool(config, progress)?;
     let sel = select(&pool, config, progress)?;
     let batch_id = config.batch_id.clone().unwrap_or_else(|| default_batch_id(config, pool.model_version()));
-    let batch = Batch::from_selection(&pool, &sel, &batch_id, config.iteration, config.strategy.name());
+    let batch = batch_of(&pool, &sel, &batch_id, config.iteration, config.strategy.name());
     let summary = Summary::new(
         &pool,
         &sel,
@@ -75,7 +76,7 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
         config.budget.get(),
         exclusion,
     );
-    let files = batch.write(Path::new(&config.out_dir), &summary)?;
+    let files = write_batch(&batch, Path::new(&config.out_dir), &summary)?;
     tracing::info!(batch = %batch_id, regions = summary.regions, spend = summary.estimated_spend, "batch written");
     Ok(SelectOutcome { batch, summary, files })
 }

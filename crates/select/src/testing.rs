@@ -15,12 +15,12 @@ use arrow_array::{
 use arrow_schema::{DataType, Field};
 use rayon::prelude::*;
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent};
+use tessera_core::{ActorClass, Extent, RegionId};
 use tessera_schema::Table;
-use tessera_store::{ParquetFile, StoreError, WriteOptions};
+use tessera_store::tables::{LedgerEntry, ledger_batch};
+use tessera_store::{ParquetFile, StoreError, WriteOptions, layout};
 
 use crate::config::Criterion;
-use crate::ledger::LedgerRow;
 use crate::pool::{Pool, PoolBuilder, SceneSpec};
 
 /// Scores of one region.
@@ -204,9 +204,9 @@ pub fn write_dataset(
     let per_file = n_scenes.div_ceil(n_files).max(1);
     (0..n_files).into_par_iter().try_for_each(|k| {
         let range = (k * per_file).min(n_scenes)..((k + 1) * per_file).min(n_scenes);
-        let part =
-            |table: Table| dir.join(table.name()).join(format!("model={model}")).join(format!("date={date}"));
-        let name = format!("part-{k:04}.parquet");
+        let partition = layout::Partition { model: layout::escape(model), date: date.to_owned() };
+        let part = |table: Table| dir.join(layout::table_dir(table)).join(partition.dir());
+        let name = layout::part_file_name(k as u64);
         let mut open = Vec::new();
         for t in [Table::Scenes, Table::Regions, Table::Detections] {
             open.push(ParquetFile::create(t, part(t).join(&name), WriteOptions::default())?);
@@ -228,29 +228,29 @@ pub fn write_dataset(
 }
 
 /// Writes ledger rows into `dir/<name>.parquet`.
-pub fn write_ledger(dir: &Path, name: &str, model: &str, rows: &[LedgerRow]) -> Result<(), StoreError> {
-    let n = rows.len();
-    let columns = vec![
-        arc(UInt32Array::from(vec![0u32; n])),
-        arc(StringArray::from_iter_values(std::iter::repeat_n("initial", n))),
-        arc(StringArray::from_iter_values(std::iter::repeat_n("initial", n))),
-        arc(UInt64Array::from_iter_values(rows.iter().map(|r| r.scene_id))),
-        arc(StringArray::from_iter_values(std::iter::repeat_n(model, n))),
-        arc(UInt16Array::from_iter_values(rows.iter().map(|r| r.grid_rows))),
-        arc(UInt16Array::from_iter_values(rows.iter().map(|r| r.grid_cols))),
-        arc(UInt16Array::from_iter_values(rows.iter().map(|r| r.region_row))),
-        arc(UInt16Array::from_iter_values(rows.iter().map(|r| r.region_col))),
-        arc(Float64Array::from(vec![0.0; n])),
-        arc(Float64Array::from(vec![None::<f64>; n])),
-        arc(TimestampMicrosecondArray::from(vec![0i64; n]).with_timezone("UTC")),
-    ];
-    let batch = RecordBatch::try_new(Table::Ledger.schema(), columns)
-        .map_err(|source| StoreError::Arrow { table: "ledger", source })?;
+pub fn write_ledger(dir: &Path, name: &str, rows: &[LedgerEntry]) -> Result<(), StoreError> {
     let mut f =
         ParquetFile::create(Table::Ledger, dir.join(format!("{name}.parquet")), WriteOptions::default())?;
-    f.write(&batch)?;
+    f.write(&ledger_batch(rows)?)?;
     f.commit()?;
     Ok(())
+}
+
+/// A ledger row of a hand-made initial set: `region` of `scene_id` on a `grid` labeled, the
+/// rest of the row (iteration 0, batch and strategy `"initial"`, no cost) immaterial.
+pub fn labeled(scene_id: u64, model: &str, grid: GridShape, region: RegionId) -> LedgerEntry {
+    LedgerEntry {
+        iteration: 0,
+        batch_id: "initial".into(),
+        strategy: "initial".into(),
+        scene_id,
+        model_version: model.into(),
+        grid,
+        region,
+        est_cost: 0.0,
+        true_cost: None,
+        recorded_at: 0,
+    }
 }
 
 /// The in-memory pool of the same scenes, as [`Pool::load`] would build it.

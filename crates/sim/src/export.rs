@@ -4,15 +4,13 @@
 //! Anchor maps are rendered only when predictions are requested, one scene at a time, so a
 //! paper-scale pool (100,000 scenes) of labels takes seconds and constant memory.
 
-use std::fs::{self, File};
-use std::io::BufWriter;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 use tessera_message::{LogError, LogWriter, OwnedMessage, SceneEncoder};
 use tessera_schema::Table;
-use tessera_store::{IN_PROGRESS_PREFIX, LabelRow, LabelsBuilder, ParquetFile, StoreError, WriteOptions};
+use tessera_store::{AtomicFile, LabelRow, LabelsBuilder, ParquetFile, StoreError, WriteOptions};
 
 use crate::message::{SIM_MODEL_VERSION, SimMessageError};
 use crate::{SimScene, Simulator};
@@ -64,7 +62,7 @@ pub struct ExportSummary {
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
-    /// Writing Parquet failed.
+    /// Writing a file (Parquet, or a log's bytes) failed.
     #[error(transparent)]
     Store(#[from] StoreError),
     /// Writing a prediction log failed.
@@ -82,16 +80,6 @@ pub enum ExportError {
         scene: u64,
         /// The error.
         source: SimMessageError,
-    },
-    /// A file-system operation failed.
-    #[error("{action} {path}: {source}")]
-    Io {
-        /// What was being done.
-        action: &'static str,
-        /// The path.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
     },
 }
 
@@ -154,7 +142,7 @@ pub fn export(
     let mut summary = ExportSummary::default();
     let mut builder = LabelsBuilder::new();
     let mut file: Option<ParquetFile> = None;
-    let mut log: Option<(LogWriter<BufWriter<File>>, PathBuf, PathBuf)> = None;
+    let mut log: Option<OpenLog> = None;
     let mut start = opts.scenes.start;
     while start < opts.scenes.end {
         let end = (start + CHUNK).min(opts.scenes.end);
@@ -188,7 +176,7 @@ pub fn export(
                     }
                     log = Some(open_log(&opts.out.join("predictions"), i)?);
                 }
-                let (w, temp, _) = log.as_mut().expect("open");
+                let (w, temp) = log.as_mut().expect("open");
                 w.append(&m.header, m.payload())
                     .map_err(|source| ExportError::Log { path: temp.clone(), source })?;
             }
@@ -206,35 +194,16 @@ pub fn export(
     Ok(summary)
 }
 
-type OpenLog = (LogWriter<BufWriter<File>>, PathBuf, PathBuf);
+type OpenLog = (LogWriter<AtomicFile>, PathBuf);
 
 fn open_log(dir: &Path, first: u64) -> Result<OpenLog, ExportError> {
-    let io = |action, path: &Path| {
-        let path = path.to_owned();
-        move |source| ExportError::Io { action, path, source }
-    };
-    fs::create_dir_all(dir).map_err(io("creating", dir))?;
-    let dest = dir.join(format!("scenes-{first:010}.tpl"));
-    let temp = dir.join(format!("{IN_PROGRESS_PREFIX}{}-scenes-{first:010}.tpl", std::process::id()));
-    let f = File::create(&temp).map_err(io("creating", &temp))?;
-    let w = LogWriter::new(BufWriter::with_capacity(1 << 20, f))
-        .map_err(|source| ExportError::Log { path: temp.clone(), source })?;
-    Ok((w, temp, dest))
+    let file = AtomicFile::create(dir.join(format!("scenes-{first:010}.tpl")))?;
+    let temp = file.temp_path().to_owned();
+    let w = LogWriter::new(file).map_err(|source| ExportError::Log { path: temp.clone(), source })?;
+    Ok((w, temp))
 }
 
-fn finish_log((w, temp, dest): OpenLog) -> Result<PathBuf, ExportError> {
-    let buffered = w.finish().map_err(|source| ExportError::Log { path: temp.clone(), source })?;
-    let f = buffered.into_inner().map_err(|e| ExportError::Io {
-        action: "flushing",
-        path: temp.clone(),
-        source: e.into_error(),
-    })?;
-    f.sync_all().map_err(|source| ExportError::Io { action: "syncing", path: temp.clone(), source })?;
-    fs::rename(&temp, &dest).map_err(|source| ExportError::Io {
-        action: "renaming",
-        path: dest.clone(),
-        source,
-    })?;
-    tessera_store::sync_dir(dest.parent().unwrap_or(Path::new(".")))?;
-    Ok(dest)
+fn finish_log((w, temp): OpenLog) -> Result<PathBuf, ExportError> {
+    let file = w.finish().map_err(|source| ExportError::Log { path: temp, source })?;
+    Ok(file.commit()?.path)
 }

@@ -47,8 +47,8 @@ fn labels_round_trip_through_parquet() {
     }
     // Nothing is visible under the final name before commit.
     assert!(!dir.join("labels/part-0.parquet").exists());
+    assert_eq!(f.rows(), 1000);
     let committed = f.commit().unwrap();
-    assert_eq!(committed.rows, 1000);
     let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&committed.path).unwrap()).unwrap();
     assert_eq!(reader.metadata().num_row_groups(), 4);
     assert_eq!(reader.schema().metadata()[VERSION_KEY], "1");

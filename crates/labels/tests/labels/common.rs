@@ -3,9 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use tessera_core::geometry::GridShape;
+use tessera_core::rng::Rng;
 use tessera_core::{ActorClass, Extent, Grid, RegionId, RotatedBox};
 use tessera_labels::Request;
-use tessera_select::rng::Rng;
 use tessera_select::{Batch, BatchRow};
 use tessera_store::LabelRow;
 

@@ -5,10 +5,11 @@ use std::process::Command;
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{CostModel, Extent};
-use tessera_labels::ledger::{entries_batch, entries_of};
+use tessera_labels::ledger::entries_of;
 use tessera_labels::{GroundTruth, LedgerDir, LedgerError, Recorded, Request, from_answer, oracle};
 use tessera_schema::Table;
-use tessera_select::{Ledger, LedgerRow, no_progress};
+use tessera_select::Ledger;
+use tessera_store::tables::ledger_batch;
 use tessera_store::{IN_PROGRESS_PREFIX, ParquetFile, WriteOptions};
 
 use crate::common::{TempDir, random_actors, request, rid, snapshot};
@@ -38,11 +39,11 @@ fn the_selectors_ledger_reader_accepts_what_we_write() {
     let d = TempDir::new("reader");
     let (ledger, _) = LedgerDir::open(d.path()).unwrap();
     let Recorded::Appended { cost, .. } = ingest(&ledger, &first_request(), 1).unwrap() else { panic!() };
-    let theirs = Ledger::read(d.path(), &no_progress).unwrap();
+    let theirs = Ledger::read(d.path()).unwrap();
     let got: BTreeSet<(u64, u16, u16)> =
-        theirs.rows().iter().map(|r| (r.scene_id, r.region_row, r.region_col)).collect();
+        theirs.rows().map(|(_, _, r)| (r.scene_id, r.region.row, r.region.col)).collect();
     assert_eq!(got, [(1, 10, 10), (1, 10, 11), (1, 3, 4), (2, 0, 0)].into());
-    assert!(theirs.rows().iter().all(|r: &LedgerRow| (r.grid_rows, r.grid_cols) == (20, 20)));
+    assert!(theirs.rows().all(|(_, _, r)| r.grid == GridShape::PAPER));
     let state = ledger.read().unwrap();
     assert_eq!(state.entries.len(), 4);
     let spend = state.spend();
@@ -95,7 +96,7 @@ fn crash_child_aborts_mid_write() {
     let req = request("b2", 2, GridShape::PAPER, Extent::default(), &[(3, vec![rid(5, 5)])]);
     let mut f =
         ParquetFile::create(Table::Ledger, ledger.ledger_path("b2"), WriteOptions::default()).unwrap();
-    f.write(&entries_batch(&entries_of(&req, None, 5)).unwrap()).unwrap();
+    f.write(&ledger_batch(&entries_of(&req, None, 5)).unwrap()).unwrap();
     std::process::abort();
 }
 
@@ -120,7 +121,7 @@ fn a_crash_mid_ingest_leaves_the_ledger_consistent() {
     assert!(names.iter().any(|n| n.starts_with(IN_PROGRESS_PREFIX)), "{names:?}");
     assert!(!ledger.ledger_path("b2").exists());
     // Readers see only the committed batch, before and after cleaning.
-    assert_eq!(Ledger::read(d.path(), &no_progress).unwrap().rows().len(), 4);
+    assert_eq!(Ledger::read(d.path()).unwrap().len(), 4);
     assert_eq!(ledger.read().unwrap().entries.len(), 4);
 
     // 2. A crash between the labels file and the ledger file (the commit point).
@@ -147,13 +148,13 @@ fn a_crash_mid_ingest_leaves_the_ledger_consistent() {
         ledger.ingest(&b3, &returned, &CostModel::PAPER, 7).unwrap(),
         Recorded::Appended { .. }
     ));
-    assert_eq!(Ledger::read(d.path(), &no_progress).unwrap().rows().len(), 5);
+    assert_eq!(Ledger::read(d.path()).unwrap().len(), 5);
 }
 
 fn snapshot_labels(files: &[(std::path::PathBuf, Vec<u8>)]) -> usize {
     let labels: Vec<_> = files.iter().filter(|(p, _)| p.to_string_lossy().contains("_labels")).collect();
     assert_eq!(labels.len(), 1);
-    tessera_labels::files::read_parquet(&labels[0].0).unwrap().iter().map(|b| b.num_rows()).sum()
+    tessera_store::read_parquet(&labels[0].0).unwrap().iter().map(|b| b.num_rows()).sum()
 }
 
 #[test]
@@ -170,5 +171,5 @@ fn a_batch_file_reads_back_as_the_batch() {
     let mut f = ParquetFile::create(Table::Batches, &path, WriteOptions::default()).unwrap();
     f.write(&b.to_record_batch().unwrap()).unwrap();
     f.commit().unwrap();
-    assert_eq!(tessera_labels::read_batch(&path).unwrap(), b);
+    assert_eq!(tessera_store::tables::read_batch(&path).unwrap(), b);
 }

@@ -6,6 +6,7 @@ use std::process::Command;
 use tessera_core::geometry::GridShape;
 use tessera_core::{CostModel, Extent};
 use tessera_labels::{GroundTruth, LedgerDir, from_answer, manifest, oracle};
+use tessera_store::tables::write_manifest;
 
 use crate::common::{TempDir, random_actors, request, rid};
 
@@ -26,12 +27,6 @@ fn ledger_with_two_batches(d: &TempDir) -> LedgerDir {
         ledger.ingest(&req, &returned, &CostModel::PAPER, 1).unwrap();
     }
     ledger
-}
-
-#[test]
-fn manifest_schema_matches_its_spec() {
-    let drift = tessera_schema::check_drift(manifest::spec(), &manifest::schema());
-    assert!(drift.is_empty(), "{drift:#?}");
 }
 
 #[test]
@@ -58,8 +53,8 @@ fn masks_match_region_bounds_and_anchor_centres() {
         state.labels.iter().filter(|l| l.scene_id == 1).map(|l| l.track_id).collect();
     assert_eq!(s1.track_ids, tracks.into_iter().collect::<Vec<_>>());
     let path = d.path().join("manifest.parquet");
-    manifest::write(&path, &rows).unwrap();
-    assert!(manifest::write(&path, &rows).is_err(), "never overwritten");
+    write_manifest(&path, &rows).unwrap();
+    assert!(write_manifest(&path, &rows).is_err(), "never overwritten");
 }
 
 fn python() -> PathBuf {
@@ -79,7 +74,7 @@ fn the_python_reader_expands_what_rust_wrote() {
     let ledger = ledger_with_two_batches(&d);
     let rows = manifest::build(&ledger.read().unwrap(), |_| Some(Extent::default()), 200, 100).unwrap();
     let path = d.path().join("manifest.parquet");
-    manifest::write(&path, &rows).unwrap();
+    write_manifest(&path, &rows).unwrap();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python");
     let out = Command::new(&py)
         .args(["-m", "unittest", "-v", "tests.test_manifest"])

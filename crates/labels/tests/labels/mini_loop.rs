@@ -4,12 +4,12 @@
 use std::collections::BTreeSet;
 
 use tessera_core::geometry::GridShape;
+use tessera_core::rng::Rng;
 use tessera_core::{Budget, CostModel, Extent, Grid};
 use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
     initial_set, oracle,
 };
-use tessera_select::rng::Rng;
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{SelectConfig, StrategyConfig, no_progress};
 

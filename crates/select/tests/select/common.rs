@@ -3,9 +3,10 @@
 use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::GridShape;
 use tessera_core::prelude::*;
-use tessera_select::rng::Rng;
+use tessera_core::rng::Rng;
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
-use tessera_select::{Criterion, Ledger, LedgerRow, Pool, Selection};
+use tessera_select::{Criterion, Ledger, Pool, Selection};
+use tessera_store::tables::LedgerEntry;
 
 pub use tessera_testkit::TempDir;
 
@@ -14,7 +15,7 @@ pub use tessera_testkit::TempDir;
 pub struct Instance {
     pub grid: GridShape,
     pub scenes: Vec<SceneRows>,
-    pub ledger: Vec<LedgerRow>,
+    pub ledger: Vec<LedgerEntry>,
     pub cm: CostModel,
     pub budget: f64,
 }
@@ -85,13 +86,12 @@ pub fn instance(seed: u64, shape: &Shape) -> Instance {
             let full = r.below(8) == 0 && si > 0;
             for cell in 0..hw {
                 if full || r.below(100) < p {
-                    ledger.push(LedgerRow {
-                        scene_id: s.scene_id,
-                        grid_rows: rows as u16,
-                        grid_cols: cols as u16,
-                        region_row: (cell / cols) as u16,
-                        region_col: (cell % cols) as u16,
-                    });
+                    ledger.push(tessera_select::testing::labeled(
+                        s.scene_id,
+                        "v0",
+                        grid,
+                        tessera_core::RegionId { row: (cell / cols) as u16, col: (cell % cols) as u16 },
+                    ));
                 }
             }
         }
@@ -125,7 +125,7 @@ impl Instance {
         let id = self.scenes[s].scene_id;
         self.ledger
             .iter()
-            .any(|l| l.scene_id == id && l.region_row as u32 == cell / w && l.region_col as u32 == cell % w)
+            .any(|l| l.scene_id == id && l.region.row as u32 == cell / w && l.region.col as u32 == cell % w)
     }
 
     pub fn opened(&self, s: usize) -> bool {
@@ -174,7 +174,7 @@ impl Instance {
 
     pub fn pool(&self, criterion: Option<Criterion>, embeddings: bool) -> Pool {
         let mut pool = testing::pool("v1", self.grid, &self.scenes, criterion, embeddings);
-        pool.exclude(&Ledger::from_rows(self.ledger.clone()), &tessera_select::no_progress).unwrap();
+        pool.exclude(&Ledger::from_entries(self.ledger.clone()), &tessera_select::no_progress).unwrap();
         pool
     }
 

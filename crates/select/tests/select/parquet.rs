@@ -10,8 +10,8 @@ use tessera_core::{Budget, CostModel};
 use tessera_schema::Table;
 use tessera_select::testing::{self, SceneRows};
 use tessera_select::{
-    Criterion, LedgerError, LedgerRow, Level, ReadError, SceneRanking, SelectConfig, SelectError,
-    StrategyConfig, from_config, no_progress, run,
+    Criterion, ExcludeError, Level, ReadError, SceneRanking, SelectConfig, SelectError, StrategyConfig,
+    from_config, no_progress, run,
 };
 
 use crate::common::{SMALL, TempDir, instance};
@@ -75,7 +75,7 @@ fn parquet_round_trip_matches_the_in_memory_selection() {
         let data = tmp.path().join("data");
         write(&data, "v1", "2026-01-01", inst.grid, &inst.scenes, 1 + seed as usize % 3);
         std::fs::create_dir_all(data.join("ledger")).unwrap();
-        testing::write_ledger(&data.join("ledger"), "iter0", "v0", &inst.ledger).unwrap();
+        testing::write_ledger(&data.join("ledger"), "iter0", &inst.ledger).unwrap();
         // Hidden files are never read.
         std::fs::write(data.join("regions/model=v1/date=2026-01-01/.inprogress-1-x.parquet"), b"junk")
             .unwrap();
@@ -145,18 +145,10 @@ fn a_top_up_after_labels_returned_excludes_the_first_part() {
     let first = run(&config(&data, &tmp.path().join("out"), strategy.clone(), 10.0), &no_progress).unwrap();
     // Labels of the first half came back: the ledger records them.
     let half = &first.batch.rows[..first.batch.rows.len() / 2];
-    let rows: Vec<LedgerRow> = half
-        .iter()
-        .map(|r| LedgerRow {
-            scene_id: r.scene_id,
-            grid_rows: inst.grid.rows(),
-            grid_cols: inst.grid.cols(),
-            region_row: r.region_row,
-            region_col: r.region_col,
-        })
-        .collect();
+    let rows: Vec<_> =
+        half.iter().map(|r| testing::labeled(r.scene_id, "v1", inst.grid, r.region())).collect();
     std::fs::create_dir_all(data.join("ledger")).unwrap();
-    testing::write_ledger(&data.join("ledger"), "iter1-part1", "v1", &rows).unwrap();
+    testing::write_ledger(&data.join("ledger"), "iter1-part1", &rows).unwrap();
     let mut cfg = config(&data, &tmp.path().join("out"), strategy, 4.0);
     cfg.batch_id = Some("topup-1".into());
     let second = run(&cfg, &no_progress).unwrap();
@@ -190,7 +182,7 @@ fn a_nan_score_names_file_column_and_row() {
     write(&data, "v1", "2026-01-01", inst.grid, &inst.scenes, 1);
     match load_err(&data, None, Criterion::Prediction) {
         ReadError::NotFinite { path, column, row, .. } => {
-            assert!(path.ends_with("regions/model=v1/date=2026-01-01/part-0000.parquet"), "{path:?}");
+            assert!(path.ends_with("regions/model=v1/date=2026-01-01/part-00000000.parquet"), "{path:?}");
             assert_eq!(column, "pred_entropy");
             assert_eq!(row, (2 * hw - 1) as u64);
         }
@@ -207,7 +199,7 @@ fn a_missing_column_is_named() {
     let data = dataset(&tmp, "v1");
     // Replace the regions file by one without pred_entropy.
     let dir = data.join("regions/model=v1/date=2026-01-01");
-    let path = dir.join("part-0000.parquet");
+    let path = dir.join("part-00000000.parquet");
     let full = read_all(&path);
     let keep: Vec<usize> =
         (0..full.num_columns()).filter(|&i| full.schema().field(i).name() != "pred_entropy").collect();
@@ -278,12 +270,13 @@ fn a_ledger_row_on_another_grid_is_refused() {
     let mut cfg = config(&data, &tmp.path().join("out"), StrategyConfig::RandomScenes, 5.0);
     let ledger = data.join("ledger");
     std::fs::create_dir_all(&ledger).unwrap();
-    let row = LedgerRow { scene_id: 1, grid_rows: 7, grid_cols: 9, region_row: 0, region_col: 0 };
-    testing::write_ledger(&ledger, "bad", "v1", &[row]).unwrap();
+    let row =
+        testing::labeled(1, "v1", GridShape::new(7, 9).unwrap(), tessera_core::RegionId { row: 0, col: 0 });
+    testing::write_ledger(&ledger, "bad", &[row]).unwrap();
     cfg.ledger_dir = Some(ledger);
     match run(&cfg, &no_progress) {
-        Err(SelectError::Ledger(LedgerError::GridMismatch { found, row, .. })) => {
-            assert_eq!(found, "7x9");
+        Err(SelectError::Ledger(ExcludeError::GridMismatch { found, row, .. })) => {
+            assert_eq!(found.to_string(), "7x9");
             assert_eq!(row, 0);
         }
         other => panic!("{other:?}"),
@@ -295,7 +288,7 @@ fn missing_and_duplicate_regions_are_named() {
     let tmp = TempDir::new("dup");
     let data = dataset(&tmp, "v1");
     let dir = data.join("regions/model=v1/date=2026-01-01");
-    let path = dir.join("part-0000.parquet");
+    let path = dir.join("part-00000000.parquet");
     let full = read_all(&path);
     // Drop the last row: a region is missing.
     std::fs::remove_file(&path).unwrap();

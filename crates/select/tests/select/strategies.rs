@@ -2,12 +2,13 @@
 //! against a naive reference, straddling and returned actors.
 
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Budget, CostModel, Extent};
-use tessera_select::rng::Rng;
+use tessera_core::rng::Rng;
+use tessera_core::{ActorClass, Budget, CostModel, Extent, RegionId};
 use tessera_select::strategies::sq_dist;
+use tessera_select::testing::labeled;
 use tessera_select::{
-    Coarse, CoreSet, Criterion, Fine, Ledger, LedgerRow, PoolBuilder, RandomRegions, RandomScenes,
-    SceneRanking, SceneSpec, SelectContext, Strategy,
+    Coarse, CoreSet, Criterion, Fine, Ledger, PoolBuilder, RandomRegions, RandomScenes, SceneRanking,
+    SceneSpec, SelectContext, Strategy,
 };
 
 use crate::common::{Instance, SMALL, Shape, by_scene, instance};
@@ -206,8 +207,8 @@ fn a_straddling_detection_is_counted_once() {
 #[test]
 fn previously_labeled_actors_cost_nothing() {
     let mut pool = two_by_two(vec![(ActorClass::Vehicle, vec![0, 1])], vec![1.0, 2.0, 0.0, 0.0]);
-    let row = LedgerRow { scene_id: 1, grid_rows: 2, grid_cols: 2, region_row: 0, region_col: 0 };
-    let ex = pool.exclude(&Ledger::from_rows(vec![row]), &tessera_select::no_progress).unwrap();
+    let row = labeled(1, "m", GridShape::new(2, 2).unwrap(), RegionId { row: 0, col: 0 });
+    let ex = pool.exclude(&Ledger::from_entries(vec![row]), &tessera_select::no_progress).unwrap();
     assert_eq!((ex.regions, ex.scenes_opened, ex.scenes_dropped), (1, 1, 0));
     let cm = CostModel { per_scene: 5.0, ..CostModel::PAPER };
     let c = SelectContext { budget: Budget::new(0.0).unwrap(), cost_model: cm, seed: 0 };
@@ -221,9 +222,9 @@ fn previously_labeled_actors_cost_nothing() {
 fn fully_labeled_scenes_drop_out() {
     let mut pool = two_by_two(vec![(ActorClass::Vehicle, vec![0])], vec![1.0, 1.0, 1.0, 1.0]);
     let rows = (0..4)
-        .map(|c| LedgerRow { scene_id: 1, grid_rows: 2, grid_cols: 2, region_row: c / 2, region_col: c % 2 })
+        .map(|c| labeled(1, "m", GridShape::new(2, 2).unwrap(), RegionId { row: c / 2, col: c % 2 }))
         .collect();
-    let ex = pool.exclude(&Ledger::from_rows(rows), &tessera_select::no_progress).unwrap();
+    let ex = pool.exclude(&Ledger::from_entries(rows), &tessera_select::no_progress).unwrap();
     assert_eq!(ex.scenes_dropped, 1);
     let c = SelectContext { budget: Budget::new(100.0).unwrap(), cost_model: CostModel::PAPER, seed: 0 };
     for s in [

@@ -243,3 +243,12 @@ impl LabelRow {
             .collect()
     }
 }
+
+/// Every label of a `labels` Parquet file.
+pub fn read_labels(path: &std::path::Path) -> Result<Vec<LabelRow>, crate::TableReadError> {
+    crate::read_rows(path, |c, out| {
+        let rows = LabelRow::from_batch(c.batch()).map_err(|e| c.invalid(e.row, e.problem))?;
+        out.extend(rows);
+        Ok(())
+    })
+}

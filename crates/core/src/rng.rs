@@ -1,7 +1,9 @@
 //! A small, stable, seedable random stream (SplitMix64) and a stable string hash (FNV-1a).
 //!
-//! The selector needs reproducible random choices that do not change with a dependency's
-//! version, so it carries its own: SplitMix64 passes BigCrush and is enough for sampling.
+//! Selection (random strategies, the initial labeled set) needs reproducible random choices
+//! that do not change with a dependency's version, so the core carries its own: SplitMix64
+//! passes BigCrush and is enough for sampling. (The simulator has its own generator,
+//! `tessera_sim::SimRng`, with the distributions that define a simulated pool.)
 
 /// FNV-1a 64-bit hash of bytes: stable across platforms and Rust versions.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
