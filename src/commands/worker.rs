@@ -1,13 +1,11 @@
 //! `tessera worker sim|replay`: built-in workers publishing scenes over shared memory.
 
-use std::fs::File;
-use std::io::BufReader;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use tessera_message::{LogError, LogReader};
-use tessera_transport::{LoanError, ReadLoanError, ScenePublisher, TransportConfig};
+use tessera_transport::replay::{ReplayEvent, replay_dir};
+use tessera_transport::{ScenePublisher, TransportConfig};
 
 use crate::commands::sim::{SceneRange, SimPool};
 use crate::progress::Progress;
@@ -74,87 +72,20 @@ pub fn run(args: WorkerArgs) -> Result<()> {
     Ok(())
 }
 
-/// Why reading a replayed record's payload stopped: the log's framing, or the read into the
-/// loan.
-#[derive(Debug)]
-enum Step {
-    Log(LogError),
-    Read(ReadLoanError),
-}
-
-impl From<LogError> for Step {
-    fn from(e: LogError) -> Self {
-        Step::Log(e)
-    }
-}
-
-impl std::fmt::Display for Step {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Step::Log(e) => e.fmt(f),
-            Step::Read(e) => e.fmt(f),
+/// Replays the logs of `dir`, reporting what it skips on stderr.
+fn replay(publisher: &ScenePublisher, dir: &Path) -> Result<()> {
+    let report = replay_dir(publisher, dir, &mut |event| match event {
+        ReplayEvent::Skipped { path, at, error } => {
+            eprintln!(
+                "worker: {}: record at byte {at}: {error}; continuing with the next file",
+                path.display()
+            )
         }
-    }
-}
-
-/// Reports why the rest of a log is skipped: the record at byte `at` could not be read.
-fn skip_rest(path: &std::path::Path, at: u64, e: &dyn std::fmt::Display) {
-    eprintln!("worker: {}: record at byte {at}: {e}; continuing with the next file", path.display());
-}
-
-fn replay(publisher: &ScenePublisher, dir: &PathBuf) -> Result<()> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "tpl"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        bail!("{} holds no prediction logs (*.tpl)", dir.display());
-    }
-    let (mut sent, mut refused) = (0u64, 0u64);
-    // Each record is read straight into its loaned sample (one copy from the page cache, no
-    // zeroing: `loan_read`), then validated before it is sent. A small read buffer: the
-    // headers come through it, the payloads are read past it.
-    for path in &files {
-        let file = File::open(path).with_context(|| format!("opening {}", path.display()))?;
-        let mut reader = LogReader::new(BufReader::with_capacity(16 << 10, file))
-            .with_context(|| path.display().to_string())?;
-        loop {
-            let header = match reader.read_header() {
-                Ok(Some(h)) => h,
-                Ok(None) => break,
-                Err(e) => {
-                    skip_rest(path, reader.offset(), &e);
-                    break;
-                }
-            };
-            let scene_id = header.scene_id;
-            let loan = match reader
-                .read_payload_with(|input| publisher.loan_read(&header, input).map_err(Step::Read))
-            {
-                Ok(loan) => loan,
-                Err(Step::Read(ReadLoanError::Loan(e))) => {
-                    return Err(e).with_context(|| format!("loaning for scene {scene_id}"));
-                }
-                Err(e) => {
-                    skip_rest(path, reader.offset(), &e);
-                    break;
-                }
-            };
-            let filled = match loan.finish() {
-                Ok(f) => f,
-                Err(LoanError::Invalid(e)) => {
-                    refused += 1;
-                    eprintln!("worker: {}: {e}; skipped", path.display());
-                    continue;
-                }
-                Err(e) => return Err(e).with_context(|| format!("scene {scene_id}")),
-            };
-            filled.send().with_context(|| format!("sending scene {scene_id}"))?;
-            sent += 1;
-        }
-    }
-    eprintln!("worker: replayed {sent} scenes from {} logs ({refused} refused)", files.len());
+        ReplayEvent::Refused { path, error } => eprintln!("worker: {}: {error}; skipped", path.display()),
+    })?;
+    eprintln!(
+        "worker: replayed {} scenes from {} logs ({} refused)",
+        report.sent, report.logs, report.refused
+    );
     Ok(())
 }

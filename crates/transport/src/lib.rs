@@ -30,11 +30,16 @@
 //!
 //! The typestate `LoanedScene` → `FilledScene` makes "send a sample whose header was never
 //! written" a compile error (see [`publisher`]).
+//!
+//! A worker that replays prediction logs instead of running a model is part of the transport
+//! too ([`replay`]): it reads each record straight into its loan and knows which failures
+//! skip a record, which skip the rest of a log and which stop.
 
 mod config;
 mod error;
 pub mod publisher;
 mod read_loan;
+pub mod replay;
 mod sequence;
 mod service;
 mod subscriber;

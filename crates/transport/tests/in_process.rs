@@ -261,20 +261,8 @@ fn loan_encoded_validates_then_delivers_the_same_bytes() {
     }
 }
 
-/// What stops reading a record in the `loan_read` test.
-#[derive(Debug)]
-enum Step {
-    Log(#[allow(dead_code)] tessera_message::LogError),
-    Read(ReadLoanError),
-}
-
-impl From<tessera_message::LogError> for Step {
-    fn from(e: tessera_message::LogError) -> Self {
-        Step::Log(e)
-    }
-}
-
-/// `loan_read` (the replay worker's path): a log's payloads are read straight into loans —
+/// `replay::loan_payload` (the replay worker's path, `loan_read`): a log's payloads are read
+/// straight into loans —
 /// through a reader buffer smaller than a payload and one larger than the log — arrive byte
 /// for byte, and a payload cut short by the end of the file is a typed read error.
 #[test]
@@ -310,7 +298,7 @@ fn loan_read_delivers_logged_payloads_and_names_a_torn_one() {
         for (i, m) in msgs.iter().enumerate() {
             let header = reader.read_header().unwrap().expect("a record");
             assert_eq!(header, m.header);
-            let loan = reader.read_payload_with(|input| p.loan_read(&header, input).map_err(Step::Read));
+            let loan = replay::loan_payload(&p, &mut reader, &header);
             if i < 2 {
                 loan.unwrap().finish().unwrap().send().unwrap();
                 match &events(&mut sub, 1, 50)[..] {
@@ -319,7 +307,7 @@ fn loan_read_delivers_logged_payloads_and_names_a_torn_one() {
                 }
             } else {
                 match loan {
-                    Err(Step::Read(ReadLoanError::Read { scene_id, source, .. })) => {
+                    Err(replay::RecordError::Read(ReadLoanError::Read { scene_id, source, .. })) => {
                         assert_eq!(scene_id, m.header.scene_id);
                         assert_eq!(source.kind(), std::io::ErrorKind::UnexpectedEof);
                     }
