@@ -2,6 +2,7 @@
 //! a library crate.
 
 mod active_loop;
+mod args;
 mod cli;
 mod commands;
 mod progress;

@@ -1,4 +1,5 @@
-//! A small progress display on stderr: a bar redrawn in place on a terminal, a line every
+//! A small progress bar on stderr (the binary's display; `tessera_select::Progress` is the
+//! library's callback type that feeds it): a bar redrawn in place on a terminal, a line every
 //! ten percent otherwise (logs, CI).
 
 use std::io::{IsTerminal, Write};
@@ -6,7 +7,7 @@ use std::time::{Duration, Instant};
 
 /// Progress of a job counted in items.
 #[derive(Debug)]
-pub struct Progress {
+pub struct ProgressBar {
     what: &'static str,
     total: u64,
     started: Instant,
@@ -15,7 +16,7 @@ pub struct Progress {
     tty: bool,
 }
 
-impl Progress {
+impl ProgressBar {
     /// A display for `total` items called `what` ("scenes").
     pub fn new(what: &'static str, total: u64) -> Self {
         Self {

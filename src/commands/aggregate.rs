@@ -6,9 +6,10 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Args;
 use tessera_aggregate::{AggregateConfig, DatasetConfig, StopReason};
-use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_transport::TransportConfig;
+
+use crate::args::load_cost_model;
 
 /// Receive scene predictions from shared memory, score every region, commit Parquet.
 ///
@@ -44,20 +45,6 @@ pub struct AggregateArgs {
     /// Cost model (JSON, unknown fields refused); default: 1 per actor.
     #[arg(long)]
     cost_model: Option<PathBuf>,
-}
-
-/// Reads a cost model file, or the paper's model.
-pub fn load_cost_model(path: Option<&PathBuf>) -> Result<CostModel> {
-    let model = match path {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading cost model {}", p.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("cost model {}", p.display()))?
-        }
-        None => CostModel::PAPER,
-    };
-    model.validate().context("invalid cost model")?;
-    Ok(model)
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {

@@ -10,7 +10,7 @@ use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
 use tessera_store::{LabelsBuilder, ParquetFile, WriteOptions};
 
-use crate::commands::aggregate::load_cost_model;
+use crate::args::load_cost_model;
 
 /// The simulated labeling oracle: every ground-truth actor whose box has any part inside a
 /// requested region (the paper's experimental protocol, run without annotators).

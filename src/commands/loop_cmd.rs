@@ -9,8 +9,7 @@ use tessera_labels::{GroundTruth, LedgerDir, manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
 use crate::active_loop::{LoopContext, label_initial_set, run_iteration};
-use crate::commands::aggregate::load_cost_model;
-use crate::commands::select::StrategyArgs;
+use crate::args::{StrategyArgs, load_cost_model};
 
 /// Run N active-learning iterations: select, label through the simulated oracle, top up with
 /// true costs, record, write the partial-supervision manifest, retrain.

@@ -5,12 +5,12 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use tessera_core::Budget;
-use tessera_select::{Criterion, Level, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig};
+use tessera_select::{ProgressEvent, SelectConfig};
 
-use crate::commands::aggregate::load_cost_model;
-use crate::progress::Progress;
+use crate::args::{StrategyArgs, load_cost_model};
+use crate::progress::ProgressBar;
 
 /// Select the next labeling batch from committed score tables, under a budget.
 ///
@@ -45,101 +45,6 @@ pub struct SelectArgs {
     /// Output directory for the batch files.
     #[arg(long)]
     out: PathBuf,
-}
-
-/// Which strategy, with its parameters (shared by `select` and `loop`).
-#[derive(Debug, Args)]
-pub struct StrategyArgs {
-    /// Selection strategy.
-    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
-    pub strategy: StrategyName,
-    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
-    /// at region level); 0 = unconstrained region-level selection.
-    #[arg(long, default_value_t = 5)]
-    pub min_actors: u32,
-    /// Fraction of each scene's regions (random-regions).
-    #[arg(long, default_value_t = 0.25)]
-    pub density: f64,
-    /// Score for fine and coarse.
-    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
-    pub criterion: CriterionName,
-    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
-    #[arg(long, default_value_t = 0.5)]
-    pub mix_weight: f64,
-    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
-    #[arg(long, value_enum, default_value_t = RankingName::Score)]
-    pub ranking: RankingName,
-    /// LearnLoss at scene level (the paper's baseline) or region level.
-    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
-    pub level: LevelName,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Model version to select over (default: the only one in the dataset).
-    #[arg(long)]
-    pub model_version: Option<String>,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum StrategyName {
-    Fine,
-    Coarse,
-    RandomScenes,
-    RandomRegions,
-    Learnloss,
-    Coreset,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum CriterionName {
-    Prediction,
-    Detection,
-    Mix,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum RankingName {
-    Score,
-    ChunkValue,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum LevelName {
-    Scene,
-    Region,
-}
-
-impl StrategyArgs {
-    /// The strategy configuration.
-    pub fn config(&self) -> StrategyConfig {
-        let criterion = match self.criterion {
-            CriterionName::Prediction => Criterion::Prediction,
-            CriterionName::Detection => Criterion::Detection,
-            CriterionName::Mix => Criterion::Mix(self.mix_weight),
-        };
-        match self.strategy {
-            StrategyName::Fine => StrategyConfig::Fine {
-                criterion,
-                m: self.min_actors,
-                ranking: match self.ranking {
-                    RankingName::Score => SceneRanking::Score,
-                    RankingName::ChunkValue => SceneRanking::ChunkValue,
-                },
-                fill: true,
-            },
-            StrategyName::Coarse => StrategyConfig::Coarse { criterion },
-            StrategyName::RandomScenes => StrategyConfig::RandomScenes,
-            StrategyName::RandomRegions => StrategyConfig::RandomRegions { density: self.density },
-            StrategyName::Learnloss => StrategyConfig::Learnloss {
-                level: match self.level {
-                    LevelName::Scene => Level::Scene,
-                    LevelName::Region => Level::Region,
-                },
-                m: self.min_actors,
-            },
-            StrategyName::Coreset => StrategyConfig::Coreset,
-        }
-    }
 }
 
 impl SelectArgs {
@@ -213,7 +118,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
             config.batch_id = Some(format!("{base}-topup{}", spent.batches));
         }
     }
-    let bar: Mutex<Option<Progress>> = Mutex::new(None);
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let progress = |event: ProgressEvent| {
         let mut bar = bar.lock().unwrap_or_else(|e| e.into_inner());
         match event {
@@ -222,7 +127,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
                     done.finish();
                 }
                 eprintln!("select: reading {table}");
-                *bar = Some(Progress::new("rows", rows));
+                *bar = Some(ProgressBar::new("rows", rows));
             }
             ProgressEvent::Rows { done, .. } => {
                 if let Some(b) = bar.as_mut() {

@@ -7,8 +7,8 @@ use clap::{Args, Subcommand};
 use tessera_transport::replay::{ReplayEvent, replay_dir};
 use tessera_transport::{ScenePublisher, TransportConfig};
 
-use crate::commands::sim::{SceneRange, SimPool};
-use crate::progress::Progress;
+use crate::args::{SceneRange, SimPool};
+use crate::progress::ProgressBar;
 
 /// Publish scenes to the aggregator over shared memory.
 #[derive(Debug, Args)]
@@ -51,7 +51,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
             let scenes = range.range()?;
             let sim = pool.simulator()?;
             let model_version = &pool.model_version;
-            let mut progress = Progress::new("scenes", range.scenes);
+            let mut progress = ProgressBar::new("scenes", range.scenes);
             for (n, i) in scenes.clone().enumerate() {
                 let scene = sim.scene(i);
                 let dims = scene.message_dims(sim.config())?;
