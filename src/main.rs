@@ -1,7 +1,6 @@
 //! `tessera`: the command line. Glue only — every subcommand parses its arguments and calls
 //! a library crate.
 
-mod active_loop;
 mod args;
 mod cli;
 mod commands;

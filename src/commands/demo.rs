@@ -13,11 +13,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
+use tessera_active::{LoopContext, run_iteration};
 use tessera_core::CostModel;
 use tessera_labels::{GroundTruth, LedgerDir};
 use tessera_select::{Criterion, Needs, Pool, SceneRanking, StrategyConfig, no_progress};
-
-use crate::active_loop::{LoopContext, run_iteration};
 use tessera_sim::{SimConfig, Simulator, export::label_rows};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).

@@ -5,10 +5,10 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use tessera_active::{LoopContext, label_initial_set, run_iteration};
 use tessera_labels::{GroundTruth, LedgerDir, manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
-use crate::active_loop::{LoopContext, label_initial_set, run_iteration};
 use crate::args::{StrategyArgs, load_cost_model};
 
 /// Run N active-learning iterations: select, label through the simulated oracle, top up with

@@ -6,6 +6,7 @@ use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use tessera_active::IterationSpent;
 use tessera_core::Budget;
 use tessera_select::{ProgressEvent, SelectConfig};
 
@@ -64,40 +65,20 @@ impl SelectArgs {
     }
 }
 
-/// What an iteration has spent already according to the ledger: true costs where labels
-/// returned, estimates where they are still out.
-struct Spent {
-    cost: f64,
-    batches: usize,
-    pending_regions: usize,
-}
-
-fn spent(ledger: &std::path::Path, iteration: u32) -> Result<Spent> {
-    let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;
-    let state = dir.read()?;
-    let rows: Vec<_> = state.entries.iter().filter(|e| e.iteration == iteration).collect();
-    let batches: std::collections::BTreeSet<&str> = rows.iter().map(|e| e.batch_id.as_str()).collect();
-    Ok(Spent {
-        cost: rows.iter().map(|e| e.true_cost.unwrap_or(e.est_cost)).sum(),
-        batches: batches.len(),
-        pending_regions: rows.iter().filter(|e| e.true_cost.is_none()).count(),
-    })
-}
-
 /// Runs `tessera select`.
 pub fn run(args: SelectArgs) -> Result<()> {
     let mut config = args.config()?;
     if args.top_up {
         let ledger = args.ledger.as_deref().context("--continue needs --ledger")?;
-        let spent = spent(ledger, args.iteration)?;
-        let remaining = args.budget - spent.cost;
+        let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;
+        let spent = IterationSpent::of(&dir.read()?, args.iteration);
         let pending = if spent.pending_regions > 0 {
             format!(" ({} regions still awaiting labels, counted at their estimate)", spent.pending_regions)
         } else {
             String::new()
         };
-        if remaining < config.cost_model.min_cost.min(1.0) {
-            let over = (-remaining).max(0.0);
+        let Some(remaining) = spent.remaining(args.budget, &config.cost_model) else {
+            let over = (spent.cost - args.budget).max(0.0);
             writeln!(
                 std::io::stdout(),
                 "iteration {}: {:.2} of the budget {:.2} is spent{pending}; nothing left to top up (overshoot {over:.2})",
@@ -106,7 +87,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
                 args.budget
             )?;
             return Ok(());
-        }
+        };
         eprintln!(
             "select: iteration {} has spent {:.2} of {:.2}{pending}; topping up {remaining:.2}",
             args.iteration, spent.cost, args.budget
@@ -115,7 +96,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
         if config.batch_id.is_none() {
             let model = args.strategy.model_version.clone().unwrap_or_default();
             let base = tessera_select::default_batch_id(&config, &model);
-            config.batch_id = Some(format!("{base}-topup{}", spent.batches));
+            config.batch_id = Some(spent.top_up_batch_id(&base));
         }
     }
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);

@@ -1,17 +1,21 @@
 //! One active-learning iteration of the paper's Algorithm 1 for a strategy: select under the
 //! budget, answer with the simulated oracle, learn the true cost, record it in the ledger, and
-//! top up with what the true cost left until nothing fits. Shared by `tessera loop` and
-//! `tessera demo`.
+//! top up with what the true cost left until nothing fits ([`run_iteration`]); and the
+//! initial labeled set X_L^(0) ([`label_initial_set`]).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use tessera_core::{Budget, CostModel};
 use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
     initial_set, oracle,
 };
 use tessera_select::{Pool, SelectConfig, StrategyConfig, no_progress};
+
+use crate::error::ActiveError;
+use crate::spent::IterationSpent;
+
+type Result<T> = std::result::Result<T, ActiveError>;
 
 /// What a strategy loop works on.
 pub struct LoopContext<'a> {
@@ -46,18 +50,22 @@ pub struct IterationReport {
     pub true_cost: f64,
 }
 
-/// Most top-ups per iteration (each spends what the previous one's true cost left).
-const MAX_PARTS: u64 = 4;
+/// Most batches per iteration: the first and its top-ups (each spends what the previous
+/// one's true cost left).
+pub const MAX_PARTS: usize = 4;
 
-/// Runs iteration `iteration`: a batch, then top-ups until the budget is spent or nothing fits.
+/// Runs iteration `iteration`: a batch, then top-ups until the budget is spent or nothing fits
+/// (the ledger's [`IterationSpent::remaining`], the rule of `tessera select --continue`), at
+/// most [`MAX_PARTS`] batches. Batch `part` (the iteration's batches in the ledger so far: 0
+/// for the first) is `<strategy>-it<iteration>-part<part>`, selected with seed
+/// `seed + 1000 · iteration + part`.
 pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationReport> {
     let mut report = IterationReport::default();
     let name = ctx.strategy.name();
-    for part in 0..MAX_PARTS {
-        let remaining = ctx.budget - report.true_cost;
-        if remaining < ctx.cost_model.min_cost.min(1.0) {
-            break;
-        }
+    for _ in 0..MAX_PARTS {
+        let spent = IterationSpent::of(&ctx.ledger.read()?, iteration);
+        let Some(remaining) = spent.remaining(ctx.budget, &ctx.cost_model) else { break };
+        let part = spent.batches as u64;
         let config = SelectConfig {
             data_dir: ctx.dataset.to_owned(),
             ledger_dir: Some(ctx.ledger.path().to_owned()),
@@ -70,8 +78,8 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
             batch_id: Some(format!("{name}-it{iteration}-part{part}")),
             cost_model: ctx.cost_model,
         };
-        let outcome =
-            tessera_select::run(&config, &no_progress).with_context(|| format!("{name}: selecting"))?;
+        let outcome = tessera_select::run(&config, &no_progress)
+            .map_err(|source| ActiveError::Select { strategy: name, source })?;
         if outcome.batch.rows.is_empty() {
             break;
         }
