@@ -4,9 +4,10 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, ValueEnum};
 use tessera_core::CostModel;
-use tessera_select::{Criterion, Level, SceneRanking, StrategyConfig};
+use tessera_select::{Criterion, Fine, Level, SceneRanking, Strategy, StrategyConfig, StrategyParams};
 use tessera_sim::{SIM_MODEL_VERSION, SimConfig, Simulator};
 
 /// Reads a cost model file, or the paper's model.
@@ -90,30 +91,35 @@ fn load_sim_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Resu
 }
 
 /// Which strategy, with its parameters (shared by `select` and `loop`).
+///
+/// The strategy is named as in configuration files; each parameter flag is taken by the
+/// strategies that have that parameter ([`Strategy::set_params`]), which keep their own
+/// defaults for flags not given.
 #[derive(Debug, Args)]
 pub struct StrategyArgs {
     /// Selection strategy.
-    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
-    pub strategy: StrategyName,
+    #[arg(long, default_value = Fine::NAME, value_parser = strategy_parser())]
+    pub strategy: StrategyConfig,
     /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
-    /// at region level); 0 = unconstrained region-level selection.
-    #[arg(long, default_value_t = 5)]
-    pub min_actors: u32,
-    /// Fraction of each scene's regions (random-regions).
-    #[arg(long, default_value_t = 0.25)]
-    pub density: f64,
-    /// Score for fine and coarse.
-    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
-    pub criterion: CriterionName,
+    /// at region level; default 5); 0 = unconstrained region-level selection.
+    #[arg(long)]
+    pub min_actors: Option<u32>,
+    /// Fraction of each scene's regions (random-regions; default 0.25).
+    #[arg(long)]
+    pub density: Option<f64>,
+    /// Score for fine and coarse (default prediction).
+    #[arg(long, value_enum)]
+    pub criterion: Option<CriterionName>,
     /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
     #[arg(long, default_value_t = 0.5)]
     pub mix_weight: f64,
-    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
-    #[arg(long, value_enum, default_value_t = RankingName::Score)]
-    pub ranking: RankingName,
-    /// LearnLoss at scene level (the paper's baseline) or region level.
-    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
-    pub level: LevelName,
+    /// How fine ranks scenes: by scene score (the paper; default) or by the value of the
+    /// M-chunk.
+    #[arg(long, value_enum)]
+    pub ranking: Option<RankingName>,
+    /// LearnLoss at scene level (the paper's baseline; default) or region level.
+    #[arg(long, value_enum)]
+    pub level: Option<LevelName>,
     /// Seed of every random choice.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -122,16 +128,13 @@ pub struct StrategyArgs {
     pub model_version: Option<String>,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum StrategyName {
-    Fine,
-    Coarse,
-    RandomScenes,
-    RandomRegions,
-    Learnloss,
-    Coreset,
+/// `--strategy`: one of [`StrategyConfig::NAMES`], with that strategy's defaults.
+fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = StrategyConfig> {
+    PossibleValuesParser::new(StrategyConfig::NAMES)
+        .map(|name| StrategyConfig::by_name(&name).expect("one of StrategyConfig::NAMES"))
 }
 
+/// `--criterion`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum CriterionName {
     Prediction,
@@ -139,12 +142,14 @@ pub enum CriterionName {
     Mix,
 }
 
+/// `--ranking`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum RankingName {
     Score,
     ChunkValue,
 }
 
+/// `--level`.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum LevelName {
     Scene,
@@ -152,34 +157,27 @@ pub enum LevelName {
 }
 
 impl StrategyArgs {
-    /// The strategy configuration.
+    /// The strategy configuration: the named strategy with the flags it takes.
     pub fn config(&self) -> StrategyConfig {
-        let criterion = match self.criterion {
-            CriterionName::Prediction => Criterion::Prediction,
-            CriterionName::Detection => Criterion::Detection,
-            CriterionName::Mix => Criterion::Mix(self.mix_weight),
+        let params = StrategyParams {
+            criterion: self.criterion.map(|c| match c {
+                CriterionName::Prediction => Criterion::Prediction,
+                CriterionName::Detection => Criterion::Detection,
+                CriterionName::Mix => Criterion::Mix(self.mix_weight),
+            }),
+            m: self.min_actors,
+            ranking: self.ranking.map(|r| match r {
+                RankingName::Score => SceneRanking::Score,
+                RankingName::ChunkValue => SceneRanking::ChunkValue,
+            }),
+            density: self.density,
+            level: self.level.map(|l| match l {
+                LevelName::Scene => Level::Scene,
+                LevelName::Region => Level::Region,
+            }),
         };
-        match self.strategy {
-            StrategyName::Fine => StrategyConfig::Fine {
-                criterion,
-                m: self.min_actors,
-                ranking: match self.ranking {
-                    RankingName::Score => SceneRanking::Score,
-                    RankingName::ChunkValue => SceneRanking::ChunkValue,
-                },
-                fill: true,
-            },
-            StrategyName::Coarse => StrategyConfig::Coarse { criterion },
-            StrategyName::RandomScenes => StrategyConfig::RandomScenes,
-            StrategyName::RandomRegions => StrategyConfig::RandomRegions { density: self.density },
-            StrategyName::Learnloss => StrategyConfig::Learnloss {
-                level: match self.level {
-                    LevelName::Scene => Level::Scene,
-                    LevelName::Region => Level::Region,
-                },
-                m: self.min_actors,
-            },
-            StrategyName::Coreset => StrategyConfig::Coreset,
-        }
+        let mut config = self.strategy.clone();
+        config.set_params(&params);
+        config
     }
 }

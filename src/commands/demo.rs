@@ -16,7 +16,9 @@ use serde::Serialize;
 use tessera_active::{LoopContext, run_iteration};
 use tessera_core::CostModel;
 use tessera_labels::{GroundTruth, LedgerDir};
-use tessera_select::{Criterion, Needs, Pool, SceneRanking, StrategyConfig, no_progress};
+use tessera_select::{
+    Coarse, Criterion, Fine, Needs, Pool, RandomRegions, RandomScenes, StrategyConfig, no_progress,
+};
 use tessera_sim::{SimConfig, Simulator, export::label_rows};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
@@ -77,7 +79,6 @@ pub struct StrategyResult {
     pub entropy_per_cost: f64,
 }
 
-const STRATEGIES: [&str; 4] = ["fine", "coarse", "random-regions", "random-scenes"];
 const WATCHDOG: Duration = Duration::from_secs(900);
 
 /// Runs `tessera demo`.
@@ -113,8 +114,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
     .context("reading the scored pool")?;
 
     let mut results = Vec::new();
-    for name in STRATEGIES {
-        let r = run_strategy(&args, name, &dataset, &pool, &truth, &moving)?;
+    for strategy in strategies(args.min_actors) {
+        let name = strategy.name();
+        let r = run_strategy(&args, strategy, &dataset, &pool, &truth, &moving)?;
         eprintln!("demo: {name}: {} actors in {} scenes for {:.0} cost units", r.actors, r.scenes, r.cost);
         results.push(r);
     }
@@ -212,30 +214,27 @@ fn wait_status(child: &mut Child) -> Result<std::process::ExitStatus> {
     }
 }
 
-fn strategy(name: &str, m: u32) -> StrategyConfig {
-    match name {
-        "fine" => StrategyConfig::Fine {
-            criterion: Criterion::Prediction,
-            m,
-            ranking: SceneRanking::Score,
-            fill: true,
-        },
-        "coarse" => StrategyConfig::Coarse { criterion: Criterion::Prediction },
-        "random-regions" => StrategyConfig::RandomRegions { density: 0.25 },
-        _ => StrategyConfig::RandomScenes,
-    }
+/// The strategies compared, each with the demo's parameters.
+fn strategies(m: u32) -> [StrategyConfig; 4] {
+    [
+        StrategyConfig::Fine(Fine { m, ..Fine::default() }),
+        StrategyConfig::Coarse(Coarse::default()),
+        StrategyConfig::RandomRegions(RandomRegions::default()),
+        StrategyConfig::RandomScenes(RandomScenes),
+    ]
 }
 
 /// The strategy's iterations (select → oracle → true cost → ledger, topped up to the
 /// budget), then what its ledger holds.
 fn run_strategy(
     args: &DemoArgs,
-    name: &str,
+    strategy: StrategyConfig,
     dataset: &Path,
     pool: &Pool,
     truth: &GroundTruth,
     moving: &HashMap<(u64, u64), bool>,
 ) -> Result<StrategyResult> {
+    let name = strategy.name();
     let dir = args.out.join(name);
     let (ledger, _) = LedgerDir::open(dir.join("ledger"))?;
     let ctx = LoopContext {
@@ -244,7 +243,7 @@ fn run_strategy(
         truth,
         ledger: &ledger,
         batches: dir.join("batches"),
-        strategy: strategy(name, args.min_actors),
+        strategy,
         budget: args.budget,
         seed: args.seed,
         cost_model: CostModel::PAPER,
@@ -308,7 +307,8 @@ fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
             r.entropy_per_cost
         );
     }
-    if let (Some(fine), Some(random)) = (results.first(), results.last()) {
+    let by_name = |name: &str| results.iter().find(|r| r.strategy == name);
+    if let (Some(fine), Some(random)) = (by_name(Fine::NAME), by_name(RandomScenes::NAME)) {
         let ratio = if random.moving_per_cost > 0.0 {
             fine.moving_per_cost / random.moving_per_cost
         } else {

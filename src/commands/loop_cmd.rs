@@ -77,8 +77,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
             cost_model,
         };
         if iteration == 0 {
-            let region_level = matches!(strategy.name(), "fine" | "random-regions");
-            let cost = label_initial_set(&ctx, args.initial, region_level)?;
+            let cost = label_initial_set(&ctx, args.initial)?;
             eprintln!("loop: initial labeled set: true cost {cost:.0}");
             continue;
         }

@@ -10,7 +10,7 @@ use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
     initial_set, oracle,
 };
-use tessera_select::{Pool, SelectConfig, StrategyConfig, no_progress};
+use tessera_select::{Pool, SelectConfig, Strategy, StrategyConfig, no_progress};
 
 use crate::error::ActiveError;
 use crate::spent::IterationSpent;
@@ -101,9 +101,10 @@ fn label(ctx: &LoopContext<'_>, request: &Request) -> Result<f64> {
 }
 
 /// Labels the initial set X_L^(0) (iteration 0): `target_actors` actors as whole scenes for
-/// scene-level strategies, as a quarter of each scene's regions for region-level ones (the
-/// paper's setup). Returns its true cost; nothing is done if the ledger already has rows.
-pub fn label_initial_set(ctx: &LoopContext<'_>, target_actors: u64, region_level: bool) -> Result<f64> {
+/// scene-level strategies, as a quarter of each scene's regions for region-level ones
+/// ([`Strategy::region_level`]; the paper's setup). Returns its true cost; nothing is done if
+/// the ledger already has rows.
+pub fn label_initial_set(ctx: &LoopContext<'_>, target_actors: u64) -> Result<f64> {
     if target_actors == 0 || !ctx.ledger.read()?.entries.is_empty() {
         return Ok(0.0);
     }
@@ -118,7 +119,11 @@ pub fn label_initial_set(ctx: &LoopContext<'_>, target_actors: u64, region_level
         .collect();
     let config = InitialConfig {
         target_actors,
-        mode: if region_level { InitialMode::Regions { density: 0.25 } } else { InitialMode::Scenes },
+        mode: if ctx.strategy.region_level() {
+            InitialMode::Regions { density: 0.25 }
+        } else {
+            InitialMode::Scenes
+        },
         grid: ctx.pool.grid(),
         seed: ctx.seed,
         model_version: ctx.pool.model_version().to_owned(),

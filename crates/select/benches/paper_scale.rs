@@ -43,7 +43,8 @@ use tessera_core::{ActorClass, Budget, CostModel};
 use tessera_select::rng::Rng;
 use tessera_select::testing::{DetectionRow, RegionScores, SceneRows, write_dataset};
 use tessera_select::{
-    Criterion, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig, load_pool, no_progress, run, select,
+    Coarse, CoreSet, Criterion, Fine, ProgressEvent, RandomRegions, SceneRanking, SelectConfig,
+    StrategyConfig, load_pool, no_progress, run, select,
 };
 
 const PAPER_SCENES: usize = 100_000;
@@ -141,21 +142,21 @@ fn dir_bytes(dir: &Path) -> u64 {
 
 fn strategy(name: &str) -> StrategyConfig {
     match name {
-        "fine" => StrategyConfig::Fine {
+        "fine" => StrategyConfig::Fine(Fine {
             criterion: Criterion::Prediction,
             m: 5,
             ranking: SceneRanking::Score,
             fill: true,
-        },
-        "fine-m0" => StrategyConfig::Fine {
+        }),
+        "fine-m0" => StrategyConfig::Fine(Fine {
             criterion: Criterion::Prediction,
             m: 0,
             ranking: SceneRanking::Score,
             fill: true,
-        },
-        "coarse" => StrategyConfig::Coarse { criterion: Criterion::Prediction },
-        "coreset" => StrategyConfig::Coreset,
-        "random-regions" => StrategyConfig::RandomRegions { density: 0.25 },
+        }),
+        "coarse" => StrategyConfig::Coarse(Coarse { criterion: Criterion::Prediction }),
+        "coreset" => StrategyConfig::Coreset(CoreSet),
+        "random-regions" => StrategyConfig::RandomRegions(RandomRegions { density: 0.25 }),
         other => panic!("unknown strategy {other}"),
     }
 }

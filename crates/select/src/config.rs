@@ -1,7 +1,10 @@
 //! What a selection job is asked to do: [`SelectConfig`] and the strategy parameters.
 //!
-//! Every struct refuses unknown fields, so a misspelt parameter in a configuration file is an
-//! error rather than a silently ignored default. Example (JSON):
+//! A strategy's parameters are its own struct, in its own file under `strategies/`, which is
+//! also the strategy ([`Strategy`]); [`StrategyConfig`] lists them once, under the names that
+//! tag them. Every struct refuses unknown fields, so a misspelt parameter in a configuration
+//! file is an error rather than a silently ignored default; a missing one takes the
+//! strategy's `Default`. Example (JSON):
 //!
 //! ```json
 //! { "data_dir": "/data/pool", "ledger_dir": "/data/ledger", "out_dir": "/data/batches",
@@ -14,7 +17,12 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use tessera_core::{Budget, CostModel};
 
-use crate::error::ConfigError;
+use crate::error::{ConfigError, StrategyError};
+use crate::pool::{Needs, Pool};
+use crate::strategies::{
+    Coarse, CoreSet, Fine, LearnLoss, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
+    StrategyParams,
+};
 
 /// The region score `S(x_R)` of the fine and coarse strategies (paper §3.3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
@@ -42,7 +50,8 @@ impl Criterion {
         }
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    /// Checks the mix weight's range.
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         if let Criterion::Mix(w) = *self
             && !(0.0..=1.0).contains(&w)
         {
@@ -78,111 +87,116 @@ pub enum Level {
     Region,
 }
 
-fn default_m() -> u32 {
-    5
-}
-fn default_true() -> bool {
-    true
-}
-fn default_density() -> f64 {
-    0.25
+macro_rules! strategy_configs {
+    ($($(#[$doc:meta])* $variant:ident($ty:ident) = $name:literal,)+) => {
+        /// A strategy and its parameters, tagged by `name`. Each variant *is* the strategy
+        /// (its struct implements [`Strategy`], and so does this enum, by delegation): one
+        /// file and one variant per strategy.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[serde(tag = "name", deny_unknown_fields)]
+        pub enum StrategyConfig {
+            $($(#[$doc])* #[serde(rename = $name)] $variant($ty),)+
+        }
+
+        impl StrategyConfig {
+            /// Every strategy's name (its `name` tag), in declaration order.
+            pub const NAMES: &'static [&'static str] = &[$($name),+];
+
+            /// The strategy's name as written in batches and the ledger: its `name` tag.
+            pub fn name(&self) -> &'static str {
+                match self {
+                    $(StrategyConfig::$variant(_) => $name,)+
+                }
+            }
+
+            /// The strategy called `name` (one of [`Self::NAMES`]) with its default
+            /// parameters.
+            pub fn by_name(name: &str) -> Option<Self> {
+                match name {
+                    $($name => Some(StrategyConfig::$variant(<$ty>::default())),)+
+                    _ => None,
+                }
+            }
+
+            /// The configured strategy.
+            pub fn strategy(&self) -> &dyn Strategy {
+                match self {
+                    $(StrategyConfig::$variant(s) => s,)+
+                }
+            }
+
+            fn strategy_mut(&mut self) -> &mut dyn Strategy {
+                match self {
+                    $(StrategyConfig::$variant(s) => s,)+
+                }
+            }
+        }
+
+        $(impl $ty {
+            /// The strategy's name: its `name` tag in [`StrategyConfig`].
+            pub const NAME: &'static str = $name;
+        })+
+    };
 }
 
-/// A strategy and its parameters, tagged by `name`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "name", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum StrategyConfig {
-    /// The paper's fine-grained greedy with the sparsity regularizer ([`Fine`](crate::Fine)).
-    Fine {
-        /// Region score.
-        #[serde(default)]
-        criterion: Criterion,
-        /// Sparsity regularizer: minimum new estimated actors per selected scene (0 = none).
-        #[serde(default = "default_m")]
-        m: u32,
-        /// Scene order for `m > 0`.
-        #[serde(default)]
-        ranking: SceneRanking,
-        /// After every scene was tried, spend what is left on more regions of the scenes this
-        /// batch opened (they meet M already).
-        #[serde(default = "default_true")]
-        fill: bool,
-    },
-    /// Whole scenes by value ([`Coarse`](crate::Coarse)).
-    Coarse {
-        /// Region score, summed over the scene.
-        #[serde(default)]
-        criterion: Criterion,
-    },
-    /// Random whole scenes ([`RandomScenes`](crate::RandomScenes)).
-    RandomScenes,
-    /// Random scenes, a random fraction of each ([`RandomRegions`](crate::RandomRegions)).
-    RandomRegions {
-        /// Fraction `r` of each scene's unlabeled regions, in `(0, 1]`.
-        #[serde(default = "default_density")]
-        density: f64,
-    },
-    /// Predicted loss as the score ([`LearnLoss`](crate::LearnLoss)).
-    Learnloss {
-        /// Scene or region level.
-        #[serde(default)]
-        level: Level,
-        /// Sparsity regularizer at region level.
-        #[serde(default = "default_m")]
-        m: u32,
-    },
-    /// k-center greedy on scene embeddings ([`CoreSet`](crate::CoreSet)).
-    Coreset,
+strategy_configs! {
+    /// The paper's fine-grained greedy with the sparsity regularizer ([`Fine`]).
+    Fine(Fine) = "fine",
+    /// Whole scenes by value ([`Coarse`]).
+    Coarse(Coarse) = "coarse",
+    /// Random whole scenes ([`RandomScenes`]).
+    RandomScenes(RandomScenes) = "random-scenes",
+    /// Random scenes, a random fraction of each ([`RandomRegions`]).
+    RandomRegions(RandomRegions) = "random-regions",
+    /// Predicted loss as the score ([`LearnLoss`]).
+    Learnloss(LearnLoss) = "learnloss",
+    /// k-center greedy on scene embeddings ([`CoreSet`]).
+    Coreset(CoreSet) = "coreset",
 }
 
 impl Default for StrategyConfig {
     fn default() -> Self {
-        StrategyConfig::Fine {
-            criterion: Criterion::default(),
-            m: default_m(),
-            ranking: SceneRanking::default(),
-            fill: true,
-        }
+        StrategyConfig::Fine(Fine::default())
     }
 }
 
-impl StrategyConfig {
-    /// The strategy's name as written in batches and the ledger.
-    pub fn name(&self) -> &'static str {
-        match self {
-            StrategyConfig::Fine { .. } => "fine",
-            StrategyConfig::Coarse { .. } => "coarse",
-            StrategyConfig::RandomScenes => "random-scenes",
-            StrategyConfig::RandomRegions { .. } => "random-regions",
-            StrategyConfig::Learnloss { .. } => "learnloss",
-            StrategyConfig::Coreset => "coreset",
-        }
+/// A name that is none of [`StrategyConfig::NAMES`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown strategy {0:?} (known: {names})", names = StrategyConfig::NAMES.join(", "))]
+pub struct UnknownStrategy(pub String);
+
+impl std::str::FromStr for StrategyConfig {
+    type Err = UnknownStrategy;
+
+    /// The strategy of that name with its default parameters.
+    fn from_str(name: &str) -> Result<Self, UnknownStrategy> {
+        Self::by_name(name).ok_or_else(|| UnknownStrategy(name.to_owned()))
+    }
+}
+
+impl Strategy for StrategyConfig {
+    fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
+        self.strategy().select(pool, ctx)
     }
 
-    /// The score column the strategy reads from the regions table, if any.
-    pub fn criterion(&self) -> Option<Criterion> {
-        match self {
-            StrategyConfig::Fine { criterion, .. } | StrategyConfig::Coarse { criterion } => Some(*criterion),
-            StrategyConfig::Learnloss { .. } => Some(Criterion::PredictedLoss),
-            _ => None,
-        }
+    fn name(&self) -> &'static str {
+        StrategyConfig::name(self)
     }
 
-    /// Checks every parameter's range.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        if let Some(c) = self.criterion() {
-            c.validate()?;
-        }
-        if let StrategyConfig::RandomRegions { density } = *self
-            && !(density > 0.0 && density <= 1.0)
-        {
-            return Err(ConfigError::OutOfRange {
-                name: "density",
-                value: density,
-                requirement: "in (0, 1]",
-            });
-        }
-        Ok(())
+    fn needs(&self) -> Needs {
+        self.strategy().needs()
+    }
+
+    fn region_level(&self) -> bool {
+        self.strategy().region_level()
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        self.strategy().validate()
+    }
+
+    fn set_params(&mut self, params: &StrategyParams) {
+        self.strategy_mut().set_params(params)
     }
 }
 
@@ -233,5 +247,96 @@ impl SelectConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The JSON users' files hold: the tags, field names and defaults of before the
+    /// strategies became their own configurations, byte for byte (default batch ids hash it).
+    #[test]
+    fn strategy_json_keeps_its_tags_fields_and_defaults() {
+        let cases = [
+            (
+                r#"{"name":"fine"}"#,
+                r#"{"name":"fine","criterion":"prediction","m":5,"ranking":"score","fill":true}"#,
+            ),
+            (
+                r#"{"name":"fine","criterion":{"mix":0.5},"m":3,"ranking":"chunk-value","fill":false}"#,
+                r#"{"name":"fine","criterion":{"mix":0.5},"m":3,"ranking":"chunk-value","fill":false}"#,
+            ),
+            (r#"{"name":"coarse"}"#, r#"{"name":"coarse","criterion":"prediction"}"#),
+            (r#"{"name":"random-scenes"}"#, r#"{"name":"random-scenes"}"#),
+            (r#"{"name":"random-regions"}"#, r#"{"name":"random-regions","density":0.25}"#),
+            (r#"{"name":"learnloss"}"#, r#"{"name":"learnloss","level":"scene","m":5}"#),
+            (
+                r#"{"name":"learnloss","level":"region","m":2}"#,
+                r#"{"name":"learnloss","level":"region","m":2}"#,
+            ),
+            (r#"{"name":"coreset"}"#, r#"{"name":"coreset"}"#),
+        ];
+        for (input, written) in cases {
+            let config: StrategyConfig = serde_json::from_str(input).unwrap();
+            assert_eq!(serde_json::to_string(&config).unwrap(), written, "{input}");
+            let by_name = StrategyConfig::by_name(config.name()).unwrap();
+            if !input.contains(',') {
+                assert_eq!(config, by_name, "{input}: the JSON defaults are the strategy's Default");
+            }
+        }
+        for typo in
+            [r#"{"name":"fine","mm":3}"#, r#"{"name":"coarse","m":1}"#, r#"{"name":"learnloss","x":1}"#]
+        {
+            let err = serde_json::from_str::<StrategyConfig>(typo).unwrap_err().to_string();
+            assert!(err.contains("unknown field"), "{typo}: {err}");
+        }
+        for extra in [r#"{"name":"random-scenes","x":1}"#, r#"{"name":"coreset","k":1}"#] {
+            assert!(serde_json::from_str::<StrategyConfig>(extra).is_err(), "{extra}: no parameters");
+        }
+        let err = serde_json::from_str::<StrategyConfig>(r#"{"name":"nope"}"#).unwrap_err().to_string();
+        assert!(err.contains("unknown variant `nope`"), "{err}");
+    }
+
+    #[test]
+    fn every_name_builds_its_strategy_and_parses_back() {
+        for &name in StrategyConfig::NAMES {
+            let config: StrategyConfig = name.parse().unwrap();
+            assert_eq!((config.name(), config.strategy().name()), (name, name));
+            let json = serde_json::to_value(&config).unwrap();
+            assert_eq!(json["name"], name);
+        }
+        assert_eq!("fine".parse::<StrategyConfig>().unwrap(), StrategyConfig::default());
+        let err = "finer".parse::<StrategyConfig>().unwrap_err();
+        assert!(err.to_string().contains("known: fine, coarse"), "{err}");
+    }
+
+    #[test]
+    fn parameters_go_to_the_strategies_that_have_them() {
+        let params = StrategyParams {
+            criterion: Some(Criterion::Detection),
+            m: Some(2),
+            ranking: Some(SceneRanking::ChunkValue),
+            density: Some(0.5),
+            level: Some(Level::Region),
+        };
+        let set = |name: &str| {
+            let mut c = StrategyConfig::by_name(name).unwrap();
+            c.set_params(&params);
+            c
+        };
+        let fine =
+            Fine { criterion: Criterion::Detection, m: 2, ranking: SceneRanking::ChunkValue, fill: true };
+        assert_eq!(set("fine"), StrategyConfig::Fine(fine));
+        assert_eq!(set("coarse"), StrategyConfig::Coarse(Coarse { criterion: Criterion::Detection }));
+        assert_eq!(set("random-regions"), StrategyConfig::RandomRegions(RandomRegions { density: 0.5 }));
+        assert_eq!(set("learnloss"), StrategyConfig::Learnloss(LearnLoss { level: Level::Region, m: 2 }));
+        assert_eq!(set("random-scenes"), StrategyConfig::RandomScenes(RandomScenes));
+        assert_eq!(set("coreset"), StrategyConfig::Coreset(CoreSet));
+        let mut none = StrategyConfig::default();
+        none.set_params(&StrategyParams::default());
+        assert_eq!(none, StrategyConfig::default(), "no flag keeps the defaults");
+        assert!(set("fine").region_level() && set("random-regions").region_level());
+        assert!(!set("coarse").region_level() && !set("learnloss").region_level());
     }
 }

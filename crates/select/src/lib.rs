@@ -19,7 +19,8 @@
 //!    their detections cost nothing again, their scenes are opened already; a fully labeled
 //!    scene drops out.
 //! 3. **Select** ([`Strategy`]: [`Fine`], [`Coarse`], [`RandomScenes`], [`RandomRegions`],
-//!    [`LearnLoss`], [`CoreSet`]). Costs are estimated per set of regions of a scene, each
+//!    [`LearnLoss`], [`CoreSet`], each its own configuration, listed once in
+//!    [`StrategyConfig`]). Costs are estimated per set of regions of a scene, each
 //!    detection counted once ([`cost`]); every strategy spends within the budget by the
 //!    estimate, breaks ties by scene id then region index, and is deterministic for a seed.
 //!    Budget cutoffs never sort all regions: the region greedy loads candidates in value
@@ -49,7 +50,7 @@ mod run;
 pub mod strategies;
 pub mod testing;
 
-pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig};
+pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy};
 pub use error::{ConfigError, LedgerError, OutputError, ReadError, SelectError, StrategyError};
 pub use files::{Progress, ProgressEvent, no_progress};
 pub use ledger::{Exclusion, Ledger, LedgerRow};
@@ -59,5 +60,5 @@ pub use read::model_versions;
 pub use run::{SelectOutcome, default_batch_id, load_pool, run, select};
 pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
-    from_config, verify,
+    StrategyParams, verify,
 };

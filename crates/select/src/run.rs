@@ -9,7 +9,7 @@ use crate::ledger::{Exclusion, Ledger};
 use crate::output::{Batch, BatchFiles, Summary};
 use crate::pool::Pool;
 use crate::rng::fnv1a;
-use crate::strategies::{self, SelectContext, Selection};
+use crate::strategies::{self, SelectContext, Selection, Strategy};
 
 /// What a job produced.
 #[derive(Debug, Clone)]
@@ -33,8 +33,8 @@ pub fn default_batch_id(config: &SelectConfig, model_version: &str) -> String {
 
 /// Loads the pool a configuration asks for and applies its ledger.
 pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion), SelectError> {
-    let strategy = strategies::from_config(&config.strategy);
-    let mut pool = Pool::load(&config.data_dir, config.model_version.as_deref(), strategy.needs(), progress)?;
+    let needs = config.strategy.needs();
+    let mut pool = Pool::load(&config.data_dir, config.model_version.as_deref(), needs, progress)?;
     let ledger = match &config.ledger_dir {
         Some(dir) => Ledger::read(dir, progress)?,
         None => Ledger::empty(),
@@ -45,7 +45,7 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
 
 /// Runs the configured strategy on a loaded pool and checks the result's invariants.
 pub fn select(pool: &Pool, config: &SelectConfig, progress: Progress<'_>) -> Result<Selection, SelectError> {
-    let strategy = strategies::from_config(&config.strategy);
+    let strategy = &config.strategy;
     let ctx = SelectContext { budget: config.budget, cost_model: config.cost_model, seed: config.seed };
     progress(ProgressEvent::Selecting { strategy: strategy.name() });
     let sel = strategy.select(pool, &ctx)?;

@@ -11,7 +11,7 @@ use tessera_labels::{
 };
 use tessera_select::rng::Rng;
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
-use tessera_select::{SelectConfig, StrategyConfig, no_progress};
+use tessera_select::{Fine, SelectConfig, StrategyConfig, no_progress};
 
 use crate::common::{TempDir, random_actors};
 
@@ -99,12 +99,12 @@ fn two_iterations_spend_their_budget_and_never_relabel() {
             out_dir: out.clone(),
             model_version: None,
             budget: Budget::new(budget).unwrap(),
-            strategy: StrategyConfig::Fine {
+            strategy: StrategyConfig::Fine(Fine {
                 criterion: Default::default(),
                 m: 2,
                 ranking: Default::default(),
                 fill: true,
-            },
+            }),
             seed: it as u64,
             iteration: it,
             batch_id: None,

@@ -10,16 +10,21 @@
 //! with M = 0, or with `ranking = chunk-value`.
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use super::ranked::Ranked;
-use super::{SelectContext, Selection, Strategy, cost_cells, require_scores, take_set, unlabeled_cells};
+use super::{
+    SelectContext, Selection, Strategy, StrategyParams, cost_cells, require_scores, take_set, unlabeled_cells,
+};
 use crate::config::Criterion;
 use crate::cost::Spend;
-use crate::error::StrategyError;
+use crate::error::{ConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
-/// Whole scenes by value. See the [module docs](self).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Whole scenes by value, and its configuration (`"name": "coarse"`). See the
+/// [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Coarse {
     /// Region score, summed over the scene.
     pub criterion: Criterion,
@@ -78,15 +83,23 @@ pub(crate) fn whole_scenes_by_value(pool: &Pool, ctx: &SelectContext, scores: &[
 
 impl Strategy for Coarse {
     fn name(&self) -> &'static str {
-        "coarse"
+        Self::NAME
     }
 
     fn needs(&self) -> Needs {
         Needs { scores: Some(self.criterion), embeddings: false }
     }
 
+    fn validate(&self) -> Result<(), ConfigError> {
+        self.criterion.validate()
+    }
+
+    fn set_params(&mut self, params: &StrategyParams) {
+        self.criterion = params.criterion.unwrap_or(self.criterion);
+    }
+
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
-        let scores = require_scores(pool, "coarse", self.criterion)?;
+        let scores = require_scores(pool, Self::NAME, self.criterion)?;
         Ok(whole_scenes_by_value(pool, ctx, scores))
     }
 }

@@ -28,6 +28,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use super::coarse::scene_totals;
 use super::{SelectContext, Selection, Strategy, cost_cells, take_set, unlabeled_cells};
@@ -36,8 +37,9 @@ use crate::error::StrategyError;
 use crate::pool::{Needs, Pool};
 use crate::rng::Rng;
 
-/// k-center greedy. See the [module docs](self).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// k-center greedy, and its configuration (`"name": "coreset"`, no parameters). See the
+/// [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct CoreSet;
 
 /// A candidate in the heap: larger distance first, then the lower index (a full scan's
@@ -91,7 +93,7 @@ pub fn sq_dist(a: &[f32], b: &[f32]) -> f32 {
 
 impl Strategy for CoreSet {
     fn name(&self) -> &'static str {
-        "coreset"
+        Self::NAME
     }
 
     fn needs(&self) -> Needs {
@@ -101,7 +103,7 @@ impl Strategy for CoreSet {
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
         let emb = pool
             .embeddings()
-            .ok_or(StrategyError::MissingData { strategy: "coreset", what: "scene embeddings" })?;
+            .ok_or(StrategyError::MissingData { strategy: Self::NAME, what: "scene embeddings" })?;
         let cm = &ctx.cost_model;
         let cand: Vec<u32> = (0..pool.len() as u32).filter(|&s| !pool.is_opened(s as usize)).collect();
         let centres: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_opened(s as usize)).collect();

@@ -31,18 +31,21 @@
 use std::collections::HashMap;
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use tessera_core::CostModel;
 
 use super::greedy::RegionGreedy;
 use super::ranked::Ranked;
-use super::{Pick, SelectContext, Selection, Strategy, require_scores};
+use super::{Pick, SelectContext, Selection, Strategy, StrategyParams, require_scores};
 use crate::config::{Criterion, SceneRanking};
 use crate::cost::{SceneCoster, Spend, overhead};
-use crate::error::StrategyError;
+use crate::error::{ConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
-/// The fine-grained strategy. See the [module docs](self).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The fine-grained strategy, and its configuration (`"name": "fine"`). See the
+/// [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Fine {
     /// Region score.
     pub criterion: Criterion,
@@ -50,7 +53,8 @@ pub struct Fine {
     pub m: u32,
     /// Scene order for `m > 0`.
     pub ranking: SceneRanking,
-    /// Spend what is left on more regions of the opened scenes.
+    /// After every scene was tried, spend what is left on more regions of the scenes this
+    /// batch opened (they meet M already).
     pub fill: bool,
 }
 
@@ -245,15 +249,29 @@ impl Fine {
 
 impl Strategy for Fine {
     fn name(&self) -> &'static str {
-        "fine"
+        Self::NAME
     }
 
     fn needs(&self) -> Needs {
         Needs { scores: Some(self.criterion), embeddings: false }
     }
 
+    fn region_level(&self) -> bool {
+        true
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        self.criterion.validate()
+    }
+
+    fn set_params(&mut self, params: &StrategyParams) {
+        self.criterion = params.criterion.unwrap_or(self.criterion);
+        self.m = params.m.unwrap_or(self.m);
+        self.ranking = params.ranking.unwrap_or(self.ranking);
+    }
+
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
-        let scores = require_scores(pool, "fine", self.criterion)?;
+        let scores = require_scores(pool, Self::NAME, self.criterion)?;
         if self.m == 0 {
             return Ok(self.unconstrained(pool, ctx, scores));
         }

@@ -15,6 +15,11 @@
 //!   ascending; scene order is the pool's index order, which is sorted by scene id.
 //! * **Randomness** comes only from the seed (SplitMix64 streams keyed by purpose and
 //!   scene id), so a strategy is deterministic for a seed.
+//!
+//! A strategy is defined once: its file holds its configuration struct (serde, unknown fields
+//! refused, missing ones from its `Default`), which is the strategy itself ([`Strategy`]:
+//! selection, the data it needs, the ranges it checks, the CLI parameters it takes), and one
+//! line of `StrategyConfig`'s list (`config.rs`) gives it its name.
 
 pub mod coarse;
 pub mod coreset;
@@ -32,9 +37,9 @@ pub use random::{RandomRegions, RandomScenes};
 
 use tessera_core::{Budget, CostModel};
 
-use crate::config::{Criterion, StrategyConfig};
+use crate::config::{Criterion, Level, SceneRanking};
 use crate::cost::{SceneCoster, Spend};
-use crate::error::StrategyError;
+use crate::error::{ConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// What every strategy is given besides the pool.
@@ -83,34 +88,54 @@ impl Selection {
     }
 }
 
-/// A selection strategy. Only [`select`](Strategy::select) is required.
+/// A selection strategy: its configuration struct (serde, unknown fields refused, defaults
+/// from `Default`), listed once in [`StrategyConfig`](crate::StrategyConfig). Only
+/// [`select`](Strategy::select) and [`name`](Strategy::name) are required.
 pub trait Strategy: Send + Sync {
     /// Chooses regions of `pool` within `ctx.budget`.
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError>;
 
-    /// The name written in batches and the ledger.
-    fn name(&self) -> &'static str {
-        "custom"
-    }
+    /// The name written in batches and the ledger: the strategy's `NAME`, its tag in
+    /// [`StrategyConfig`](crate::StrategyConfig).
+    fn name(&self) -> &'static str;
 
     /// What the pool must be loaded with.
     fn needs(&self) -> Needs {
         Needs::default()
     }
+
+    /// Whether the strategy selects parts of scenes rather than whole scenes (`tessera loop`
+    /// labels the initial set X_L^(0) as partial scenes for those, the paper's setup).
+    fn region_level(&self) -> bool {
+        false
+    }
+
+    /// Checks every parameter's range.
+    fn validate(&self) -> Result<(), ConfigError> {
+        Ok(())
+    }
+
+    /// Takes the parameters of `params` the strategy has; ignores the others.
+    fn set_params(&mut self, params: &StrategyParams) {
+        let _ = params;
+    }
 }
 
-/// The strategy a configuration names.
-pub fn from_config(config: &StrategyConfig) -> Box<dyn Strategy> {
-    match *config {
-        StrategyConfig::Fine { criterion, m, ranking, fill } => {
-            Box::new(Fine { criterion, m, ranking, fill })
-        }
-        StrategyConfig::Coarse { criterion } => Box::new(Coarse { criterion }),
-        StrategyConfig::RandomScenes => Box::new(RandomScenes),
-        StrategyConfig::RandomRegions { density } => Box::new(RandomRegions { density }),
-        StrategyConfig::Learnloss { level, m } => Box::new(LearnLoss { level, m }),
-        StrategyConfig::Coreset => Box::new(CoreSet),
-    }
+/// Parameters set by name from outside a configuration file (the CLI's flags), shared by the
+/// strategies that have them: each takes its own ([`Strategy::set_params`]) and ignores the
+/// rest; `None` keeps the strategy's value.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StrategyParams {
+    /// Region score (fine, coarse).
+    pub criterion: Option<Criterion>,
+    /// Sparsity regularizer M (fine, learnloss).
+    pub m: Option<u32>,
+    /// Scene order for `m > 0` (fine).
+    pub ranking: Option<SceneRanking>,
+    /// Fraction of each scene's regions (random-regions).
+    pub density: Option<f64>,
+    /// Scene or region level (learnloss).
+    pub level: Option<Level>,
 }
 
 /// The pool's region scores, which must have been loaded for `criterion`.

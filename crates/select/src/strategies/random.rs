@@ -9,19 +9,24 @@
 //! keyed by the scene id, so a scene's sample does not depend on the walk). With `r = 1`
 //! the two are identical. Rows are in region order within a scene and carry score 0.
 
+use serde::{Deserialize, Serialize};
+
 use super::coarse::scene_totals;
-use super::{SelectContext, Selection, Strategy, cost_cells, take_set, unlabeled_cells};
+use super::{SelectContext, Selection, Strategy, StrategyParams, cost_cells, take_set, unlabeled_cells};
 use crate::cost::Spend;
-use crate::error::StrategyError;
+use crate::error::{ConfigError, StrategyError};
 use crate::pool::Pool;
 use crate::rng::Rng;
 
-/// Random whole scenes. See the [module docs](self).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Random whole scenes, and its configuration (`"name": "random-scenes"`, no parameters).
+/// See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct RandomScenes;
 
-/// Random scenes, a random fraction `density` of each. See the [module docs](self).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Random scenes, a random fraction `density` of each, and its configuration
+/// (`"name": "random-regions"`). See the [module docs](self).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RandomRegions {
     /// Fraction `r` of each scene's unlabeled regions, in `(0, 1]`.
     pub density: f64,
@@ -66,7 +71,7 @@ fn walk(pool: &Pool, ctx: &SelectContext, density: f64) -> Selection {
 
 impl Strategy for RandomScenes {
     fn name(&self) -> &'static str {
-        "random-scenes"
+        Self::NAME
     }
 
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {
@@ -76,7 +81,26 @@ impl Strategy for RandomScenes {
 
 impl Strategy for RandomRegions {
     fn name(&self) -> &'static str {
-        "random-regions"
+        Self::NAME
+    }
+
+    fn region_level(&self) -> bool {
+        true
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.density > 0.0 && self.density <= 1.0) {
+            return Err(ConfigError::OutOfRange {
+                name: "density",
+                value: self.density,
+                requirement: "in (0, 1]",
+            });
+        }
+        Ok(())
+    }
+
+    fn set_params(&mut self, params: &StrategyParams) {
+        self.density = params.density.unwrap_or(self.density);
     }
 
     fn select(&self, pool: &Pool, ctx: &SelectContext) -> Result<Selection, StrategyError> {

@@ -10,8 +10,8 @@ use tessera_core::{Budget, CostModel};
 use tessera_schema::Table;
 use tessera_select::testing::{self, SceneRows};
 use tessera_select::{
-    Criterion, LedgerError, LedgerRow, Level, ReadError, SceneRanking, SelectConfig, SelectError,
-    StrategyConfig, from_config, no_progress, run,
+    Coarse, CoreSet, Criterion, Fine, LearnLoss, LedgerError, LedgerRow, Level, RandomRegions, RandomScenes,
+    ReadError, SceneRanking, SelectConfig, SelectError, Strategy, StrategyConfig, no_progress, run,
 };
 
 use crate::common::{SMALL, TempDir, instance};
@@ -52,22 +52,22 @@ fn arrow_select_concat(batches: &[RecordBatch]) -> RecordBatch {
 #[test]
 fn parquet_round_trip_matches_the_in_memory_selection() {
     let strategies = [
-        StrategyConfig::Fine {
+        StrategyConfig::Fine(Fine {
             criterion: Criterion::Prediction,
             m: 3,
             ranking: SceneRanking::Score,
             fill: true,
-        },
-        StrategyConfig::Fine {
+        }),
+        StrategyConfig::Fine(Fine {
             criterion: Criterion::Mix(0.25),
             m: 0,
             ranking: SceneRanking::Score,
             fill: true,
-        },
-        StrategyConfig::Coarse { criterion: Criterion::Detection },
-        StrategyConfig::RandomRegions { density: 0.5 },
-        StrategyConfig::Learnloss { level: Level::Scene, m: 5 },
-        StrategyConfig::Coreset,
+        }),
+        StrategyConfig::Coarse(Coarse { criterion: Criterion::Detection }),
+        StrategyConfig::RandomRegions(RandomRegions { density: 0.5 }),
+        StrategyConfig::Learnloss(LearnLoss { level: Level::Scene, m: 5 }),
+        StrategyConfig::Coreset(CoreSet),
     ];
     for seed in 0..12 {
         let inst = instance(seed, &SMALL);
@@ -87,7 +87,7 @@ fn parquet_round_trip_matches_the_in_memory_selection() {
             cfg.cost_model = inst.cm;
             let out = run(&cfg, &no_progress).unwrap();
             // The same selection in memory.
-            let s = from_config(strategy);
+            let s = strategy;
             let pool = inst.pool(s.needs().scores, s.needs().embeddings);
             let ctx =
                 tessera_select::SelectContext { budget: cfg.budget, cost_model: inst.cm, seed: cfg.seed };
@@ -136,12 +136,12 @@ fn a_top_up_after_labels_returned_excludes_the_first_part() {
     let tmp = TempDir::new("continue");
     let data = tmp.path().join("data");
     write(&data, "v1", "2026-01-01", inst.grid, &inst.scenes, 2);
-    let strategy = StrategyConfig::Fine {
+    let strategy = StrategyConfig::Fine(Fine {
         criterion: Criterion::Prediction,
         m: 2,
         ranking: SceneRanking::Score,
         fill: true,
-    };
+    });
     let first = run(&config(&data, &tmp.path().join("out"), strategy.clone(), 10.0), &no_progress).unwrap();
     // Labels of the first half came back: the ledger records them.
     let half = &first.batch.rows[..first.batch.rows.len() / 2];
@@ -275,7 +275,7 @@ fn model_versions_are_chosen_or_refused() {
 fn a_ledger_row_on_another_grid_is_refused() {
     let tmp = TempDir::new("ledger-grid");
     let data = dataset(&tmp, "v1");
-    let mut cfg = config(&data, &tmp.path().join("out"), StrategyConfig::RandomScenes, 5.0);
+    let mut cfg = config(&data, &tmp.path().join("out"), StrategyConfig::RandomScenes(RandomScenes), 5.0);
     let ledger = data.join("ledger");
     std::fs::create_dir_all(&ledger).unwrap();
     let row = LedgerRow { scene_id: 1, grid_rows: 7, grid_cols: 9, region_row: 0, region_col: 0 };
@@ -325,12 +325,12 @@ fn configuration_refuses_unknown_fields_and_bad_ranges() {
     let cfg: SelectConfig = serde_json::from_str(ok).unwrap();
     assert_eq!(
         cfg.strategy,
-        StrategyConfig::Fine {
+        StrategyConfig::Fine(Fine {
             criterion: Criterion::Mix(0.5),
             m: 3,
             ranking: SceneRanking::Score,
             fill: true
-        }
+        })
     );
     cfg.validate().unwrap();
     let typo = r#"{"data_dir": "d", "out_dir": "o", "budget": 100, "strategy": {"name": "fine", "mm": 3}}"#;

@@ -3,7 +3,8 @@
 use proptest::prelude::*;
 use tessera_core::Budget;
 use tessera_select::{
-    Criterion, Level, SceneRanking, SelectContext, Selection, StrategyConfig, from_config, verify,
+    Coarse, CoreSet, Criterion, Fine, LearnLoss, Level, RandomRegions, RandomScenes, SceneRanking,
+    SelectContext, Selection, Strategy, StrategyConfig, verify,
 };
 
 use crate::common::{SMALL, by_scene, instance};
@@ -13,36 +14,36 @@ fn configs() -> Vec<StrategyConfig> {
     for m in [0, 1, 3, 5] {
         for ranking in [SceneRanking::Score, SceneRanking::ChunkValue] {
             for fill in [false, true] {
-                v.push(StrategyConfig::Fine { criterion: Criterion::Prediction, m, ranking, fill });
+                v.push(StrategyConfig::Fine(Fine { criterion: Criterion::Prediction, m, ranking, fill }));
             }
         }
     }
-    v.push(StrategyConfig::Fine {
+    v.push(StrategyConfig::Fine(Fine {
         criterion: Criterion::Mix(0.3),
         m: 2,
         ranking: SceneRanking::Score,
         fill: true,
-    });
-    v.push(StrategyConfig::Fine {
+    }));
+    v.push(StrategyConfig::Fine(Fine {
         criterion: Criterion::Detection,
         m: 0,
         ranking: SceneRanking::Score,
         fill: true,
-    });
-    v.push(StrategyConfig::Coarse { criterion: Criterion::Prediction });
-    v.push(StrategyConfig::Coarse { criterion: Criterion::Detection });
-    v.push(StrategyConfig::RandomScenes);
-    v.push(StrategyConfig::RandomRegions { density: 0.25 });
-    v.push(StrategyConfig::RandomRegions { density: 0.5 });
-    v.push(StrategyConfig::Learnloss { level: Level::Scene, m: 5 });
-    v.push(StrategyConfig::Learnloss { level: Level::Region, m: 2 });
-    v.push(StrategyConfig::Coreset);
+    }));
+    v.push(StrategyConfig::Coarse(Coarse { criterion: Criterion::Prediction }));
+    v.push(StrategyConfig::Coarse(Coarse { criterion: Criterion::Detection }));
+    v.push(StrategyConfig::RandomScenes(RandomScenes));
+    v.push(StrategyConfig::RandomRegions(RandomRegions { density: 0.25 }));
+    v.push(StrategyConfig::RandomRegions(RandomRegions { density: 0.5 }));
+    v.push(StrategyConfig::Learnloss(LearnLoss { level: Level::Scene, m: 5 }));
+    v.push(StrategyConfig::Learnloss(LearnLoss { level: Level::Region, m: 2 }));
+    v.push(StrategyConfig::Coreset(CoreSet));
     v
 }
 
 fn run(seed: u64, config: &StrategyConfig) -> (crate::common::Instance, tessera_select::Pool, Selection) {
     let inst = instance(seed, &SMALL);
-    let strategy = from_config(config);
+    let strategy = config;
     let needs = strategy.needs();
     let pool = inst.pool(needs.scores, needs.embeddings);
     let ctx =
@@ -81,7 +82,7 @@ proptest! {
     #[test]
     fn fine_respects_the_sparsity_regularizer(seed in any::<u64>(), m in 1u32..7, fill in any::<bool>()) {
         for ranking in [SceneRanking::Score, SceneRanking::ChunkValue] {
-            let config = StrategyConfig::Fine { criterion: Criterion::Prediction, m, ranking, fill };
+            let config = StrategyConfig::Fine(Fine { criterion: Criterion::Prediction, m, ranking, fill });
             let (inst, pool, sel) = run(seed, &config);
             for (s, cells, _) in by_scene(&inst, &pool, &sel) {
                 let (new, u) = inst.actors(s, &cells);
