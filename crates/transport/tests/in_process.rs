@@ -319,3 +319,68 @@ fn loan_read_delivers_logged_payloads_and_names_a_torn_one() {
     }
     let _ = std::fs::remove_file(&path);
 }
+
+/// `replay::replay_dir` (`tessera worker replay`): the logs of a directory in file-name
+/// order; a record that does not decode is refused and the replay goes on, a torn record
+/// skips the rest of its log, and every other record arrives.
+#[test]
+fn replay_dir_sends_refuses_and_skips_as_documented() {
+    use std::io::Write;
+    let _w = Watchdog::new("replay_dir");
+    let dir = std::env::temp_dir().join(format!("tessera-replay-dir-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let msg = |i: u64| {
+        let m = synthetic::meta(6, 1, i);
+        tessera_message::OwnedMessage::encode(&m, Preset::Small.dims(i), |e| {
+            synthetic::fill(e, 6, synthetic::scene_id(1, i))
+        })
+        .unwrap()
+    };
+    let write = |name: &str, msgs: &[tessera_message::OwnedMessage]| {
+        let path = dir.join(name);
+        let mut w = tessera_message::LogWriter::new(std::fs::File::create(&path).unwrap()).unwrap();
+        for m in msgs {
+            w.append(&m.header, m.payload()).unwrap();
+        }
+        w.finish().unwrap().flush().unwrap();
+        path
+    };
+    let mut bad = msg(1);
+    bad.header.num_detections += 1; // disagrees with the payload: does not decode
+    write("a.tpl", &[msg(0), bad, msg(2)]);
+    let torn = write("b.tpl", &[msg(3), msg(4)]);
+    let len = std::fs::metadata(&torn).unwrap().len();
+    std::fs::OpenOptions::new().write(true).open(&torn).unwrap().set_len(len - 24).unwrap();
+    std::fs::write(dir.join("notes.txt"), b"not a log").unwrap();
+
+    let config = unique_config();
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 4).unwrap();
+    events(&mut sub, 0, 1);
+    let (mut refused, mut skipped) = (Vec::new(), Vec::new());
+    let report = replay::replay_dir(&p, &dir, &mut |event| match event {
+        replay::ReplayEvent::Refused { path, error } => refused.push((path.to_owned(), error.scene_id)),
+        replay::ReplayEvent::Skipped { path, error, .. } => {
+            assert!(matches!(error, replay::RecordError::Read(ReadLoanError::Read { .. })), "{error}");
+            skipped.push(path.to_owned())
+        }
+    })
+    .unwrap();
+    assert_eq!(report, replay::ReplayReport { sent: 3, refused: 1, logs: 2 });
+    assert_eq!(refused, vec![(dir.join("a.tpl"), msg(1).header.scene_id)]);
+    assert_eq!(skipped, vec![torn.clone()]);
+    let got: Vec<u64> = events(&mut sub, 3, 50)
+        .iter()
+        .filter_map(|e| if let SceneEvent::Scene(s) = e { Some(s.header().scene_id) } else { None })
+        .collect();
+    assert_eq!(got, [0, 2, 3].map(|i| msg(i).header.scene_id));
+    match replay::replay_dir(&p, &dir.join("a.tpl").with_extension(""), &mut |_| {}) {
+        Err(replay::ReplayError::ReadDir { .. }) => {}
+        other => panic!("expected ReadDir, got {other:?}"),
+    }
+    std::fs::remove_file(dir.join("a.tpl")).unwrap();
+    std::fs::remove_file(&torn).unwrap();
+    assert!(matches!(replay::replay_dir(&p, &dir, &mut |_| {}), Err(replay::ReplayError::NoLogs { .. })));
+    let _ = std::fs::remove_dir_all(&dir);
+}
