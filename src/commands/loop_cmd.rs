@@ -5,12 +5,11 @@ use std::process::Command;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use tessera_active::{LoopContext, label_initial_set, run_iteration};
 use tessera_labels::{GroundTruth, LedgerDir, manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
-use crate::active_loop::{LoopContext, label_initial_set, run_iteration};
-use crate::commands::aggregate::load_cost_model;
-use crate::commands::select::StrategyArgs;
+use crate::args::{StrategyArgs, load_cost_model};
 
 /// Run N active-learning iterations: select, label through the simulated oracle, top up with
 /// true costs, record, write the partial-supervision manifest, retrain.
@@ -78,8 +77,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
             cost_model,
         };
         if iteration == 0 {
-            let region_level = matches!(strategy.name(), "fine" | "random-regions");
-            let cost = label_initial_set(&ctx, args.initial, region_level)?;
+            let cost = label_initial_set(&ctx, args.initial)?;
             eprintln!("loop: initial labeled set: true cost {cost:.0}");
             continue;
         }

@@ -5,12 +5,13 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 
 use anyhow::{Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
+use tessera_active::IterationSpent;
 use tessera_core::Budget;
-use tessera_select::{Criterion, Level, ProgressEvent, SceneRanking, SelectConfig, StrategyConfig};
+use tessera_select::{ProgressEvent, SelectConfig};
 
-use crate::commands::aggregate::load_cost_model;
-use crate::progress::Progress;
+use crate::args::{StrategyArgs, load_cost_model};
+use crate::progress::ProgressBar;
 
 /// Select the next labeling batch from committed score tables, under a budget.
 ///
@@ -47,101 +48,6 @@ pub struct SelectArgs {
     out: PathBuf,
 }
 
-/// Which strategy, with its parameters (shared by `select` and `loop`).
-#[derive(Debug, Args)]
-pub struct StrategyArgs {
-    /// Selection strategy.
-    #[arg(long, value_enum, default_value_t = StrategyName::Fine)]
-    pub strategy: StrategyName,
-    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
-    /// at region level); 0 = unconstrained region-level selection.
-    #[arg(long, default_value_t = 5)]
-    pub min_actors: u32,
-    /// Fraction of each scene's regions (random-regions).
-    #[arg(long, default_value_t = 0.25)]
-    pub density: f64,
-    /// Score for fine and coarse.
-    #[arg(long, value_enum, default_value_t = CriterionName::Prediction)]
-    pub criterion: CriterionName,
-    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
-    #[arg(long, default_value_t = 0.5)]
-    pub mix_weight: f64,
-    /// How fine ranks scenes: by scene score (the paper) or by the value of the M-chunk.
-    #[arg(long, value_enum, default_value_t = RankingName::Score)]
-    pub ranking: RankingName,
-    /// LearnLoss at scene level (the paper's baseline) or region level.
-    #[arg(long, value_enum, default_value_t = LevelName::Scene)]
-    pub level: LevelName,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Model version to select over (default: the only one in the dataset).
-    #[arg(long)]
-    pub model_version: Option<String>,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum StrategyName {
-    Fine,
-    Coarse,
-    RandomScenes,
-    RandomRegions,
-    Learnloss,
-    Coreset,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum CriterionName {
-    Prediction,
-    Detection,
-    Mix,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum RankingName {
-    Score,
-    ChunkValue,
-}
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum LevelName {
-    Scene,
-    Region,
-}
-
-impl StrategyArgs {
-    /// The strategy configuration.
-    pub fn config(&self) -> StrategyConfig {
-        let criterion = match self.criterion {
-            CriterionName::Prediction => Criterion::Prediction,
-            CriterionName::Detection => Criterion::Detection,
-            CriterionName::Mix => Criterion::Mix(self.mix_weight),
-        };
-        match self.strategy {
-            StrategyName::Fine => StrategyConfig::Fine {
-                criterion,
-                m: self.min_actors,
-                ranking: match self.ranking {
-                    RankingName::Score => SceneRanking::Score,
-                    RankingName::ChunkValue => SceneRanking::ChunkValue,
-                },
-                fill: true,
-            },
-            StrategyName::Coarse => StrategyConfig::Coarse { criterion },
-            StrategyName::RandomScenes => StrategyConfig::RandomScenes,
-            StrategyName::RandomRegions => StrategyConfig::RandomRegions { density: self.density },
-            StrategyName::Learnloss => StrategyConfig::Learnloss {
-                level: match self.level {
-                    LevelName::Scene => Level::Scene,
-                    LevelName::Region => Level::Region,
-                },
-                m: self.min_actors,
-            },
-            StrategyName::Coreset => StrategyConfig::Coreset,
-        }
-    }
-}
-
 impl SelectArgs {
     fn config(&self) -> Result<SelectConfig> {
         Ok(SelectConfig {
@@ -159,40 +65,20 @@ impl SelectArgs {
     }
 }
 
-/// What an iteration has spent already according to the ledger: true costs where labels
-/// returned, estimates where they are still out.
-struct Spent {
-    cost: f64,
-    batches: usize,
-    pending_regions: usize,
-}
-
-fn spent(ledger: &std::path::Path, iteration: u32) -> Result<Spent> {
-    let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;
-    let state = dir.read()?;
-    let rows: Vec<_> = state.entries.iter().filter(|e| e.iteration == iteration).collect();
-    let batches: std::collections::BTreeSet<&str> = rows.iter().map(|e| e.batch_id.as_str()).collect();
-    Ok(Spent {
-        cost: rows.iter().map(|e| e.true_cost.unwrap_or(e.est_cost)).sum(),
-        batches: batches.len(),
-        pending_regions: rows.iter().filter(|e| e.true_cost.is_none()).count(),
-    })
-}
-
 /// Runs `tessera select`.
 pub fn run(args: SelectArgs) -> Result<()> {
     let mut config = args.config()?;
     if args.top_up {
         let ledger = args.ledger.as_deref().context("--continue needs --ledger")?;
-        let spent = spent(ledger, args.iteration)?;
-        let remaining = args.budget - spent.cost;
+        let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;
+        let spent = IterationSpent::of(&dir.read()?, args.iteration);
         let pending = if spent.pending_regions > 0 {
             format!(" ({} regions still awaiting labels, counted at their estimate)", spent.pending_regions)
         } else {
             String::new()
         };
-        if remaining < config.cost_model.min_cost.min(1.0) {
-            let over = (-remaining).max(0.0);
+        let Some(remaining) = spent.remaining(args.budget, &config.cost_model) else {
+            let over = (spent.cost - args.budget).max(0.0);
             writeln!(
                 std::io::stdout(),
                 "iteration {}: {:.2} of the budget {:.2} is spent{pending}; nothing left to top up (overshoot {over:.2})",
@@ -201,7 +87,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
                 args.budget
             )?;
             return Ok(());
-        }
+        };
         eprintln!(
             "select: iteration {} has spent {:.2} of {:.2}{pending}; topping up {remaining:.2}",
             args.iteration, spent.cost, args.budget
@@ -210,10 +96,10 @@ pub fn run(args: SelectArgs) -> Result<()> {
         if config.batch_id.is_none() {
             let model = args.strategy.model_version.clone().unwrap_or_default();
             let base = tessera_select::default_batch_id(&config, &model);
-            config.batch_id = Some(format!("{base}-topup{}", spent.batches));
+            config.batch_id = Some(spent.top_up_batch_id(&base));
         }
     }
-    let bar: Mutex<Option<Progress>> = Mutex::new(None);
+    let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
     let progress = |event: ProgressEvent| {
         let mut bar = bar.lock().unwrap_or_else(|e| e.into_inner());
         match event {
@@ -222,7 +108,7 @@ pub fn run(args: SelectArgs) -> Result<()> {
                     done.finish();
                 }
                 eprintln!("select: reading {table}");
-                *bar = Some(Progress::new("rows", rows));
+                *bar = Some(ProgressBar::new("rows", rows));
             }
             ProgressEvent::Rows { done, .. } => {
                 if let Some(b) = bar.as_mut() {

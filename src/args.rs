@@ -1,0 +1,183 @@
+//! Argument types shared by several subcommands: the cost model, the simulated pool and its
+//! scene range, the strategy. Command modules use these and never each other.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
+use clap::{Args, ValueEnum};
+use tessera_core::CostModel;
+use tessera_select::{Criterion, Fine, Level, SceneRanking, Strategy, StrategyConfig, StrategyParams};
+use tessera_sim::{SIM_MODEL_VERSION, SimConfig, Simulator};
+
+/// Reads a cost model file, or the paper's model.
+pub fn load_cost_model(path: Option<&PathBuf>) -> Result<CostModel> {
+    let model = match path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading cost model {}", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("cost model {}", p.display()))?
+        }
+        None => CostModel::PAPER,
+    };
+    model.validate().context("invalid cost model")?;
+    Ok(model)
+}
+
+/// Which scenes of the seeded pool: `first..first + scenes`.
+#[derive(Debug, Args)]
+pub struct SceneRange {
+    /// Number of scenes.
+    #[arg(long)]
+    pub scenes: u64,
+    /// First scene index (scenes first..first+N of the seeded pool).
+    #[arg(long, default_value_t = 0)]
+    pub first: u64,
+}
+
+impl SceneRange {
+    /// The index range, refusing an empty or overflowing one.
+    pub fn range(&self) -> Result<std::ops::Range<u64>> {
+        if self.scenes == 0 {
+            bail!("--scenes must be at least 1");
+        }
+        let Some(end) = self.first.checked_add(self.scenes) else { bail!("--first + --scenes overflows") };
+        Ok(self.first..end)
+    }
+}
+
+/// Which simulated pool: its seed and configuration, and the model version its simulated
+/// outputs carry.
+#[derive(Debug, Args)]
+pub struct SimPool {
+    /// Seed of the simulated pool (same seed, same bytes).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulator configuration (JSON; unknown fields are refused; defaults documented in
+    /// `tessera_sim::SimConfig`).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override the config's informativeness (1 = uncertainty follows difficulty, 0 = an
+    /// uninformative simulated model).
+    #[arg(long)]
+    pub informativeness: Option<f64>,
+    /// Model version written into the prediction messages.
+    #[arg(long, default_value = SIM_MODEL_VERSION)]
+    pub model_version: String,
+}
+
+impl SimPool {
+    /// The configured simulator.
+    pub fn simulator(&self) -> Result<Simulator> {
+        let config = load_sim_config(self.config.as_ref(), self.informativeness)?;
+        Simulator::new(config, self.seed).context("invalid simulator configuration")
+    }
+}
+
+/// Reads a simulator config file, or the defaults.
+fn load_sim_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Result<SimConfig> {
+    let mut config = match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading simulator config {}", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("simulator config {}", p.display()))?
+        }
+        None => SimConfig::default(),
+    };
+    if let Some(i) = informativeness {
+        config.informativeness = i;
+    }
+    Ok(config)
+}
+
+/// Which strategy, with its parameters (shared by `select` and `loop`).
+///
+/// The strategy is named as in configuration files; each parameter flag is taken by the
+/// strategies that have that parameter ([`Strategy::set_params`]), which keep their own
+/// defaults for flags not given.
+#[derive(Debug, Args)]
+pub struct StrategyArgs {
+    /// Selection strategy.
+    #[arg(long, default_value = Fine::NAME, value_parser = strategy_parser())]
+    pub strategy: StrategyConfig,
+    /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
+    /// at region level; default 5); 0 = unconstrained region-level selection.
+    #[arg(long)]
+    pub min_actors: Option<u32>,
+    /// Fraction of each scene's regions (random-regions; default 0.25).
+    #[arg(long)]
+    pub density: Option<f64>,
+    /// Score for fine and coarse (default prediction).
+    #[arg(long, value_enum)]
+    pub criterion: Option<CriterionName>,
+    /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
+    #[arg(long, default_value_t = 0.5)]
+    pub mix_weight: f64,
+    /// How fine ranks scenes: by scene score (the paper; default) or by the value of the
+    /// M-chunk.
+    #[arg(long, value_enum)]
+    pub ranking: Option<RankingName>,
+    /// LearnLoss at scene level (the paper's baseline; default) or region level.
+    #[arg(long, value_enum)]
+    pub level: Option<LevelName>,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Model version to select over (default: the only one in the dataset).
+    #[arg(long)]
+    pub model_version: Option<String>,
+}
+
+/// `--strategy`: one of [`StrategyConfig::NAMES`], with that strategy's defaults.
+fn strategy_parser() -> impl clap::builder::TypedValueParser<Value = StrategyConfig> {
+    PossibleValuesParser::new(StrategyConfig::NAMES)
+        .map(|name| StrategyConfig::by_name(&name).expect("one of StrategyConfig::NAMES"))
+}
+
+/// `--criterion`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum CriterionName {
+    Prediction,
+    Detection,
+    Mix,
+}
+
+/// `--ranking`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RankingName {
+    Score,
+    ChunkValue,
+}
+
+/// `--level`.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum LevelName {
+    Scene,
+    Region,
+}
+
+impl StrategyArgs {
+    /// The strategy configuration: the named strategy with the flags it takes.
+    pub fn config(&self) -> StrategyConfig {
+        let params = StrategyParams {
+            criterion: self.criterion.map(|c| match c {
+                CriterionName::Prediction => Criterion::Prediction,
+                CriterionName::Detection => Criterion::Detection,
+                CriterionName::Mix => Criterion::Mix(self.mix_weight),
+            }),
+            m: self.min_actors,
+            ranking: self.ranking.map(|r| match r {
+                RankingName::Score => SceneRanking::Score,
+                RankingName::ChunkValue => SceneRanking::ChunkValue,
+            }),
+            density: self.density,
+            level: self.level.map(|l| match l {
+                LevelName::Scene => Level::Scene,
+                LevelName::Region => Level::Region,
+            }),
+        };
+        let mut config = self.strategy.clone();
+        config.set_params(&params);
+        config
+    }
+}
