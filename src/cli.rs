@@ -30,14 +30,15 @@ enum Command {
     Demo(commands::demo::DemoArgs),
 }
 
-/// Parses the command line, runs it, and turns errors into a message and exit code 1.
+/// Parses the command line, runs it, and turns errors into a message and the exit code of
+/// their domain ([`crate::exit`]).
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("tessera: error: {e:#}");
-            ExitCode::FAILURE
+            crate::exit::code(crate::exit::domain(&e))
         }
     }
 }

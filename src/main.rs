@@ -4,6 +4,7 @@
 mod args;
 mod cli;
 mod commands;
+mod exit;
 mod progress;
 
 fn main() -> std::process::ExitCode {

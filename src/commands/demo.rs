@@ -19,7 +19,7 @@ use tessera_labels::{GroundTruth, LedgerDir};
 use tessera_select::{
     Coarse, Criterion, Fine, Needs, Pool, RandomRegions, RandomScenes, StrategyConfig, no_progress,
 };
-use tessera_sim::{SimConfig, Simulator, export::label_rows};
+use tessera_sim::{SimConfig, Simulator, label_rows};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
 ///

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle, read_returned};
+use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle_answer, read_returned};
 use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
 use tessera_store::tables::read_batch;
@@ -77,7 +77,7 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
     let ids = request.scenes.iter().map(|s| s.scene_id).collect();
     let truth =
         GroundTruth::read_dir(&args.truth, Some(&ids)).with_context(|| args.truth.display().to_string())?;
-    let answer = oracle::answer(&request, &truth)?;
+    let answer = oracle_answer(&request, &truth)?;
     let mut builder = LabelsBuilder::new();
     answer.rows.iter().for_each(|r| builder.push(r));
     let mut file = ParquetFile::create(Table::Labels, &args.out, WriteOptions::default())?;

@@ -6,7 +6,7 @@ use std::process::Command;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use tessera_active::{LoopContext, label_initial_set, run_iteration};
-use tessera_labels::{GroundTruth, LedgerDir, manifest};
+use tessera_labels::{GroundTruth, LedgerDir, build_manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
 use crate::args::{StrategyArgs, load_cost_model};
@@ -88,7 +88,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
         );
         let state = ledger.read()?;
         let extent = |scene: u64| pool.scene_index(scene).map(|s| pool.extent(s));
-        let rows = manifest::build(&state, extent, args.anchors.rows(), args.anchors.cols())?;
+        let rows = build_manifest(&state, extent, args.anchors.rows(), args.anchors.cols())?;
         let path = args.out.join("manifest").join(format!("iteration-{iteration}.parquet"));
         std::fs::create_dir_all(path.parent().expect("has a parent"))?;
         tessera_store::tables::write_manifest(&path, &rows)?;

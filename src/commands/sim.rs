@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use tessera_sim::export::{ExportOptions, export};
+use tessera_sim::{ExportOptions, export};
 
 use crate::args::{SceneRange, SimPool};
 use crate::progress::ProgressBar;

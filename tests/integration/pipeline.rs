@@ -148,7 +148,7 @@ fn issue_5_several_workers_deliver_every_scene_exactly_once() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(text.contains("estimated spend 60.00") || text.contains("remaining"), "{text}");
     let o = python()
-        .arg(repo_root().join("tests/python/check_tables.py"))
+        .arg(repo_root().join("tests/readers/check_tables.py"))
         .args([repo_root().join("schemas"), out.clone(), batches.join("it-batch.parquet")])
         .output()
         .unwrap();

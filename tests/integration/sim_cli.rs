@@ -44,9 +44,8 @@ fn sim_writes_the_simulators_scenes_labels_and_predictions() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The independent expectation: the library's own scenes for the same seed and range.
     let sim = Simulator::new(SimConfig::default(), 5).unwrap();
-    let expected: Vec<LabelRow> = (1000..1120)
-        .flat_map(|i| tessera_sim::export::label_rows(&sim.scene(i)).collect::<Vec<_>>())
-        .collect();
+    let expected: Vec<LabelRow> =
+        (1000..1120).flat_map(|i| tessera_sim::label_rows(&sim.scene(i)).collect::<Vec<_>>()).collect();
     assert!(!expected.is_empty());
     assert_eq!(labels(&out), expected);
     // Every prediction message decodes and carries the scene's detections.

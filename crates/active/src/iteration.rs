@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use tessera_core::{Budget, CostModel};
 use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
-    initial_set, oracle,
+    initial_set, oracle_answer,
 };
 use tessera_select::{Pool, SelectConfig, Strategy, StrategyConfig, no_progress};
 
@@ -92,7 +92,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
 
 /// Answers a request with the simulated oracle and records it; returns its true cost.
 fn label(ctx: &LoopContext<'_>, request: &Request) -> Result<f64> {
-    let answer = oracle::answer(request, ctx.truth)?;
+    let answer = oracle_answer(request, ctx.truth)?;
     let returned = from_answer(&answer, request)?;
     Ok(match ctx.ledger.ingest(request, &returned, &ctx.cost_model, tessera_labels::now_us())? {
         Recorded::Appended { cost, .. } => cost.total,

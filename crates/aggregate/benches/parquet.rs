@@ -35,7 +35,7 @@ use tessera_core::geometry::GridShape;
 use tessera_message::decode;
 use tessera_schema::Table;
 use tessera_score::Scorer;
-use tessera_sim::export::encode_scene;
+use tessera_sim::encode_scene;
 use tessera_sim::{SimConfig, Simulator};
 use tessera_store::{ParquetFile, WriteOptions};
 use tessera_testkit::{TempDir, memory_backed_temp_dir};

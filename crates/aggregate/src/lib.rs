@@ -20,16 +20,19 @@
 //!   are committed; a scene that arrives again — a restarted worker re-publishing, two workers
 //!   overlapping — is dropped, also across aggregator restarts.
 
-pub mod commit_log;
-pub mod dataset;
-pub mod keys;
-pub mod scored;
-pub mod service;
-pub mod tables;
-pub mod writer;
+mod commit_log;
+mod dataset;
+mod keys;
+mod scored;
+mod service;
+mod status;
+mod tables;
+mod writer;
 
+pub use commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord, log_path};
 pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
 pub use keys::SceneKeys;
 pub use scored::{DetectionFields, Recycler, ScoredScene};
-pub use service::{AggregateConfig, AggregateError, Report, Status, StopReason, run};
+pub use service::{AggregateConfig, AggregateError, Report, StopReason, run};
+pub use status::Status;
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -33,6 +33,7 @@ use tessera_transport::{
 use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
 use crate::keys::SceneKeys;
 use crate::scored::Recycler;
+use crate::status::Status;
 use crate::writer::{Counters, Scored, writer};
 
 /// Scored scenes the writer may have queued (a few batches' worth, ~25 MB).
@@ -91,30 +92,6 @@ impl tessera_core::ErrorDomain for AggregateError {
             _ => tessera_core::Domain::External,
         }
     }
-}
-
-/// Counters, reported on every tick and at the end.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Status {
-    /// Scenes committed in the dataset (including earlier runs).
-    pub committed: u64,
-    /// Scenes accepted, not yet committed.
-    pub pending: u64,
-    /// Scenes being scored.
-    pub scoring: u64,
-    /// Scenes accepted in this run.
-    pub accepted: u64,
-    /// Messages refused (decode or score errors).
-    pub rejected: u64,
-    /// Scenes dropped as already committed or pending.
-    pub duplicates: u64,
-    /// Sequence gaps seen.
-    pub gaps: u64,
-    /// Scenes per second accepted over the run.
-    pub rate: f64,
-    /// Whether the writer is waiting for disk space (nothing is lost meanwhile: the
-    /// workers are back-pressured; see `tessera_store::space`).
-    pub waiting_for_space: bool,
 }
 
 /// How the service ended.

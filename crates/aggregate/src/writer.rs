@@ -11,7 +11,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 
 use crate::dataset::{Added, Dataset, DatasetError};
 use crate::scored::{Recycler, ScoredScene};
-use crate::service::Status;
+use crate::status::Status;
 
 /// What a scoring task hands the writer.
 #[derive(Debug)]

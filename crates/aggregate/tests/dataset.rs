@@ -9,14 +9,14 @@ use std::time::{Duration, Instant};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt32Type, UInt64Type};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use tessera_aggregate::commit_log::{CommitRecord, FileRecord, log_path};
 use tessera_aggregate::{Added, Dataset, DatasetConfig};
+use tessera_aggregate::{CommitRecord, FileRecord, log_path};
 use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_message::{OwnedMessage, decode};
 use tessera_schema::Table;
 use tessera_score::{Scorer, reference};
-use tessera_sim::{SimConfig, Simulator, export::encode_scene};
+use tessera_sim::{SimConfig, Simulator, encode_scene};
 use tessera_testkit::{files_under, parquet_files_under};
 
 fn messages(n: u64) -> Vec<OwnedMessage> {

@@ -33,14 +33,3 @@ pub use entropy::{MixtureError, ProbabilityError};
 pub use error::{Domain, ErrorDomain};
 pub use geometry::{BoxError, Extent, ExtentError, Grid, GridError, Rect, RegionId, RotatedBox};
 pub use ids::{Action, ActorClass, BatchId, BatchIdError, LogId, SceneId, UnknownCode};
-
-/// The names almost every user of the core needs, in one import.
-pub mod prelude {
-    pub use crate::cost::{Budget, CostModel, LabelCount};
-    pub use crate::entropy::{
-        MIXTURE_SUM_TOLERANCE, binary_entropy, binary_entropy_into, categorical_entropy,
-    };
-    pub use crate::error::{Domain, ErrorDomain};
-    pub use crate::geometry::{Extent, Grid, Rect, RegionId, RotatedBox, cells_touched};
-    pub use crate::ids::{Action, ActorClass, LogId, SceneId};
-}

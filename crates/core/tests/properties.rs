@@ -5,8 +5,10 @@ use std::collections::BTreeSet;
 
 use proptest::prelude::*;
 use tessera_core::entropy::{self, KERNEL_MAX_ABS_ERROR, reference};
+use tessera_core::entropy::{binary_entropy, binary_entropy_into, categorical_entropy};
 use tessera_core::geometry::GridShape;
-use tessera_core::prelude::*;
+use tessera_core::geometry::cells_touched;
+use tessera_core::{Extent, Grid, Rect, RegionId, RotatedBox};
 use tessera_core::{MixtureError, ProbabilityError};
 use tessera_testkit::sampled_cells;
 

@@ -299,7 +299,7 @@ impl LedgerDir {
         let mut f = ParquetFile::create(Table::Labels, &labels, WriteOptions::default())?;
         f.write(&b.finish()?)?;
         f.commit()?;
-        let entries = entries_of(request, Some(&cost), recorded_at);
+        let entries = ledger_entries(request, Some(&cost), recorded_at);
         let mut f = ParquetFile::create(Table::Ledger, &ledger, WriteOptions::default())?;
         f.write(&ledger_batch(&entries)?)?;
         f.commit()?;
@@ -320,7 +320,7 @@ impl LedgerDir {
             detail,
         };
         let stored = read_ledger(ledger)?;
-        let expected = entries_of(request, None, 0);
+        let expected = ledger_entries(request, None, 0);
         if stored.len() != expected.len() {
             return Err(conflict(format!(
                 "{} regions stored, {} requested now",
@@ -347,7 +347,7 @@ impl LedgerDir {
 }
 
 /// The ledger rows of a request, in request order.
-pub fn entries_of(request: &Request, cost: Option<&TrueCost>, recorded_at: i64) -> Vec<LedgerEntry> {
+pub fn ledger_entries(request: &Request, cost: Option<&TrueCost>, recorded_at: i64) -> Vec<LedgerEntry> {
     let mut out = Vec::with_capacity(request.region_count());
     for s in &request.scenes {
         for q in &s.regions {

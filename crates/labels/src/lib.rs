@@ -9,7 +9,7 @@
 //! 1. **Request** ([`Request`], `request`): the selector's batch
 //!    ([`Batch`](tessera_store::tables::Batch)) plus each scene's extent becomes, per scene, the grid over that extent and the
 //!    requested regions (sorted, deduplicated, bounds checked against the grid).
-//! 2. **Oracle** ([`oracle::answer`], pure): the simulated annotators return every actor of
+//! 2. **Oracle** ([`oracle_answer`], pure): the simulated annotators return every actor of
 //!    the [`GroundTruth`] whose box has *any part* inside a requested region — exactly
 //!    [`cells_touched`](tessera_core::geometry::cells_touched), the rule the scores and the
 //!    cost estimates use — one row per (actor, region it came through).
@@ -24,31 +24,31 @@
 //!    (named by batch id, so a re-ingest is a verified no-op), plus the batch's labels,
 //!    both committed atomically; the row types and files are `tessera_store::tables`'s, which
 //!    the selector reads too.
-//! 6. **Manifest** ([`manifest`]): per labeled scene the labeled-region mask and what the
+//! 6. **Manifest** ([`build_manifest`]): per labeled scene the labeled-region mask and what the
 //!    trainer needs to expand it to the anchor resolution, so losses are applied only inside
 //!    labeled regions (eq. 6); `python/tessera_manifest` reads it.
 //!
-//! The initial labeled set `X_L^(0)` ([`initial`]) is just another batch (iteration 0,
+//! The initial labeled set `X_L^(0)` ([`initial_set`]) is just another batch (iteration 0,
 //! strategy `"initial"`) that goes through the same oracle and ledger.
 //!
 //! Everything is deterministic: requests are sorted, the oracle's rows are ordered, random
 //! choices come from seeded streams, and the only clock (`recorded_at`) is a parameter.
 
-pub mod cost;
-pub mod ground_truth;
-pub mod ingest;
-pub mod initial;
-pub mod jsonl;
-pub mod ledger;
-pub mod manifest;
-pub mod oracle;
-pub mod request;
+mod cost;
+mod ground_truth;
+mod ingest;
+mod initial;
+mod jsonl;
+mod ledger;
+mod manifest;
+mod oracle;
+mod request;
 
 pub use cost::{PriorLabels, RegionCost, TrueCost, true_cost};
 pub use ground_truth::{GroundTruth, GroundTruthError};
 pub use ingest::{IngestError, Location, Returned, from_answer, read_returned};
 pub use initial::{InitialConfig, InitialError, InitialMode, InitialScene, InitialSet, initial_set};
-pub use ledger::{IterationSpend, LedgerDir, LedgerError, LedgerState, Recorded, now_us};
-pub use manifest::{ManifestError, ManifestRow};
-pub use oracle::{Answer, OracleError};
-pub use request::{Request, RequestError, RequestedRegion, SceneRequest};
+pub use ledger::{IterationSpend, LedgerDir, LedgerError, LedgerState, Recorded, ledger_entries, now_us};
+pub use manifest::{ManifestError, ManifestRow, build_manifest};
+pub use oracle::{Answer, OracleError, oracle_answer};
+pub use request::{BOUNDS_TOLERANCE_M, Request, RequestError, RequestedRegion, SceneRequest};

@@ -54,7 +54,7 @@ impl ErrorDomain for ManifestError {
 
 /// The manifest of everything in the ledger: one row per scene, ascending by id. Extents
 /// come from `extent_of`; the anchor map is `anchor_rows × anchor_cols` over the extent.
-pub fn build(
+pub fn build_manifest(
     state: &LedgerState,
     extent_of: impl Fn(u64) -> Option<Extent>,
     anchor_rows: u16,

@@ -44,7 +44,7 @@ impl ErrorDomain for OracleError {
 }
 
 /// Answers `request` from `truth`. See the [module docs](self).
-pub fn answer(request: &Request, truth: &GroundTruth) -> Result<Answer, OracleError> {
+pub fn oracle_answer(request: &Request, truth: &GroundTruth) -> Result<Answer, OracleError> {
     let mut rows = Vec::new();
     let mut touched: Vec<RegionId> = Vec::new();
     for s in &request.scenes {

@@ -34,7 +34,7 @@ use rayon::prelude::*;
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
 use tessera_core::{Budget, CostModel, Extent};
-use tessera_select::strategies::sq_dist;
+use tessera_select::sq_dist;
 use tessera_select::{CoreSet, Pool, PoolBuilder, SceneSpec, SelectContext, Selection, Strategy};
 
 const N: usize = 100_000;

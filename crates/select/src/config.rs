@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 use tessera_core::{Budget, CostModel};
 
-use crate::error::{ConfigError, StrategyError};
+use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 use crate::strategies::{
     Coarse, CoreSet, Fine, LearnLoss, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
@@ -51,11 +51,11 @@ impl Criterion {
     }
 
     /// Checks the mix weight's range.
-    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
+    pub(crate) fn validate(&self) -> Result<(), SelectConfigError> {
         if let Criterion::Mix(w) = *self
             && !(0.0..=1.0).contains(&w)
         {
-            return Err(ConfigError::OutOfRange {
+            return Err(SelectConfigError::OutOfRange {
                 name: "criterion.mix",
                 value: w,
                 requirement: "in [0, 1]",
@@ -165,6 +165,12 @@ impl Default for StrategyConfig {
 #[error("unknown strategy {0:?} (known: {names})", names = StrategyConfig::NAMES.join(", "))]
 pub struct UnknownStrategy(pub String);
 
+impl tessera_core::ErrorDomain for UnknownStrategy {
+    fn domain(&self) -> tessera_core::Domain {
+        tessera_core::Domain::User
+    }
+}
+
 impl std::str::FromStr for StrategyConfig {
     type Err = UnknownStrategy;
 
@@ -191,7 +197,7 @@ impl Strategy for StrategyConfig {
         self.strategy().region_level()
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SelectConfigError> {
         self.strategy().validate()
     }
 
@@ -235,7 +241,7 @@ pub struct SelectConfig {
 
 impl SelectConfig {
     /// Checks the strategy parameters, the cost model and the batch id.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SelectConfigError> {
         self.strategy.validate()?;
         self.cost_model.validate()?;
         if let Some(id) = &self.batch_id {

@@ -188,11 +188,6 @@ impl SceneCoster {
         self.unlabeled_actors
     }
 
-    /// Regions this batch selected in the scene.
-    pub fn new_regions(&self) -> u32 {
-        self.new_regions
-    }
-
     /// Selects `cell` and returns its marginal cost. `affected` is called with every cell
     /// whose actor cost fell (cells touched by a newly counted detection, `cell` included).
     pub fn select(&mut self, cm: &CostModel, cell: u32, mut affected: impl FnMut(u32)) -> f64 {

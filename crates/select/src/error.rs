@@ -2,7 +2,7 @@
 //!
 //! | operation | error |
 //! |---|---|
-//! | checking a [`SelectConfig`](crate::SelectConfig) | [`ConfigError`] |
+//! | checking a [`SelectConfig`](crate::SelectConfig) | [`SelectConfigError`] |
 //! | loading the pool from Parquet ([`Pool::load`](crate::Pool::load)) | [`ReadError`] |
 //! | reading and applying the ledger ([`Ledger`](crate::Ledger)) | [`ExcludeError`] |
 //! | running a strategy ([`Strategy::select`](crate::Strategy::select)) | [`StrategyError`] |
@@ -17,7 +17,7 @@ use tessera_store::{StoreError, TableReadError};
 
 /// Why a configuration was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
+pub enum SelectConfigError {
     /// A strategy or criterion parameter is outside its range.
     #[error("parameter {name} = {value} is out of range: must be {requirement}")]
     OutOfRange {
@@ -36,7 +36,7 @@ pub enum ConfigError {
     BatchId(#[from] tessera_core::BatchIdError),
 }
 
-impl ErrorDomain for ConfigError {
+impl ErrorDomain for SelectConfigError {
     fn domain(&self) -> Domain {
         Domain::User
     }
@@ -285,7 +285,7 @@ impl ErrorDomain for OutputError {
 pub enum SelectError {
     /// The configuration is invalid.
     #[error("configuration: {0}")]
-    Config(#[from] ConfigError),
+    Config(#[from] SelectConfigError),
     /// The pool could not be loaded.
     #[error("pool: {0}")]
     Read(#[from] ReadError),

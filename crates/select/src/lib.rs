@@ -38,30 +38,31 @@
 //! strategies are tested in memory ([`PoolBuilder`]) against brute force and reference
 //! implementations, and end to end through Parquet.
 
-pub mod config;
-pub mod cost;
-pub mod error;
+mod config;
+mod cost;
+mod error;
 mod files;
-pub mod ledger;
-pub mod output;
-pub mod pool;
+mod ledger;
+mod output;
+mod pool;
 mod read;
 mod run;
 // The random streams are the core's (`tessera_core::rng`); strategies name them `crate::rng`.
 pub(crate) use tessera_core::rng;
-pub mod strategies;
+mod strategies;
+#[cfg(any(test, feature = "testing"))]
 pub mod testing;
 
 pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy};
-pub use error::{ConfigError, ExcludeError, OutputError, ReadError, SelectError, StrategyError};
+pub use error::{ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError};
 pub use files::{Progress, ProgressEvent, no_progress};
 pub use ledger::{Exclusion, Ledger};
-pub use output::{Summary, batch_of, write_batch};
-pub use pool::{Needs, Pool, PoolBuilder, SceneSpec};
+pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch};
+pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneSpec, Scenes};
 pub use read::model_versions;
 pub use run::{SelectOutcome, default_batch_id, load_pool, run, select};
 pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
-    StrategyParams, verify,
+    StrategyParams, sq_dist, verify,
 };
 pub use tessera_store::tables::{Batch, BatchFiles, BatchRow};

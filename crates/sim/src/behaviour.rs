@@ -21,8 +21,8 @@ use std::f32::consts::{FRAC_PI_2, PI};
 use tessera_core::{Action, ActorClass};
 
 use crate::config::SimConfig;
-use crate::layout::{Pose, SimContext, SimLayout};
 use crate::rng::SimRng;
+use crate::streets::{Pose, SimContext, SimLayout};
 
 /// Relative actor density per layout (scaled so the pool mean is the configured mean).
 const REL_DENSITY: [f64; SimLayout::COUNT] = [0.35, 1.0, 3.0, 1.5];
@@ -302,7 +302,7 @@ mod tests {
                 let t = trajectory(pose, v, action, ActorClass::Vehicle, (6, 0.5), &mut rng);
                 let [a, b] = [t[4], t[5]];
                 let h = (b[1] - a[1]).atan2(b[0] - a[0]);
-                let turned = crate::layout::wrap(h - pose.heading);
+                let turned = crate::streets::wrap(h - pose.heading);
                 assert!((turned.abs() - angle.abs()).abs() < 1e-3, "{action}: {turned}");
                 let step = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
                 assert!((step - v * 0.5).abs() < 1e-3);

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 use tessera_core::{Action, Domain, ErrorDomain, Extent};
 
-use crate::layout::SimLayout;
+use crate::streets::SimLayout;
 
 /// The largest number of actors one scene may hold; also the stride of track ids
 /// (`track_id = scene_index · TRACK_IDS_PER_SCENE + actor_index`).

@@ -15,11 +15,11 @@
 use serde::Serialize;
 use tessera_core::{ActorClass, RotatedBox};
 
+use crate::actor::SimActor;
 use crate::anchors::Blob;
 use crate::config::SimConfig;
 use crate::embedding::Projection;
 use crate::rng::SimRng;
-use crate::scene::SimActor;
 
 /// One simulated post-NMS detection.
 #[derive(Debug, Clone, PartialEq, Serialize)]

@@ -10,9 +10,9 @@
 
 use tessera_core::{Action, ActorClass};
 
-use crate::layout::{SimContext, SimLayout};
+use crate::actor::SimActor;
 use crate::rng::SimRng;
-use crate::scene::SimActor;
+use crate::streets::{SimContext, SimLayout};
 
 /// Scene features fed to the projection.
 pub(crate) const SCENE_FEATURES: usize = 17;

@@ -57,23 +57,26 @@
 //! assert_eq!(sim.scenes(40..43).nth(2).unwrap(), scene);
 //! ```
 
-pub mod anchors;
-pub mod behaviour;
-pub mod config;
-pub mod detector;
-pub mod embedding;
-pub mod export;
-pub mod layout;
-pub mod message;
-pub mod rng;
-pub mod scene;
+mod actor;
+mod anchors;
+mod behaviour;
+mod config;
+mod detector;
+mod embedding;
+mod export;
+mod message;
+mod rng;
+mod scene;
 mod simulator;
+mod streets;
 
+pub use actor::{SimActor, SimDifficulty};
 pub use anchors::AnchorMapError;
 pub use config::{ActionShares, LayoutShares, SimConfig, SimConfigError, TRACK_IDS_PER_SCENE};
 pub use detector::{SimDetection, SimOutputs};
-pub use layout::{SimContext, SimLayout};
+pub use export::{ExportError, ExportOptions, ExportSummary, encode_scene, export, label_rows};
 pub use message::{SIM_MODEL_VERSION, SimMessageError};
 pub use rng::SimRng;
-pub use scene::{SimActor, SimCounts, SimDifficulty, SimScene};
+pub use scene::{SimCounts, SimScene};
 pub use simulator::Simulator;
+pub use streets::{SimContext, SimLayout};

@@ -29,6 +29,13 @@ pub enum SimMessageError {
     },
 }
 
+impl tessera_core::ErrorDomain for SimMessageError {
+    fn domain(&self) -> tessera_core::Domain {
+        // Every case follows from the simulator's configuration.
+        tessera_core::Domain::User
+    }
+}
+
 fn fit16(field: &'static str, value: u32) -> Result<u16, SimMessageError> {
     u16::try_from(value).map_err(|_| SimMessageError::TooLarge {
         field,

@@ -1,56 +1,16 @@
-//! Simulated ground truth: [`SimScene`], [`SimActor`], and the generator that places actors
+//! Simulated ground truth: [`SimScene`] and the generator that places [`SimActor`]s
 //! in a layout, occludes them and counts their LiDAR points.
 
 use serde::Serialize;
 use tessera_core::{Action, ActorClass, LogId, RotatedBox, SceneId};
 
+use crate::actor::{SimActor, SimDifficulty};
 use crate::anchors::{AnchorMapError, AnchorPlan};
 use crate::behaviour::{self, Behaviour};
 use crate::config::{SimConfig, TRACK_IDS_PER_SCENE};
 use crate::detector::SimOutputs;
-use crate::layout::{LaneSlot, Plan, Pose, SimContext, SimLayout, take};
 use crate::rng::SimRng;
-
-/// A simulated actor's true difficulty: simulator-only ground truth (no worker publishes it),
-/// for evaluating what a selector picked.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct SimDifficulty {
-    /// The simulated detector's confidence in this actor, `[0, 1]`: high for near, well-seen
-    /// actors, low for far, occluded ones. Below [`SimConfig::detection_threshold`] the actor
-    /// is missed.
-    pub detection_confidence: f32,
-    /// Behavioural ambiguity, `[0, 1]`: 0 for a parked car, ~0.85 for a U-turn.
-    pub ambiguity: f32,
-}
-
-/// A simulated ground-truth actor.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct SimActor {
-    /// Unique across the pool: `scene_index · 4096 + position in the scene`
-    /// ([`TRACK_IDS_PER_SCENE`]); unique for scene indices below 2⁵².
-    pub track_id: u64,
-    /// The class.
-    pub class: ActorClass,
-    /// The true box (ego frame).
-    pub bbox: RotatedBox,
-    /// The action over the prediction horizon.
-    pub action: Action,
-    /// Where in the layout the actor is.
-    pub context: SimContext,
-    /// Speed (m/s); 0 for stationary actors.
-    pub speed_mps: f32,
-    /// Distance of the box centre from the SDV at the origin (m).
-    pub distance_m: f32,
-    /// Fraction of the actor hidden from the SDV's LiDAR, `[0, 0.97]`.
-    pub occlusion: f32,
-    /// Simulated LiDAR returns on the actor: falling with distance², scaled by visibility.
-    pub lidar_points: u32,
-    /// Future centre positions at `step, 2·step, …, horizon` (6 points by default),
-    /// consistent with `action` and `speed_mps`.
-    pub future: Vec<[f32; 2]>,
-    /// True difficulty (simulator-only metadata).
-    pub difficulty: SimDifficulty,
-}
+use crate::streets::{LaneSlot, Plan, Pose, SimContext, SimLayout, take};
 
 /// Actor counts of a scene per class and action.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -302,7 +262,7 @@ fn occlude(actors: &mut [SimActor], static_base: f32, rng: &mut SimRng) {
         let mut visible = 1.0f32;
         for &j in &order[..k] {
             let (tj, wj) = spans[j];
-            let delta = crate::layout::wrap(tj - ti);
+            let delta = crate::streets::wrap(tj - ti);
             let overlap = (wi.min(delta + wj) - (-wi).max(delta - wj)).max(0.0);
             if overlap > 0.0 {
                 let opacity = match actors[j].class {

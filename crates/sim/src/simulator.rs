@@ -8,9 +8,9 @@ use crate::behaviour::Behaviour;
 use crate::config::{SimConfig, SimConfigError};
 use crate::detector::{self, ModelCtx, ModelView, SimOutputs};
 use crate::embedding::{self, DETECTION_FEATURES, Projection, SCENE_FEATURES};
-use crate::layout::SimLayout;
 use crate::rng::{SimRng, Stream};
 use crate::scene::{SimScene, generate_truth};
+use crate::streets::SimLayout;
 
 /// How many calibration actors the uninformative model's marginal table holds (at most).
 const CALIBRATION_ACTORS: usize = 4000;

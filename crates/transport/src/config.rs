@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::ConfigError;
+use crate::error::TransportConfigError;
 
 /// What a publisher does when the subscriber's buffer is full.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -148,12 +148,12 @@ impl TransportConfig {
     }
 
     /// Checks every field; each open calls it.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), TransportConfigError> {
         let s = &self.service;
         let ok = (1..=48).contains(&s.len())
             && s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !ok {
-            return Err(ConfigError::Service(s.clone()));
+            return Err(TransportConfigError::Service(s.clone()));
         }
         let counts = [
             ("max_publishers", self.max_publishers as u64),
@@ -164,10 +164,10 @@ impl TransportConfig {
             ("tick_ms", self.tick_ms),
         ];
         if let Some((field, _)) = counts.iter().find(|(_, v)| *v == 0) {
-            return Err(ConfigError::Zero { field });
+            return Err(TransportConfigError::Zero { field });
         }
         if self.max_slice_len < tessera_message::SECTION_ALIGN {
-            return Err(ConfigError::SliceTooSmall { max_slice_len: self.max_slice_len });
+            return Err(TransportConfigError::SliceTooSmall { max_slice_len: self.max_slice_len });
         }
         Ok(())
     }
@@ -215,10 +215,10 @@ mod tests {
     #[test]
     fn validation_names_the_field() {
         let bad = TransportConfig { service: "a/b".into(), ..Default::default() };
-        assert_eq!(bad.validate(), Err(ConfigError::Service("a/b".into())));
+        assert_eq!(bad.validate(), Err(TransportConfigError::Service("a/b".into())));
         let bad = TransportConfig { subscriber_buffer: 0, ..Default::default() };
-        assert_eq!(bad.validate(), Err(ConfigError::Zero { field: "subscriber_buffer" }));
+        assert_eq!(bad.validate(), Err(TransportConfigError::Zero { field: "subscriber_buffer" }));
         let bad = TransportConfig { max_slice_len: 8, ..Default::default() };
-        assert_eq!(bad.validate(), Err(ConfigError::SliceTooSmall { max_slice_len: 8 }));
+        assert_eq!(bad.validate(), Err(TransportConfigError::SliceTooSmall { max_slice_len: 8 }));
     }
 }

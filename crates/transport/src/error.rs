@@ -12,7 +12,7 @@ pub type Source = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// A [`crate::TransportConfig`] field is invalid.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum ConfigError {
+pub enum TransportConfigError {
     /// The pipeline name is empty, longer than 48 bytes, or not `[A-Za-z0-9_-]`.
     #[error("service {0:?} must be 1 to 48 characters of [A-Za-z0-9_-]")]
     Service(String),
@@ -30,7 +30,7 @@ pub enum ConfigError {
     },
 }
 
-impl ErrorDomain for ConfigError {
+impl ErrorDomain for TransportConfigError {
     fn domain(&self) -> Domain {
         Domain::User
     }
@@ -41,7 +41,7 @@ impl ErrorDomain for ConfigError {
 pub enum OpenError {
     /// The config is invalid.
     #[error("transport config: {0}")]
-    Config(#[from] ConfigError),
+    Config(#[from] TransportConfigError),
     /// An iceoryx2 step failed: creating the node, opening a service (for example because
     /// a running process opened it with other options: `IncompatibleTypes`,
     /// `DoesNotSupportRequestedAmountOfPublishers`, `IncompatibleOverflowBehavior`), or
@@ -95,8 +95,8 @@ pub enum LoanError {
         /// The scene.
         scene_id: u64,
     },
-    /// An already-encoded message ([`crate::ScenePublisher::loan_encoded`]) does not
-    /// decode: it is refused before anything is copied.
+    /// An already-encoded message ([`crate::LoanedBytes::finish`]) does not decode: it is
+    /// refused before it is sent.
     #[error(transparent)]
     Invalid(#[from] tessera_message::DecodeError),
     /// Shared memory is exhausted or iceoryx2 failed internally.

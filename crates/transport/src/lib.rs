@@ -46,7 +46,7 @@ mod subscriber;
 pub mod synthetic;
 
 pub use config::{Overflow, ServiceOptions, TransportConfig, event_ids};
-pub use error::{ConfigError, LoanError, OpenError, ReceiveError, SendError, Source};
+pub use error::{LoanError, OpenError, ReceiveError, SendError, Source, TransportConfigError};
 pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
 pub use read_loan::ReadLoanError;
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};

@@ -100,7 +100,7 @@ pub struct LoanedScene<'a> {
     dims: SceneDims,
 }
 
-/// A loaned sample for an already-encoded message ([`ScenePublisher::loan_bytes`]): write
+/// A loaned sample for an already-encoded message ([`ScenePublisher::loan_read`]): write
 /// the bytes through [`LoanedBytes::payload_mut`], then [`LoanedBytes::finish`] validates
 /// them. Dropping it returns the sample unsent.
 #[derive(Debug)]
@@ -110,8 +110,7 @@ pub struct LoanedBytes<'a> {
 }
 
 impl<'a> LoanedBytes<'a> {
-    /// The payload, `header.payload_len` bytes (zeroed at loan by
-    /// [`ScenePublisher::loan_bytes`], read by [`ScenePublisher::loan_read`]).
+    /// The payload, `header.payload_len` bytes (as filled by [`ScenePublisher::loan_read`]).
     pub fn payload_mut(&mut self) -> &mut [u8] {
         self.sample.payload_mut()
     }
@@ -218,44 +217,6 @@ impl ScenePublisher {
         SceneEncoder::new(loaned.sample.payload_mut(), meta, dims)
             .map_err(|source| LoanError::Encode { scene_id, source })?;
         Ok(loaned)
-    }
-
-    /// A loan holding a copy of an already-encoded message (a replayed prediction log, a
-    /// message built elsewhere): `payload` is validated as the aggregator will ([`decode`]),
-    /// then copied once into uninitialised shared memory — no zeroing pass, no encoder.
-    /// The worker id is this publisher's; the sequence number is assigned by `send`.
-    pub fn loan_encoded(
-        &self,
-        header: &PredictionHeader,
-        payload: &[u8],
-    ) -> Result<FilledScene<'_>, LoanError> {
-        let scene_id = header.scene_id;
-        decode(header, payload)?;
-        self.check_size(scene_id, payload.len())?;
-        let mut sample = self.loan_uninit(scene_id, payload.len())?;
-        let dst = sample.payload_mut();
-        debug_assert_eq!(dst.len(), payload.len());
-        // SAFETY: `dst` is the loaned slice of `payload.len()` bytes (in shared memory, so it
-        // cannot overlap `payload`); copying every byte initialises all of it.
-        let mut sample = unsafe {
-            std::ptr::copy_nonoverlapping(payload.as_ptr(), dst.as_mut_ptr() as *mut u8, payload.len());
-            sample.assume_init()
-        };
-        self.stamp(&mut sample, header);
-        Ok(FilledScene { publisher: self, sample })
-    }
-
-    /// A zeroed loan for an already-encoded message of `header.payload_len` bytes, to be
-    /// filled in place (e.g. read straight from a prediction log with
-    /// `LogReader::read_payload`, one copy from the page cache into shared memory) and then
-    /// validated by [`LoanedBytes::finish`].
-    pub fn loan_bytes(&self, header: &PredictionHeader) -> Result<LoanedBytes<'_>, LoanError> {
-        let scene_id = header.scene_id;
-        let need = Self::announced_len(header);
-        self.check_size(scene_id, need)?;
-        let mut sample = self.loan_zeroed(scene_id, need)?;
-        self.stamp(&mut sample, header);
-        Ok(LoanedBytes { publisher: self, sample })
     }
 
     /// Writes an already-encoded message's header into its sample, with this publisher's

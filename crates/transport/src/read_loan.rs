@@ -1,8 +1,8 @@
 //! A loan filled by reading a file straight into shared memory: the replay path.
 //!
 //! A replaying worker's work per scene is moving 480 KB from the page cache into its loan.
-//! Zeroing the loan first ([`ScenePublisher::loan_bytes`], so that a safe `&mut [u8]` can be
-//! handed to `Read`) was the larger half of that work: a profile of `tessera worker replay`
+//! Zeroing the loan first (so that a safe `&mut [u8]` can be handed to `Read`) was the larger
+//! half of that work: a profile of `tessera worker replay`
 //! put `memset` at 51 % of its CPU and the kernel's copy at 27 %. Here the bytes are read
 //! with `read(2)` into the uninitialised loan, which the kernel fully writes, so the loan is
 //! initialised by the read itself.

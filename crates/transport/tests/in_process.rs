@@ -160,7 +160,7 @@ fn mismatched_options_fail_to_open_with_the_service_named() {
     assert!(err.to_string().contains(&config.service), "{err}");
     assert!(matches!(err, OpenError::Iceoryx { step: "publish-subscribe service", .. }), "{err}");
     let err = ScenePublisher::open(&TransportConfig::for_service("a/b"), 1).unwrap_err();
-    assert!(matches!(err, OpenError::Config(ConfigError::Service(_))), "{err}");
+    assert!(matches!(err, OpenError::Config(TransportConfigError::Service(_))), "{err}");
 }
 
 #[test]
@@ -228,37 +228,6 @@ fn a_restarted_subscriber_picks_up_a_running_worker() {
     assert!(matches!(got[0], SceneEvent::Sequence(SequenceEvent::Joined { worker: 9, first: 3 })), "{got:?}");
     assert_eq!(got.iter().filter(|e| matches!(e, SceneEvent::Scene(_))).count(), 3, "{got:?}");
     assert_eq!(second.stats().gaps, 0);
-}
-
-/// `loan_encoded` (the replay path): a message that does not decode is refused before any
-/// loan; a valid one arrives byte for byte, with this publisher's worker id and sequence.
-#[test]
-fn loan_encoded_validates_then_delivers_the_same_bytes() {
-    let _w = Watchdog::new("loan_encoded");
-    let config = unique_config();
-    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
-    let p = ScenePublisher::open(&config, 9).unwrap();
-    events(&mut sub, 0, 1);
-    let m = synthetic::meta(2, 1, 0);
-    let msg = tessera_message::OwnedMessage::encode(&m, Preset::Small.dims(0), |e| {
-        synthetic::fill(e, 2, synthetic::scene_id(1, 0))
-    })
-    .unwrap();
-    let mut broken = msg.clone();
-    broken.header.payload_len += 8; // disagrees with the bytes
-    match p.loan_encoded(&broken.header, broken.payload()) {
-        Err(LoanError::Invalid(e)) => assert_eq!(e.scene_id, msg.header.scene_id),
-        other => panic!("expected LoanError::Invalid, got {other:?}"),
-    }
-    p.loan_encoded(&msg.header, msg.payload()).unwrap().send().unwrap();
-    match &events(&mut sub, 1, 50)[..] {
-        [SceneEvent::Scene(s)] => {
-            assert_eq!(s.payload(), msg.payload(), "the same bytes");
-            assert_eq!((s.header().worker_id, s.header().sequence), (9, 0));
-            assert_eq!(s.header().scene_id, msg.header.scene_id);
-        }
-        other => panic!("expected one scene, got {other:?}"),
-    }
 }
 
 /// `replay::loan_payload` (the replay worker's path, `loan_read`): a log's payloads are read

@@ -5,8 +5,8 @@ use std::process::Command;
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{CostModel, Extent};
-use tessera_labels::ledger::entries_of;
-use tessera_labels::{GroundTruth, LedgerDir, LedgerError, Recorded, Request, from_answer, oracle};
+use tessera_labels::ledger_entries;
+use tessera_labels::{GroundTruth, LedgerDir, LedgerError, Recorded, Request, from_answer, oracle_answer};
 use tessera_schema::Table;
 use tessera_select::Ledger;
 use tessera_store::tables::ledger_batch;
@@ -30,7 +30,7 @@ fn first_request() -> Request {
 }
 
 fn ingest(ledger: &LedgerDir, req: &Request, at: i64) -> Result<Recorded, LedgerError> {
-    let returned = from_answer(&oracle::answer(req, &truth()).unwrap(), req).unwrap();
+    let returned = from_answer(&oracle_answer(req, &truth()).unwrap(), req).unwrap();
     ledger.ingest(req, &returned, &CostModel::PAPER, at)
 }
 
@@ -65,7 +65,7 @@ fn ingesting_the_same_batch_twice_changes_nothing() {
     let other = request("b1", 1, GridShape::PAPER, Extent::default(), &[(1, vec![rid(10, 10)])]);
     assert!(matches!(ingest(&ledger, &other, 2), Err(LedgerError::Conflict { .. })));
     let req = first_request();
-    let mut returned = from_answer(&oracle::answer(&req, &truth()).unwrap(), &req).unwrap();
+    let mut returned = from_answer(&oracle_answer(&req, &truth()).unwrap(), &req).unwrap();
     assert!(returned.rows.len() > 2, "the fixture returns labels");
     returned.rows.pop();
     assert!(matches!(
@@ -96,7 +96,7 @@ fn crash_child_aborts_mid_write() {
     let req = request("b2", 2, GridShape::PAPER, Extent::default(), &[(3, vec![rid(5, 5)])]);
     let mut f =
         ParquetFile::create(Table::Ledger, ledger.ledger_path("b2"), WriteOptions::default()).unwrap();
-    f.write(&ledger_batch(&entries_of(&req, None, 5)).unwrap()).unwrap();
+    f.write(&ledger_batch(&ledger_entries(&req, None, 5)).unwrap()).unwrap();
     std::process::abort();
 }
 
@@ -126,7 +126,7 @@ fn a_crash_mid_ingest_leaves_the_ledger_consistent() {
 
     // 2. A crash between the labels file and the ledger file (the commit point).
     let b3 = request("b3", 2, GridShape::PAPER, Extent::default(), &[(3, vec![rid(6, 6)])]);
-    let returned = from_answer(&oracle::answer(&b3, &truth()).unwrap(), &b3).unwrap();
+    let returned = from_answer(&oracle_answer(&b3, &truth()).unwrap(), &b3).unwrap();
     let mut lb = tessera_store::LabelsBuilder::new();
     returned.rows.iter().for_each(|r| lb.push(r));
     let mut f =

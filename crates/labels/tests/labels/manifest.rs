@@ -5,7 +5,7 @@ use std::process::Command;
 
 use tessera_core::geometry::GridShape;
 use tessera_core::{CostModel, Extent};
-use tessera_labels::{GroundTruth, LedgerDir, from_answer, manifest, oracle};
+use tessera_labels::{GroundTruth, LedgerDir, build_manifest, from_answer, oracle_answer};
 use tessera_store::tables::write_manifest;
 
 use crate::common::{TempDir, random_actors, request, rid};
@@ -23,7 +23,7 @@ fn ledger_with_two_batches(d: &TempDir) -> LedgerDir {
     );
     let b2 = request("b2", 2, GridShape::PAPER, e, &[(1, vec![rid(10, 11)])]);
     for req in [b1, b2] {
-        let returned = from_answer(&oracle::answer(&req, &truth).unwrap(), &req).unwrap();
+        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req).unwrap();
         ledger.ingest(&req, &returned, &CostModel::PAPER, 1).unwrap();
     }
     ledger
@@ -34,7 +34,7 @@ fn masks_match_region_bounds_and_anchor_centres() {
     let d = TempDir::new("manifest");
     let ledger = ledger_with_two_batches(&d);
     let state = ledger.read().unwrap();
-    let rows = manifest::build(&state, |_| Some(Extent::default()), 200, 200).unwrap();
+    let rows = build_manifest(&state, |_| Some(Extent::default()), 200, 200).unwrap();
     assert_eq!(rows.len(), 2);
     let s1 = &rows[0];
     assert_eq!((s1.scene_id, s1.last_iteration, s1.labeled_regions()), (1, 2, 4));
@@ -72,7 +72,7 @@ fn the_python_reader_expands_what_rust_wrote() {
     );
     let d = TempDir::new("python");
     let ledger = ledger_with_two_batches(&d);
-    let rows = manifest::build(&ledger.read().unwrap(), |_| Some(Extent::default()), 200, 100).unwrap();
+    let rows = build_manifest(&ledger.read().unwrap(), |_| Some(Extent::default()), 200, 100).unwrap();
     let path = d.path().join("manifest.parquet");
     write_manifest(&path, &rows).unwrap();
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../python");

@@ -8,7 +8,7 @@ use tessera_core::rng::Rng;
 use tessera_core::{Budget, CostModel, Extent, Grid};
 use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
-    initial_set, oracle,
+    initial_set, oracle_answer,
 };
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{Fine, SelectConfig, StrategyConfig, no_progress};
@@ -79,7 +79,7 @@ fn two_iterations_spend_their_budget_and_never_relabel() {
     let mut seen: BTreeSet<(u64, u16, u16)> = BTreeSet::new();
     let mut record = |batch: &tessera_select::Batch| {
         let req = Request::from_batch(batch, |_| Some(extent)).unwrap();
-        let returned = from_answer(&oracle::answer(&req, &truth).unwrap(), &req).unwrap();
+        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req).unwrap();
         for r in &batch.rows {
             assert!(seen.insert((r.scene_id, r.region_row, r.region_col)), "region relabeled: {r:?}");
         }
@@ -156,7 +156,7 @@ fn the_initial_set_of_whole_scenes_is_seeded_and_reaches_its_target() {
     assert_ne!(a.batch.rows, initial_set(&scenes, &truth, &config(2)).unwrap().batch.rows);
     assert!(a.actors >= 70 && a.batch.rows.len() as u64 == a.scenes * 6, "whole scenes");
     let req = Request::from_batch(&a.batch, |_| Some(extent)).unwrap();
-    let answer = oracle::answer(&req, &truth).unwrap();
+    let answer = oracle_answer(&req, &truth).unwrap();
     assert_eq!(answer.unique().len() as u64, a.actors, "counts follow the oracle's rule");
     let est: f64 = a.batch.rows.iter().map(|r| r.est_cost).sum();
     assert_eq!(est, a.actors as f64);

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use proptest::prelude::*;
 use tessera_core::geometry::GridShape;
 use tessera_core::{ActorClass, CostModel, Extent, Grid, RegionId, RotatedBox};
-use tessera_labels::{GroundTruth, OracleError, PriorLabels, from_answer, oracle, true_cost};
+use tessera_labels::{GroundTruth, OracleError, PriorLabels, from_answer, oracle_answer, true_cost};
 use tessera_store::LabelRow;
 
 use tessera_testkit::sampled_cells;
@@ -37,7 +37,7 @@ proptest! {
         prop_assume!(!requested.is_empty());
         let req = request("b1", 1, shape, extent, &[(5, requested.clone())]);
         let truth = GroundTruth::from_rows(actors.clone());
-        let answer = oracle::answer(&req, &truth).unwrap();
+        let answer = oracle_answer(&req, &truth).unwrap();
         let got: BTreeSet<(u64, RegionId)> = answer.rows.iter().map(|r| (r.track_id, r.region.unwrap())).collect();
         prop_assert_eq!(got.len(), answer.rows.len(), "a (track, region) pair twice");
         let req_set: BTreeSet<RegionId> = requested.iter().copied().collect();
@@ -68,12 +68,12 @@ fn unknown_scenes_are_refused() {
     let e = Extent::default();
     let req = request("b", 1, GridShape::PAPER, e, &[(9, vec![rid(0, 0)])]);
     assert!(matches!(
-        oracle::answer(&req, &GroundTruth::default()),
+        oracle_answer(&req, &GroundTruth::default()),
         Err(OracleError::UnknownScene { scene_id: 9, .. })
     ));
     let mut g = GroundTruth::default();
     g.cover([9]);
-    assert!(oracle::answer(&req, &g).unwrap().rows.is_empty());
+    assert!(oracle_answer(&req, &g).unwrap().rows.is_empty());
 }
 
 fn straddler() -> LabelRow {
@@ -88,7 +88,7 @@ fn an_actor_straddling_two_requested_regions_is_returned_twice_and_costs_once() 
     let inside = actor(1, 8, ActorClass::Pedestrian, RotatedBox::new(3.0, 3.0, 0.5, 0.5, 0.0).unwrap());
     let truth = GroundTruth::from_rows([straddler(), inside]);
     let req = request("b", 1, GridShape::PAPER, e, &[(1, vec![rid(10, 9), rid(10, 10)])]);
-    let answer = oracle::answer(&req, &truth).unwrap();
+    let answer = oracle_answer(&req, &truth).unwrap();
     assert_eq!(answer.rows.iter().filter(|r| r.track_id == 7).count(), 2);
     let returned = from_answer(&answer, &req).unwrap();
     let c = true_cost(&req, &returned, &cm, &PriorLabels::none());
@@ -109,7 +109,7 @@ fn an_actor_labeled_by_an_earlier_batch_is_returned_again_but_costs_nothing() {
     let truth = GroundTruth::from_rows([straddler()]);
     let first = request("b1", 1, GridShape::PAPER, e, &[(1, vec![rid(10, 9)])]);
     let second = request("b2", 2, GridShape::PAPER, e, &[(1, vec![rid(10, 10)])]);
-    let r2 = from_answer(&oracle::answer(&second, &truth).unwrap(), &second).unwrap();
+    let r2 = from_answer(&oracle_answer(&second, &truth).unwrap(), &second).unwrap();
     assert_eq!(r2.rows.len(), 1, "the oracle returns the actor again");
     let cm = CostModel { per_scene: 5.0, ..CostModel::PAPER };
     let prior = PriorLabels { actors: [(1, 7)].into(), opened: [1].into() };

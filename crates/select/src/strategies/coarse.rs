@@ -18,7 +18,7 @@ use super::{
 };
 use crate::config::Criterion;
 use crate::cost::Spend;
-use crate::error::{ConfigError, StrategyError};
+use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// Whole scenes by value, and its configuration (`"name": "coarse"`). See the
@@ -90,7 +90,7 @@ impl Strategy for Coarse {
         Needs { scores: Some(self.criterion), embeddings: false }
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SelectConfigError> {
         self.criterion.validate()
     }
 

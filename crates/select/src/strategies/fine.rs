@@ -39,7 +39,7 @@ use super::ranked::Ranked;
 use super::{Pick, SelectContext, Selection, Strategy, StrategyParams, require_scores};
 use crate::config::{Criterion, SceneRanking};
 use crate::cost::{SceneCoster, Spend, overhead};
-use crate::error::{ConfigError, StrategyError};
+use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// The fine-grained strategy, and its configuration (`"name": "fine"`). See the
@@ -260,7 +260,7 @@ impl Strategy for Fine {
         true
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SelectConfigError> {
         self.criterion.validate()
     }
 

@@ -39,7 +39,7 @@ use tessera_core::{Budget, CostModel};
 
 use crate::config::{Criterion, Level, SceneRanking};
 use crate::cost::{SceneCoster, Spend};
-use crate::error::{ConfigError, StrategyError};
+use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// What every strategy is given besides the pool.
@@ -111,7 +111,7 @@ pub trait Strategy: Send + Sync {
     }
 
     /// Checks every parameter's range.
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SelectConfigError> {
         Ok(())
     }
 

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::coarse::scene_totals;
 use super::{SelectContext, Selection, Strategy, StrategyParams, cost_cells, take_set, unlabeled_cells};
 use crate::cost::Spend;
-use crate::error::{ConfigError, StrategyError};
+use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::Pool;
 use crate::rng::Rng;
 
@@ -88,9 +88,9 @@ impl Strategy for RandomRegions {
         true
     }
 
-    fn validate(&self) -> Result<(), ConfigError> {
+    fn validate(&self) -> Result<(), SelectConfigError> {
         if !(self.density > 0.0 && self.density <= 1.0) {
-            return Err(ConfigError::OutOfRange {
+            return Err(SelectConfigError::OutOfRange {
                 name: "density",
                 value: self.density,
                 requirement: "in (0, 1]",

@@ -2,8 +2,8 @@
 
 use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::GridShape;
-use tessera_core::prelude::*;
 use tessera_core::rng::Rng;
+use tessera_core::{ActorClass, CostModel};
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{Criterion, Ledger, Pool, Selection};
 use tessera_store::tables::LedgerEntry;

@@ -4,7 +4,7 @@
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
 use tessera_core::{ActorClass, Budget, CostModel, Extent, RegionId};
-use tessera_select::strategies::sq_dist;
+use tessera_select::sq_dist;
 use tessera_select::testing::labeled;
 use tessera_select::{
     Coarse, CoreSet, Criterion, Fine, Ledger, PoolBuilder, RandomRegions, RandomScenes, SceneRanking,
