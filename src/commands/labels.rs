@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle_answer, read_returned};
 use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
-use tessera_store::tables::read_batch;
+use tessera_store::tables::read_committed_batch;
 use tessera_store::{LabelsBuilder, ParquetFile, WriteOptions};
 
 use crate::args::load_cost_model;
@@ -64,7 +64,7 @@ enum LabelsCommand {
 
 /// The request of a batch file, with scene extents from the dataset it was selected from.
 fn request(batch: &Path, data: &Path) -> Result<Request> {
-    let batch = read_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
+    let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
     let pool = Pool::load(data, Some(&batch.model_version), needs, &no_progress)
         .with_context(|| format!("reading the dataset {}", data.display()))?;
@@ -75,8 +75,7 @@ fn request(batch: &Path, data: &Path) -> Result<Request> {
 pub fn run_oracle(args: OracleArgs) -> Result<()> {
     let request = request(&args.batch, &args.data)?;
     let ids = request.scenes.iter().map(|s| s.scene_id).collect();
-    let truth =
-        GroundTruth::read_dir(&args.truth, Some(&ids)).with_context(|| args.truth.display().to_string())?;
+    let truth = GroundTruth::read_dir(&args.truth, Some(&ids))?;
     let answer = oracle_answer(&request, &truth)?;
     let mut builder = LabelsBuilder::new();
     answer.rows.iter().for_each(|r| builder.push(r));

@@ -58,13 +58,14 @@ pub fn run(args: LoopArgs) -> Result<()> {
     let strategy = args.strategy.config();
     let needs = Needs { scores: None, embeddings: false };
     let (ledger, _) = LedgerDir::open(args.out.join("ledger"))?;
-    let mut truth =
-        GroundTruth::read_dir(&args.truth, None).with_context(|| args.truth.display().to_string())?;
+    let truth = GroundTruth::read_dir(&args.truth, None)?;
     for iteration in 0..=args.iterations {
         // Read the pool afresh every iteration: a retraining command may have rescored it.
         let pool = Pool::load(&args.data, args.strategy.model_version.as_deref(), needs, &no_progress)
             .with_context(|| format!("reading {}", args.data.display()))?;
-        truth.cover(pool.scenes().id.iter().copied());
+        truth
+            .require(pool.scenes().id.iter().copied())
+            .with_context(|| format!("ground truth {}", args.truth.display()))?;
         let ctx = LoopContext {
             dataset: &args.data,
             pool: &pool,

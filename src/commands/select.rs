@@ -94,9 +94,8 @@ pub fn run(args: SelectArgs) -> Result<()> {
         );
         config.budget = Budget::new(remaining).context("remaining budget")?;
         if config.batch_id.is_none() {
-            let model = args.strategy.model_version.clone().unwrap_or_default();
-            let base = tessera_select::default_batch_id(&config, &model);
-            config.batch_id = Some(spent.top_up_batch_id(&base));
+            // Top-ups share their first batch's id; an iteration without one gets the default.
+            config.batch_id = spent.next_top_up_id();
         }
     }
     let bar: Mutex<Option<ProgressBar>> = Mutex::new(None);
@@ -131,6 +130,14 @@ pub fn run(args: SelectArgs) -> Result<()> {
     }
     // The summary is this command's output (stdout); progress and notes go to stderr.
     writeln!(std::io::stdout(), "{}", outcome.summary).context("writing the summary to stdout")?;
+    if outcome.rerun {
+        eprintln!(
+            "select: batch {} was already written by an identical run (same data, ledger, strategy, budget, seed); nothing to do: {}",
+            outcome.batch.batch_id,
+            outcome.files.parquet.display()
+        );
+        return Ok(());
+    }
     if outcome.batch.rows.is_empty() {
         eprintln!("select: no candidate fits the budget of {:.2}", config.budget.get());
     }

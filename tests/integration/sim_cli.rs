@@ -12,8 +12,11 @@ use tessera_store::LabelRow;
 use crate::util::{run, temp_dir};
 
 fn labels(dir: &Path) -> Vec<LabelRow> {
-    let mut files: Vec<_> =
-        std::fs::read_dir(dir.join("labels")).unwrap().map(|e| e.unwrap().path()).collect();
+    let mut files: Vec<_> = std::fs::read_dir(dir.join("labels"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+        .collect();
     files.sort();
     let mut rows = Vec::new();
     for f in files {

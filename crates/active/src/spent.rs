@@ -7,7 +7,7 @@ use tessera_labels::LedgerState;
 
 /// What an iteration has spent already according to the ledger: true costs where labels
 /// returned, estimates where they are still out.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct IterationSpent {
     /// Cost spent: true costs, or estimates for regions still awaiting labels (summed in
     /// ledger order).
@@ -16,6 +16,8 @@ pub struct IterationSpent {
     pub batches: usize,
     /// Regions still awaiting labels (counted at their estimate).
     pub pending_regions: usize,
+    /// The iteration's first batch (earliest recorded; its top-ups' ids start with it).
+    pub first_batch: Option<String>,
 }
 
 impl IterationSpent {
@@ -23,10 +25,13 @@ impl IterationSpent {
     pub fn of(state: &LedgerState, iteration: u32) -> Self {
         let rows: Vec<_> = state.entries.iter().filter(|e| e.iteration == iteration).collect();
         let batches: BTreeSet<&str> = rows.iter().map(|e| e.batch_id.as_str()).collect();
+        let first =
+            rows.iter().min_by(|a, b| (a.recorded_at, &a.batch_id).cmp(&(b.recorded_at, &b.batch_id)));
         Self {
             cost: rows.iter().map(|e| e.true_cost.unwrap_or(e.est_cost)).sum(),
             batches: batches.len(),
             pending_regions: rows.iter().filter(|e| e.true_cost.is_none()).count(),
+            first_batch: first.map(|e| e.batch_id.clone()),
         }
     }
 
@@ -41,6 +46,12 @@ impl IterationSpent {
     /// the number of batches the iteration has already.
     pub fn top_up_batch_id(&self, base: &str) -> String {
         format!("{base}-topup{}", self.batches)
+    }
+
+    /// The id of the next top-up of the iteration's first batch, which it shares as a
+    /// prefix (`<first>-topup<n>`); `None` when the iteration has no batch yet.
+    pub fn next_top_up_id(&self) -> Option<String> {
+        self.first_batch.as_deref().map(|first| self.top_up_batch_id(first))
     }
 }
 
@@ -80,7 +91,9 @@ mod tests {
             labels: Vec::new(),
         };
         let spent = IterationSpent::of(&state, 1);
-        assert_eq!(spent, IterationSpent { cost: 5.0, batches: 2, pending_regions: 1 });
+        let first = Some("a".to_owned());
+        assert_eq!(spent, IterationSpent { cost: 5.0, batches: 2, pending_regions: 1, first_batch: first });
+        assert_eq!(spent.next_top_up_id().as_deref(), Some("a-topup2"), "top-ups share the first batch's id");
         assert_eq!(spent.remaining(10.0, &CostModel::PAPER), Some(5.0));
         assert_eq!(spent.remaining(5.5, &CostModel::PAPER), None, "less than one actor left");
         assert_eq!(spent.top_up_batch_id("fine-it1-00ff"), "fine-it1-00ff-topup2");

@@ -1,14 +1,17 @@
 //! The ground truth the simulated oracle answers from: every actor of every scene.
 //!
 //! A scene is *covered* when the ground truth knows all its actors — possibly none. Rows
-//! cover their scene; a scene without actors is covered only when declared
-//! ([`GroundTruth::cover`]), so the oracle can tell "no actors" from "not in the pool" and
-//! refuses to answer for scenes it does not cover.
+//! cover their scene; a scene without actors is covered only when declared (in memory with
+//! [`GroundTruth::cover`], on disk by the directory's coverage declarations,
+//! `tessera_store::tables::coverage`), so the oracle can tell "no actors" from "not known"
+//! and refuses to answer for scenes it does not cover. A missing directory, or one with
+//! neither labels nor declarations, is an error, never an empty truth.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use tessera_core::{Domain, ErrorDomain};
+use tessera_store::tables::read_coverage;
 use tessera_store::{LabelReadError, LabelRow, TableReadError, layout, read_parquet};
 
 /// Full-scene labels, by scene.
@@ -30,6 +33,20 @@ pub enum GroundTruthError {
         path: PathBuf,
         /// The row and problem.
         source: LabelReadError,
+    },
+    /// The ground-truth directory does not exist.
+    #[error("ground truth {0}: no such directory")]
+    Missing(PathBuf),
+    /// The directory holds no labels file and declares no scene.
+    #[error("ground truth {0}: no labels files (*.parquet) and no coverage declaration (_coverage-*.json)")]
+    Empty(PathBuf),
+    /// Scenes that must be covered are not.
+    #[error("the ground truth does not cover {count} of the scenes asked for, the first: {first:?}")]
+    Uncovered {
+        /// How many are not covered.
+        count: usize,
+        /// The first of them (at most 5), ascending.
+        first: Vec<u64>,
     },
     /// The same actor appears twice in one scene.
     #[error("{path}: scene {scene_id} has track {track_id} twice")]
@@ -71,11 +88,20 @@ impl GroundTruth {
     }
 
     /// Reads every visible `*.parquet` file of `dir` (the `labels` table, as `tessera sim`
-    /// writes to `OUT/labels/`), keeping only the scenes in `only` when given; the scenes of
-    /// `only` are then declared covered.
+    /// writes to `OUT/labels/`) and its coverage declarations, keeping only the scenes in
+    /// `only` when given.
     pub fn read_dir(dir: &Path, only: Option<&BTreeSet<u64>>) -> Result<Self, GroundTruthError> {
+        if !dir.is_dir() {
+            return Err(GroundTruthError::Missing(dir.to_owned()));
+        }
+        let files = layout::parquet_files(dir)?;
+        let declared = read_coverage(dir)?;
+        if files.is_empty() && declared.scenes.is_empty() {
+            return Err(GroundTruthError::Empty(dir.to_owned()));
+        }
         let mut g = Self::default();
-        for path in layout::parquet_files(dir)? {
+        g.cover(declared.ids().filter(|id| only.is_none_or(|o| o.contains(id))));
+        for path in files {
             let mut seen = BTreeSet::new();
             for batch in read_parquet(&path)? {
                 let rows = LabelRow::from_batch(&batch)
@@ -92,10 +118,21 @@ impl GroundTruth {
                 }
             }
         }
-        if let Some(o) = only {
-            g.cover(o.iter().copied());
-        }
         Ok(g)
+    }
+
+    /// Refuses unless every scene of `scene_ids` is covered, naming the first missing.
+    pub fn require(&self, scene_ids: impl IntoIterator<Item = u64>) -> Result<(), GroundTruthError> {
+        let mut missing: Vec<u64> =
+            scene_ids.into_iter().filter(|id| !self.scenes.contains_key(id)).collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        missing.sort_unstable();
+        missing.dedup();
+        let count = missing.len();
+        missing.truncate(5);
+        Err(GroundTruthError::Uncovered { count, first: missing })
     }
 
     /// The actors of a covered scene; `None` when the scene is not covered.

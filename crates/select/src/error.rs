@@ -298,6 +298,19 @@ pub enum SelectError {
     /// The batch could not be written.
     #[error("output: {0}")]
     Output(#[from] OutputError),
+    /// The dataset or ledger could not be listed, or an existing batch could not be read.
+    #[error(transparent)]
+    Files(#[from] TableReadError),
+    /// A batch of this id exists, made from other inputs: a rerun would not reproduce it.
+    #[error("batch {batch_id} exists ({path}) and was made from other inputs: {} differ", fields.join(", "))]
+    Clash {
+        /// The batch id.
+        batch_id: String,
+        /// Its summary.
+        path: PathBuf,
+        /// The names of the inputs that differ (`budget`, `ledger`, `data`, …).
+        fields: Vec<&'static str>,
+    },
 }
 
 impl ErrorDomain for SelectError {
@@ -308,6 +321,8 @@ impl ErrorDomain for SelectError {
             SelectError::Ledger(e) => e.domain(),
             SelectError::Strategy(e) => e.domain(),
             SelectError::Output(e) => e.domain(),
+            SelectError::Files(e) => e.domain(),
+            SelectError::Clash { .. } => Domain::User,
         }
     }
 }

@@ -27,7 +27,7 @@ pub struct Ledger {
 }
 
 /// What applying the ledger did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Exclusion {
     /// Ledger rows read.
     pub rows: u64,

@@ -42,6 +42,7 @@ mod config;
 mod cost;
 mod error;
 mod files;
+mod inputs;
 mod ledger;
 mod output;
 mod pool;
@@ -56,11 +57,12 @@ pub mod testing;
 pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy};
 pub use error::{ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError};
 pub use files::{Progress, ProgressEvent, no_progress};
+pub use inputs::BatchInputs;
 pub use ledger::{Exclusion, Ledger};
 pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch};
 pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneSpec, Scenes};
 pub use read::model_versions;
-pub use run::{SelectOutcome, default_batch_id, load_pool, run, select};
+pub use run::{SelectOutcome, load_pool, run, select};
 pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
     StrategyParams, sq_dist, verify,

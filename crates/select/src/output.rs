@@ -6,12 +6,14 @@
 use std::fmt;
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tessera_core::{ActorClass, CostModel, Grid, RegionId};
 use tessera_store::StoreError;
 use tessera_store::tables::{Batch, BatchFiles, BatchRow};
 
+use crate::config::SelectConfig;
 use crate::error::OutputError;
+use crate::inputs::BatchInputs;
 use crate::ledger::Exclusion;
 use crate::pool::Pool;
 use crate::strategies::Selection;
@@ -57,7 +59,7 @@ pub fn write_batch(batch: &Batch, dir: &Path, summary: &Summary) -> Result<Batch
 }
 
 /// Estimated actors of a selection, by class (each detection once).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ActorsByClass {
     /// Vehicles.
     pub vehicle: u64,
@@ -70,7 +72,7 @@ pub struct ActorsByClass {
 }
 
 /// Pool size and exclusion, for the summary.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PoolStats {
     /// Scenes of the model version.
     pub scenes: u64,
@@ -83,7 +85,7 @@ pub struct PoolStats {
 }
 
 /// What a batch spends and covers.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// Batch id.
     pub batch_id: String,
@@ -123,21 +125,22 @@ pub struct Summary {
     pub pool: PoolStats,
     /// What the ledger excluded.
     pub exclusion: Exclusion,
+    /// Everything the batch was determined by (an identical rerun compares them).
+    pub inputs: BatchInputs,
 }
 
 impl Summary {
-    /// The summary of a selection.
-    #[allow(clippy::too_many_arguments)]
+    /// The summary of a selection made under `config` from `inputs`.
     pub fn new(
         pool: &Pool,
         sel: &Selection,
         batch: &Batch,
-        parameters: serde_json::Value,
-        seed: u64,
-        cost_model: CostModel,
-        budget: f64,
+        config: &SelectConfig,
         exclusion: Exclusion,
+        inputs: BatchInputs,
     ) -> Self {
+        let (seed, cost_model, budget) = (config.seed, config.cost_model, config.budget.get());
+        let parameters = inputs.strategy.clone();
         let mut cells: std::collections::BTreeMap<u32, Vec<u32>> = Default::default();
         for p in &sel.picks {
             cells.entry(p.scene).or_default().push(p.cell);
@@ -190,6 +193,7 @@ impl Summary {
                 detections: dets.class.len() as u64,
             },
             exclusion,
+            inputs,
         }
     }
 }

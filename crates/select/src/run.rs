@@ -1,16 +1,19 @@
-//! The batch job the CLI calls: load, exclude, select, verify, write.
+//! The batch job the CLI calls: load, exclude, select, verify, write — or nothing, when an
+//! identical run wrote the batch already.
 
 use std::path::Path;
+
+use tessera_store::TableReadError;
+use tessera_store::tables::{Batch, BatchFiles, read_batch};
 
 use crate::config::SelectConfig;
 use crate::error::SelectError;
 use crate::files::{Progress, ProgressEvent};
+use crate::inputs::BatchInputs;
 use crate::ledger::{Exclusion, Ledger};
 use crate::output::{Summary, batch_of, write_batch};
 use crate::pool::Pool;
 use crate::strategies::{self, SelectContext, Selection, Strategy};
-use tessera_core::rng::fnv1a;
-use tessera_store::tables::{Batch, BatchFiles};
 
 /// What a job produced.
 #[derive(Debug, Clone)]
@@ -19,17 +22,11 @@ pub struct SelectOutcome {
     pub batch: Batch,
     /// Its summary (also written as `<batch_id>.summary.json`; `Display` for humans).
     pub summary: Summary,
-    /// The files written.
+    /// The batch's files.
     pub files: BatchFiles,
-}
-
-/// The batch id used when none is given: `<strategy>-it<iteration>-<16 hex digits>`, the
-/// digits an FNV-1a hash of the strategy with its parameters, the iteration, the seed and
-/// the model version. A top-up (`--continue`) of the same iteration must pass its own id.
-pub fn default_batch_id(config: &SelectConfig, model_version: &str) -> String {
-    let params = serde_json::to_string(&config.strategy).unwrap_or_default();
-    let key = format!("{params}|{}|{}|{model_version}", config.iteration, config.seed);
-    format!("{}-it{}-{:016x}", config.strategy.name(), config.iteration, fnv1a(key.as_bytes()))
+    /// Whether an identical run (same [`BatchInputs`]) had written the batch already, so
+    /// nothing was selected or written.
+    pub rerun: bool,
 }
 
 /// Loads the pool a configuration asks for and applies its ledger.
@@ -54,29 +51,81 @@ pub fn select(pool: &Pool, config: &SelectConfig, progress: Progress<'_>) -> Res
     Ok(sel)
 }
 
+/// The model version a configuration selects over, when the dataset alone tells it (the one
+/// asked for, or the only one present); `None` leaves the error to [`Pool::load`].
+fn resolved_model(config: &SelectConfig) -> Result<Option<String>, SelectError> {
+    if let Some(v) = &config.model_version {
+        return Ok(Some(v.clone()));
+    }
+    let versions = crate::read::model_versions(&config.data_dir)?;
+    Ok((versions.len() == 1).then(|| versions[0].clone()))
+}
+
+/// The batch `batch_id` if an earlier run wrote it completely: with the same inputs it is
+/// this run's result; with other inputs the id clashes.
+fn existing(
+    config: &SelectConfig,
+    batch_id: &str,
+    inputs: &BatchInputs,
+) -> Result<Option<SelectOutcome>, SelectError> {
+    let files = BatchFiles::in_dir(&config.out_dir, batch_id);
+    if !files.is_complete() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&files.summary).map_err(|source| TableReadError::Io {
+        action: "reading",
+        path: files.summary.clone(),
+        source,
+    })?;
+    let summary: Summary = serde_json::from_str(&text).map_err(|e| TableReadError::Invalid {
+        path: files.summary.clone(),
+        row: 0,
+        problem: format!("not a batch summary of this version: {e}"),
+    })?;
+    let fields = summary.inputs.differences(inputs);
+    if !fields.is_empty() {
+        return Err(SelectError::Clash { batch_id: batch_id.to_owned(), path: files.summary, fields });
+    }
+    let batch = read_batch(&files.parquet)?;
+    Ok(Some(SelectOutcome { batch, summary, files, rerun: true }))
+}
+
 /// The whole job: validate the configuration, load the pool (only the columns the strategy
 /// needs), apply the ledger, select, verify, and write the batch into `out_dir`.
+///
+/// The batch id defaults to [`BatchInputs::batch_id`]. If a run with the same inputs wrote
+/// the batch already, nothing is done ([`SelectOutcome::rerun`]); if a batch of that id was
+/// made from other inputs, [`SelectError::Clash`] names them. What a killed run left — its
+/// in-progress files, or a batch without its summary (the commit point) — is removed first.
 ///
 /// A top-up after labels returned (`--continue`) is the same call with `budget` = what is
 /// left and a ledger that holds the first part: those regions are excluded, their actors
 /// cost nothing and their scenes are opened already.
 pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcome, SelectError> {
     config.validate()?;
+    let early = match resolved_model(config)? {
+        Some(model) => Some(BatchInputs::of(config, &model)?),
+        None => None,
+    };
+    let id_of = |inputs: &BatchInputs| {
+        config.batch_id.clone().unwrap_or_else(|| inputs.batch_id(config.strategy.name()))
+    };
+    if let Some(inputs) = &early
+        && let Some(done) = existing(config, &id_of(inputs), inputs)?
+    {
+        tracing::info!(batch = %done.batch.batch_id, "batch already written by an identical run");
+        return Ok(done);
+    }
     let (pool, exclusion) = load_pool(config, progress)?;
+    let inputs = match early {
+        Some(inputs) => inputs,
+        None => BatchInputs::of(config, pool.model_version())?,
+    };
+    let batch_id = id_of(&inputs);
     let sel = select(&pool, config, progress)?;
-    let batch_id = config.batch_id.clone().unwrap_or_else(|| default_batch_id(config, pool.model_version()));
     let batch = batch_of(&pool, &sel, &batch_id, config.iteration, config.strategy.name());
-    let summary = Summary::new(
-        &pool,
-        &sel,
-        &batch,
-        serde_json::to_value(&config.strategy).unwrap_or(serde_json::Value::Null),
-        config.seed,
-        config.cost_model,
-        config.budget.get(),
-        exclusion,
-    );
+    let summary = Summary::new(&pool, &sel, &batch, config, exclusion, inputs);
     let files = write_batch(&batch, Path::new(&config.out_dir), &summary)?;
     tracing::info!(batch = %batch_id, regions = summary.regions, spend = summary.estimated_spend, "batch written");
-    Ok(SelectOutcome { batch, summary, files })
+    Ok(SelectOutcome { batch, summary, files, rerun: false })
 }

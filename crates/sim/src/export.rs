@@ -188,6 +188,8 @@ pub fn export(
     if let Some(f) = file.take() {
         summary.label_files.push(f.commit()?.path);
     }
+    // Last: the labels files cover every exported scene, the empty ones too.
+    tessera_store::tables::write_coverage(&labels_dir, opts.scenes.start, opts.scenes.end)?;
     if let Some(done) = log.take() {
         summary.prediction_files.push(finish_log(done)?);
     }

@@ -217,6 +217,39 @@ pub fn stage_bytes(dest: impl Into<PathBuf>, bytes: &[u8]) -> Result<StagedFile,
     f.stage()
 }
 
+/// Removes the in-progress files of `dest` that writers no longer running left behind (an
+/// in-progress name carries its writer's process id; one still running keeps its file).
+/// Returns how many were removed. Without `/proc` no process can be told dead: none is.
+pub fn remove_stale_in_progress(dest: &Path) -> Result<usize, StoreError> {
+    let dir = dir_of(dest);
+    let Some(name) = dest.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Ok(0);
+    };
+    let entries = match fs::read_dir(&dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(StoreError::Io { action: "listing", path: dir, source: e }),
+    };
+    let proc = Path::new("/proc");
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(io("listing", &dir))?;
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = file.strip_prefix(IN_PROGRESS_PREFIX) else { continue };
+        let Some((pid, tail)) = rest.split_once('-') else { continue };
+        if tail != format!("{name}.tmp") || !pid.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        if proc.is_dir() && !proc.join(pid).exists() {
+            let path = entry.path();
+            fs::remove_file(&path).map_err(io("removing", &path))?;
+            tracing::warn!(path = %path.display(), "removed a file a killed writer left in progress");
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 /// `fsync`s a directory so that a rename in it is durable.
 pub fn sync_dir(dir: &Path) -> Result<(), StoreError> {
     File::open(dir).and_then(|d| d.sync_all()).map_err(io("syncing directory", dir))

@@ -52,6 +52,15 @@ pub enum TableReadError {
         /// What is wrong.
         problem: String,
     },
+    /// A unit of several files is not committed: its commit point is missing (a batch
+    /// without its summary is what a killed selection leaves).
+    #[error("{path} belongs to a batch that was never committed: {missing} is missing (rerun the selection)")]
+    Incomplete {
+        /// The file read.
+        path: PathBuf,
+        /// The unit's commit point.
+        missing: PathBuf,
+    },
     /// The file has no rows where at least one is required (a batch has no identity without
     /// one).
     #[error("{0}: no rows")]

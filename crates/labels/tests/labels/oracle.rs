@@ -5,7 +5,9 @@ use std::collections::{BTreeMap, BTreeSet};
 use proptest::prelude::*;
 use tessera_core::geometry::GridShape;
 use tessera_core::{ActorClass, CostModel, Extent, Grid, RegionId, RotatedBox};
-use tessera_labels::{GroundTruth, OracleError, PriorLabels, from_answer, oracle_answer, true_cost};
+use tessera_labels::{
+    GroundTruth, GroundTruthError, OracleError, PriorLabels, from_answer, oracle_answer, true_cost,
+};
 use tessera_store::LabelRow;
 
 use tessera_testkit::sampled_cells;
@@ -118,4 +120,29 @@ fn an_actor_labeled_by_an_earlier_batch_is_returned_again_but_costs_nothing() {
     // Without the prior (a contract paying for re-drawing) it costs again, and the scene too.
     assert_eq!(true_cost(&second, &r2, &cm, &PriorLabels::none()).total, 6.0);
     let _ = first;
+}
+
+#[test]
+fn issue_15_4_a_missing_or_empty_ground_truth_is_refused_not_read_as_no_actors() {
+    let d = crate::common::TempDir::new("issue-15-4");
+    let missing = d.path().join("does-not-exist");
+    assert!(
+        matches!(GroundTruth::read_dir(&missing, None), Err(GroundTruthError::Missing(p)) if p == missing)
+    );
+    let empty = d.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert!(matches!(GroundTruth::read_dir(&empty, None), Err(GroundTruthError::Empty(_))));
+    // Asking for scenes no longer declares them covered.
+    let only: std::collections::BTreeSet<u64> = [3, 4].into();
+    tessera_store::tables::write_coverage(&empty, 3, 4).unwrap();
+    let g = GroundTruth::read_dir(&empty, Some(&only)).unwrap();
+    assert_eq!(g.scene(3), Some(&[][..]), "declared and empty");
+    assert_eq!(g.scene(4), None, "asked for, not declared");
+    match g.require([9, 4, 3, 7, 8, 6, 5, 10]) {
+        Err(GroundTruthError::Uncovered { count, first }) => {
+            assert_eq!((count, first), (7, vec![4, 5, 6, 7, 8]));
+        }
+        other => panic!("{other:?}"),
+    }
+    g.require([3]).unwrap();
 }

@@ -339,3 +339,101 @@ fn configuration_refuses_unknown_fields_and_bad_ranges() {
     let cfg: SelectConfig = serde_json::from_str(mix).unwrap();
     assert!(cfg.validate().is_err());
 }
+
+fn fine() -> StrategyConfig {
+    StrategyConfig::Fine(Fine { m: 2, ..Fine::default() })
+}
+
+#[test]
+fn issue_15_8_the_default_batch_id_follows_everything_that_determines_the_batch() {
+    let tmp = TempDir::new("issue-15-8-ids");
+    let data = dataset(&tmp, "v1");
+    let out = tmp.path().join("out");
+    let id = |cfg: &SelectConfig| run(cfg, &no_progress).unwrap().batch.batch_id;
+    let base = config(&data, &out, fine(), 5.0);
+    let grid = run(&base, &no_progress).unwrap().batch.grid;
+    let first = id(&base);
+    assert_eq!(id(&base), first, "the same inputs give the same id");
+    let mut ids = std::collections::BTreeSet::from([first.clone()]);
+    for budget in [6.0, 50.0, 1e300] {
+        assert!(ids.insert(id(&config(&data, &out, fine(), budget))), "budget {budget}");
+    }
+    let mut seeded = base.clone();
+    seeded.seed = 4;
+    assert!(ids.insert(id(&seeded)), "seed");
+    let m3 = config(&data, &out, StrategyConfig::Fine(Fine { m: 3, ..Fine::default() }), 5.0);
+    assert!(ids.insert(id(&m3)), "a strategy parameter");
+    // A committed ledger file changes the ledger's state, and with it the id.
+    std::fs::create_dir_all(data.join("ledger")).unwrap();
+    let row = testing::labeled(u64::MAX, "v1", grid, tessera_core::RegionId { row: 0, col: 0 });
+    testing::write_ledger(&data.join("ledger"), "initial", &[row]).unwrap();
+    assert!(ids.insert(id(&base)), "the ledger");
+    assert!(first.starts_with("fine-it1-"), "{first}");
+}
+
+#[test]
+fn issue_15_8_an_identical_rerun_is_a_no_op() {
+    let tmp = TempDir::new("issue-15-8-rerun");
+    let data = dataset(&tmp, "v1");
+    let cfg = config(&data, &tmp.path().join("out"), fine(), 5.0);
+    let first = run(&cfg, &no_progress).unwrap();
+    assert!(!first.rerun);
+    let stamp = |p: &Path| (std::fs::read(p).unwrap(), std::fs::metadata(p).unwrap().modified().unwrap());
+    let before: Vec<_> = first.files.all().into_iter().map(|p| stamp(p)).collect();
+    let again = run(&cfg, &no_progress).unwrap();
+    assert!(again.rerun, "the second run finds the batch written");
+    assert_eq!((&again.batch, &again.summary), (&first.batch, &first.summary));
+    let after: Vec<_> = first.files.all().into_iter().map(|p| stamp(p)).collect();
+    assert_eq!(before, after, "nothing rewritten");
+}
+
+#[test]
+fn issue_15_8_a_clashing_batch_id_is_refused_naming_what_differs() {
+    let tmp = TempDir::new("issue-15-8-clash");
+    let data = dataset(&tmp, "v1");
+    let out = tmp.path().join("out");
+    let mut cfg = config(&data, &out, fine(), 5.0);
+    cfg.batch_id = Some("mine".into());
+    run(&cfg, &no_progress).unwrap();
+    cfg.budget = Budget::new(6.0).unwrap();
+    cfg.seed = 9;
+    match run(&cfg, &no_progress) {
+        Err(SelectError::Clash { batch_id, fields, .. }) => {
+            assert_eq!(batch_id, "mine");
+            assert_eq!(fields, ["budget", "seed"]);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn issue_15_8_a_zero_budget_is_refused() {
+    let tmp = TempDir::new("issue-15-8-zero");
+    let data = dataset(&tmp, "v1");
+    let err = run(&config(&data, &tmp.path().join("out"), fine(), 0.0), &no_progress).unwrap_err();
+    assert!(matches!(err, SelectError::Config(_)), "{err:?}");
+    assert!(err.to_string().contains("budget"), "{err}");
+}
+
+#[test]
+fn issue_15_7_a_batch_without_its_summary_was_never_committed() {
+    let tmp = TempDir::new("issue-15-7");
+    let data = dataset(&tmp, "v1");
+    let out = tmp.path().join("out");
+    let cfg = config(&data, &out, fine(), 5.0);
+    let first = run(&cfg, &no_progress).unwrap();
+    // What a kill between publishing the Parquet file and the summary leaves, plus the
+    // in-progress file of a writer that no longer runs (no process has this id).
+    std::fs::remove_file(&first.files.summary).unwrap();
+    let name = first.files.jsonl.file_name().unwrap().to_string_lossy().into_owned();
+    let stale = out.join(format!("{}999999999-{name}.tmp", tessera_store::IN_PROGRESS_PREFIX));
+    std::fs::write(&stale, b"half a batch").unwrap();
+    let refused = tessera_store::tables::read_committed_batch(&first.files.parquet).unwrap_err();
+    assert!(matches!(refused, tessera_store::TableReadError::Incomplete { .. }), "{refused}");
+    let again = run(&cfg, &no_progress).unwrap();
+    assert!(!again.rerun, "an uncommitted batch is selected again");
+    assert!(again.files.is_complete());
+    assert!(!stale.exists(), "the killed writer's file is removed");
+    assert_eq!(again.batch, first.batch);
+    assert_eq!(tessera_store::tables::read_committed_batch(&again.files.parquet).unwrap(), first.batch);
+}

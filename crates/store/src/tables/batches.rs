@@ -222,6 +222,20 @@ impl Batch {
     /// the Parquet file, the JSONL file and `summary` (the JSON text of the summary).
     pub fn write(&self, dir: &Path, summary: &[u8]) -> Result<BatchFiles, StoreError> {
         let files = BatchFiles::in_dir(dir, &self.batch_id);
+        for p in files.all() {
+            crate::remove_stale_in_progress(p)?;
+        }
+        if !files.is_complete() {
+            // Published files without the summary were never committed (a killed writer).
+            for p in [&files.parquet, &files.jsonl].into_iter().filter(|p| p.exists()) {
+                std::fs::remove_file(p).map_err(|source| StoreError::Io {
+                    action: "removing",
+                    path: p.clone(),
+                    source,
+                })?;
+                tracing::warn!(path = %p.display(), "removed a file of a batch that was never committed");
+            }
+        }
         if let Some(p) = files.all().into_iter().find(|p| p.exists()) {
             return Err(StoreError::Exists(p.clone()));
         }
@@ -247,6 +261,17 @@ impl Batch {
         publish_all(staged)?;
         Ok(files)
     }
+}
+
+/// Reads the batch whose Parquet file is `path`, refusing a batch that was never committed
+/// (its summary, the commit point, is missing): what oracles and label ingest read.
+pub fn read_committed_batch(path: &Path) -> Result<Batch, TableReadError> {
+    if let Some(files) = BatchFiles::of_parquet(path)
+        && !files.is_complete()
+    {
+        return Err(TableReadError::Incomplete { path: path.to_owned(), missing: files.summary });
+    }
+    read_batch(path)
 }
 
 /// Reads a `batches` Parquet file. Every row must agree on the per-batch fields (batch id,

@@ -4,11 +4,13 @@
 //! (`tessera_aggregate::ScoreTablesBuilder`), which only writes them.
 
 pub mod batches;
+pub mod coverage;
 pub mod labels;
 pub mod ledger;
 pub mod manifest;
 
-pub use batches::{Batch, BatchFiles, BatchRow, read_batch};
+pub use batches::{Batch, BatchFiles, BatchRow, read_batch, read_committed_batch};
+pub use coverage::{Coverage, read_coverage, write_coverage};
 pub use labels::{LabelReadError, LabelRow, LabelsBuilder, read_labels};
 pub use ledger::{
     LABELS_SUBDIR, LedgerEntry, LedgerFile, labels_file, ledger_batch, ledger_file, read_ledger,

@@ -1,0 +1,39 @@
+//! Edges of the command line: missing, partial or wrong input refused, with the exit code of
+//! its domain (`src/exit.rs`).
+
+use crate::util::{run, temp_dir};
+
+#[test]
+fn issue_15_4_a_loop_over_a_missing_ground_truth_is_refused() {
+    let dir = temp_dir("issue-15-4-loop");
+    let truth = dir.join("does-not-exist");
+    let o = run(&[
+        "loop",
+        "--data",
+        dir.join("data").to_str().unwrap(),
+        "--truth",
+        truth.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+        "--initial",
+        "0",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "a user error: {err}");
+    assert!(err.contains("no such directory") && err.contains("does-not-exist"), "{err}");
+    assert!(!dir.join("out/manifest").exists(), "no manifest presents unlabeled regions as labeled");
+    std::fs::create_dir_all(&truth).unwrap();
+    let o = run(&[
+        "loop",
+        "--data",
+        "d",
+        "--truth",
+        truth.to_str().unwrap(),
+        "--out",
+        dir.join("out").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("no labels files"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
