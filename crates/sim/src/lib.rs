@@ -68,6 +68,7 @@ pub mod message;
 pub mod rng;
 pub mod scene;
 mod simulator;
+pub mod track;
 
 pub use anchors::AnchorMapError;
 pub use config::{ActionShares, LayoutShares, SimConfig, SimConfigError, TRACK_IDS_PER_SCENE};
@@ -77,3 +78,4 @@ pub use message::{SIM_MODEL_VERSION, SimMessageError};
 pub use rng::SimRng;
 pub use scene::{SimActor, SimCounts, SimDifficulty, SimScene};
 pub use simulator::Simulator;
+pub use track::{PAST_STEP_S, PAST_STEPS, SimArea, SimMap, SimStreet};

@@ -96,6 +96,8 @@ pub struct SimScene {
     pub actors: Vec<SimActor>,
     /// What a P&P inference worker would publish (plus simulator-only match metadata).
     pub outputs: SimOutputs,
+    /// The simulated map of the scene (its layout's streets, junctions and lot).
+    pub map: crate::track::SimMap,
     #[serde(skip)]
     pub(crate) anchors: AnchorPlan,
 }

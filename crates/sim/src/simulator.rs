@@ -135,7 +135,7 @@ impl Simulator {
             SimRng::derive(self.seed, Stream::LogDensity, log).lognormal_mean_one(cfg.log_density_sigma);
         let mut truth_rng = SimRng::derive(self.seed, Stream::SceneTruth, index);
         let density = log_density * truth_rng.lognormal_mean_one(cfg.scene_density_sigma);
-        let (_, actors) = generate_truth(cfg, &self.behaviour, layout, density, index, &mut truth_rng);
+        let (plan, actors) = generate_truth(cfg, &self.behaviour, layout, density, index, &mut truth_rng);
 
         let ctx = ModelCtx { cfg, phantoms: &self.phantoms, det_projection: &self.det_projection };
         let mut model_rng = SimRng::derive(self.seed, Stream::SceneModel, index);
@@ -168,6 +168,7 @@ impl Simulator {
             layout,
             actors,
             outputs: SimOutputs { detections, scene_embedding },
+            map: crate::track::SimMap::of(&plan),
             anchors,
         }
     }
