@@ -28,6 +28,7 @@ enum Command {
     Labels(commands::labels::LabelsArgs),
     Loop(commands::loop_cmd::LoopArgs),
     Demo(commands::demo::DemoArgs),
+    Experiment(commands::experiment::ExperimentArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and exit code 1.
@@ -53,5 +54,6 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Labels(args) => commands::labels::run(args),
         Command::Loop(args) => commands::loop_cmd::run(args),
         Command::Demo(args) => commands::demo::run(args),
+        Command::Experiment(args) => commands::experiment::run(args),
     }
 }

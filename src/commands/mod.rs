@@ -2,9 +2,11 @@
 
 pub mod aggregate;
 pub mod demo;
+pub mod experiment;
 pub mod labels;
 pub mod loop_cmd;
 pub mod schema;
 pub mod select;
 pub mod sim;
 pub mod worker;
+pub mod worker_model;

@@ -35,6 +35,9 @@ enum WorkerKind {
         #[command(flatten)]
         pool: SimPool,
     },
+    /// Publish the simulator's scenes with a learned model's prediction outputs (mixture
+    /// weights, predicted loss, scene embedding; detections stay simulated).
+    Model(crate::commands::worker_model::ModelArgs),
     /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
     Replay {
         /// Directory of prediction logs.
@@ -69,6 +72,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
                 args.worker_id, scenes.start, scenes.end
             );
         }
+        WorkerKind::Model(m) => crate::commands::worker_model::publish(&publisher, args.worker_id, m)?,
         WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
     }
     Ok(())

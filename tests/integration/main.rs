@@ -2,6 +2,7 @@
 //! Regression tests are named after the issue they pin (`issue_N_...`).
 
 mod demo;
+mod learned;
 mod pipeline;
 mod schema_cli;
 mod sim_cli;
