@@ -15,6 +15,9 @@ use crate::ExperimentError;
 use crate::config::{ExperimentConfig, Method};
 use crate::run::ResultRow;
 
+/// A named `f64` column and how to read it from a row.
+type Column = (String, Box<dyn Fn(&ResultRow) -> f64>);
+
 /// Writes `rows` as one Parquet file at `path`.
 pub fn write_parquet(rows: &[ResultRow], path: &Path) -> Result<(), ExperimentError> {
     let mut fields = vec![
@@ -40,7 +43,7 @@ pub fn write_parquet(rows: &[ResultRow], path: &Path) -> Result<(), ExperimentEr
     u64s("labeled_scenes".into(), &|r| r.labeled_scenes);
     u64s("labeled_regions".into(), &|r| r.labeled_regions);
     u64s("test_actors".into(), &|r| r.eval.overall.actors);
-    let mut f64s: Vec<(String, Box<dyn Fn(&ResultRow) -> f64>)> = vec![
+    let mut f64s: Vec<Column> = vec![
         ("cost".into(), Box::new(|r| r.cost)),
         ("min_ade".into(), Box::new(|r| r.eval.overall.min_ade)),
         ("mean_ade".into(), Box::new(|r| r.eval.overall.mean_ade)),
