@@ -25,6 +25,10 @@ pub struct ExperimentArgs {
     /// Keep the scratch directory (ledgers, batches).
     #[arg(long)]
     keep_work: bool,
+    /// Save every method's last model of every seed as `<out>/checkpoints/<method>-seed<k>.safetensors`
+    /// (what `tessera worker model --checkpoint` publishes).
+    #[arg(long)]
+    checkpoints: bool,
 }
 
 /// Runs `tessera experiment`.
@@ -55,7 +59,8 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         config.iterations,
         config.densities.len()
     );
-    let rows = tessera_experiment::run(&config, &work, &mut |r: &ResultRow| {
+    let checkpoints = args.checkpoints.then(|| args.out.join("checkpoints"));
+    let rows = tessera_experiment::run(&config, &work, checkpoints.as_deref(), &mut |r: &ResultRow| {
         eprintln!(
             "experiment: [{:>5.0} s] {} r={} seed {} it {}: {} labeled actors, meanADE moving {:.3}, minADE moving {:.3} ({:.0} actor-epochs/s)",
             started.elapsed().as_secs_f64(),

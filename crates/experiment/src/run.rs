@@ -49,10 +49,12 @@ pub struct ResultRow {
 }
 
 /// Runs the experiment under `work` (scratch: ledgers, batches, scored pools); `progress`
-/// hears one line per trained model.
+/// hears one line per trained model. With `checkpoints`, every method's last model of every
+/// seed is saved there as `<method>-seed<seed>.safetensors` (for `tessera worker model`).
 pub fn run(
     config: &ExperimentConfig,
     work: &Path,
+    checkpoints: Option<&Path>,
     progress: &mut dyn FnMut(&ResultRow),
 ) -> Result<Vec<ResultRow>, ExperimentError> {
     config.validate()?;
@@ -72,10 +74,18 @@ pub fn run(
     let mut rows = Vec::new();
     for &seed in &config.seeds {
         for &method in &config.methods {
-            ctx.method(work, method, seed, &mut |r| {
+            let model = ctx.method(work, method, seed, &mut |r| {
                 progress(&r);
                 rows.push(r);
             })?;
+            if let Some(dir) = checkpoints {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| ExperimentError::Io { path: dir.to_owned(), source: e })?;
+                tessera_learn::checkpoint::save(
+                    &model,
+                    &dir.join(format!("{}-seed{seed}.safetensors", method.key())),
+                )?;
+            }
         }
         for &r in &config.densities {
             let row = ctx.density(work, r, seed)?;
@@ -122,7 +132,7 @@ impl Ctx<'_> {
         method: Method,
         seed: u64,
         emit: &mut dyn FnMut(ResultRow),
-    ) -> Result<(), ExperimentError> {
+    ) -> Result<MtpModel, ExperimentError> {
         let c = self.config;
         let dir = work.join(method.key()).join(format!("seed{seed}"));
         let (ledger, _) = LedgerDir::open(dir.join("ledger"))?;
@@ -159,7 +169,7 @@ impl Ctx<'_> {
             model = m;
             emit(row);
         }
-        Ok(())
+        Ok(model)
     }
 
     fn density(&self, work: &Path, r: f64, seed: u64) -> Result<ResultRow, ExperimentError> {

@@ -38,7 +38,13 @@ fn outcome(r: &ResultRow) -> String {
 fn every_method_runs_spends_its_budget_and_is_deterministic() {
     let dir = tessera_testkit::TempDir::new("experiment-ci");
     let config = small();
-    let a = run(&config, &dir.path().join("a"), &mut |_| {}).unwrap();
+    let ckpts = dir.path().join("checkpoints");
+    let a = run(&config, &dir.path().join("a"), Some(&ckpts), &mut |_| {}).unwrap();
+    for m in Method::ALL {
+        let model =
+            tessera_learn::checkpoint::load(&ckpts.join(format!("{}-seed4.safetensors", m.key()))).unwrap();
+        assert_eq!(model.config().modes, 6);
+    }
     let per_method = config.iterations as usize + 1;
     assert_eq!(a.len(), Method::ALL.len() * per_method + config.densities.len());
     for m in Method::ALL {
@@ -61,7 +67,7 @@ fn every_method_runs_spends_its_budget_and_is_deterministic() {
             assert_eq!(last.labeled_regions, 400 * last.labeled_scenes, "{m:?}");
         }
     }
-    let b = run(&config, &dir.path().join("b"), &mut |_| {}).unwrap();
+    let b = run(&config, &dir.path().join("b"), None, &mut |_| {}).unwrap();
     assert_eq!(a.iter().map(outcome).collect::<Vec<_>>(), b.iter().map(outcome).collect::<Vec<_>>());
 
     let path = dir.path().join("results.parquet");
