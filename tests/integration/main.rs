@@ -3,6 +3,7 @@
 
 mod demo;
 mod edges;
+mod learned;
 mod pipeline;
 mod schema_cli;
 mod sim_cli;

@@ -69,6 +69,7 @@ mod rng;
 mod scene;
 mod simulator;
 mod streets;
+mod track;
 
 pub use actor::{SimActor, SimDifficulty};
 pub use anchors::AnchorMapError;
@@ -80,3 +81,4 @@ pub use rng::SimRng;
 pub use scene::{SimCounts, SimScene};
 pub use simulator::Simulator;
 pub use streets::{SimContext, SimLayout};
+pub use track::{PAST_STEP_S, PAST_STEPS, SimArea, SimMap, SimStreet};
