@@ -7,6 +7,7 @@ import pathlib
 import sys
 import tempfile
 import unittest
+from fractions import Fraction
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "python"))
@@ -22,18 +23,22 @@ SPEC = json.loads((ROOT / "schemas" / "tables" / "manifest.json").read_text())
 
 def independent_masks(row):
     """Region mask from the flat list; anchor mask by testing each anchor centre against the
-    bounds of every labeled region (no use of anchor_row_cell / anchor_col_cell)."""
+    bounds of every labeled region (no use of anchor_row_cell / anchor_col_cell), exactly:
+    the centre of anchor a of A lies at the fraction (2a + 1) / (2A) of the extent, the
+    borders of region g of G at g / G and (g + 1) / G, and a centre on a border belongs to
+    the higher region (the rule of tessera_core::geometry::anchor_cell)."""
     h, w = row["grid_rows"], row["grid_cols"]
-    x0, x1, y0, y1 = (row[k] for k in ("extent_x_min", "extent_x_max", "extent_y_min", "extent_y_max"))
     region = np.array(row["region_mask"], dtype=bool).reshape(h, w)
     ra, ca = row["anchor_rows"], row["anchor_cols"]
-    xs = x0 + (np.arange(ca) + 0.5) * (x1 - x0) / ca
-    ys = y0 + (np.arange(ra) + 0.5) * (y1 - y0) / ra
+
+    def inside(a, anchors, g, cells):
+        centre = Fraction(2 * a + 1, 2 * anchors)
+        return Fraction(g, cells) <= centre < Fraction(g + 1, cells)
+
     anchor = np.zeros((ra, ca), dtype=bool)
-    dx, dy = (x1 - x0) / w, (y1 - y0) / h
     for gr, gc in zip(*np.nonzero(region)):
-        in_x = (xs >= x0 + gc * dx) & ((xs < x0 + (gc + 1) * dx) | (gc == w - 1))
-        in_y = (ys >= y0 + gr * dy) & ((ys < y0 + (gr + 1) * dy) | (gr == h - 1))
+        in_x = np.array([inside(c, ca, gc, w) for c in range(ca)])
+        in_y = np.array([inside(r, ra, gr, h) for r in range(ra)])
         anchor |= in_y[:, None] & in_x[None, :]
     return region, anchor
 
@@ -75,8 +80,8 @@ class Reader(unittest.TestCase):
             "scene_id": 42, "last_iteration": 3, "grid_rows": h, "grid_cols": w,
             "extent_x_min": -10.0, "extent_x_max": 30.0, "extent_y_min": 0.0, "extent_y_max": 20.0,
             "region_mask": mask.tolist(), "labeled_regions": 3, "anchor_rows": ra, "anchor_cols": ca,
-            "anchor_row_cell": [(r * h) // ra for r in range(ra)],
-            "anchor_col_cell": [(c * w) // ca for c in range(ca)],
+            "anchor_row_cell": [((2 * r + 1) * h) // (2 * ra) for r in range(ra)],
+            "anchor_col_cell": [((2 * c + 1) * w) // (2 * ca) for c in range(ca)],
             "track_ids": [5, 9], "batch_ids": ["b1"],
         }
         with tempfile.TemporaryDirectory() as d:

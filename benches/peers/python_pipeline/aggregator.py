@@ -164,9 +164,10 @@ class Geometry:
         inf = np.array([np.inf])
         self.x_lower, self.x_upper = np.concatenate([-inf, self.cb[1:-1]]), np.concatenate([self.cb[1:-1], inf])
         self.y_lower, self.y_upper = np.concatenate([-inf, self.rb[1:-1]]), np.concatenate([self.rb[1:-1], inf])
-        dy, dx = self.height / anchor_rows, self.width / anchor_cols
-        row_cells = self.row_of(self.y_min + (np.arange(anchor_rows) + 0.5) * dy)
-        col_cells = self.col_of(self.x_min + (np.arange(anchor_cols) + 0.5) * dx)
+        # Anchor centre -> cell by Tessera's exact integer rule (tessera_core::geometry::anchor_cell):
+        # floor((2a + 1) * cells / (2 * anchors)); a centre on a border goes to the higher cell.
+        row_cells = ((2 * np.arange(anchor_rows) + 1) * rows) // (2 * anchor_rows)
+        col_cells = ((2 * np.arange(anchor_cols) + 1) * cols) // (2 * anchor_cols)
         self.ar, self.ac = anchor_rows, anchor_cols
         self.even = (
             anchor_rows % rows == 0

@@ -1,10 +1,11 @@
 //! The straightforward scalar scorer the fast path is tested against: every anchor's centre
-//! is located with [`Grid::cell_of`], its entropy computed in f64 with the standard library's
+//! is located by walking the cell borders in exact integer arithmetic (the centre as a
+//! fraction of the extent; see `tessera_core::geometry::anchor_cell`), its entropy computed in f64 with the standard library's
 //! `ln`, every sum kept in f64.
 
 use tessera_core::entropy::reference::{binary_entropy, categorical_entropy};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, CostModel, Grid};
+use tessera_core::{ActorClass, CostModel, Grid, RegionId};
 use tessera_message::SceneView;
 
 /// Region sums in f64, row-major.
@@ -39,15 +40,15 @@ pub fn score(view: &SceneView<'_>, shape: GridShape, cost: &CostModel) -> Refere
         total_det_entropy: 0.0,
         total_pred_entropy: 0.0,
     };
-    let e = view.extent.rect();
     let (rows, cols) = (view.dims.anchor_rows as usize, view.dims.anchor_cols as usize);
-    let (dx, dy) = (view.extent.width() / cols as f64, view.extent.height() / rows as f64);
     for class in 0..view.dims.anchor_classes as usize {
         let anchors = view.class_anchors(class);
         for r in 0..rows {
             for c in 0..cols {
-                let (x, y) = (e.x_min + (c as f64 + 0.5) * dx, e.y_min + (r as f64 + 0.5) * dy);
-                let cell = grid.cell_of(x, y).expect("anchor centres lie inside the extent");
+                let cell = RegionId {
+                    row: centre_cell(r as u64, rows as u64, shape.rows() as u64) as u16,
+                    col: centre_cell(c as u64, cols as u64, shape.cols() as u64) as u16,
+                };
                 let h = binary_entropy(anchors[r * cols + c] as f64);
                 s.det_entropy_by_class[class][grid.index(cell).unwrap() as usize] += h;
                 s.total_det_entropy += h;
@@ -66,4 +67,12 @@ pub fn score(view: &SceneView<'_>, shape: GridShape, cost: &CostModel) -> Refere
         }
     }
     s
+}
+
+/// The cell (of `cells`) holding the centre of anchor `a` (of `anchors`) along one axis, by
+/// walking the borders in exact rational arithmetic: the centre lies at the fraction
+/// `(2a + 1) / (2·anchors)` of the extent, border `k` at `k / cells`, and a centre on a border
+/// belongs to the higher cell. (A second method beside `tessera_core::geometry::anchor_cell`.)
+fn centre_cell(a: u64, anchors: u64, cells: u64) -> u64 {
+    (1..cells).take_while(|&k| k * 2 * anchors <= (2 * a + 1) * cells).count() as u64
 }

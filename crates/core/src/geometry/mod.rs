@@ -415,18 +415,38 @@ impl Grid {
     /// For an anchor map of `anchor_rows × anchor_cols` anchors evenly covering the extent,
     /// the grid row of every anchor row and the grid column of every anchor column, by the
     /// anchor's centre (anchor `(r, c)` is centred at
-    /// `(x_min + (c + ½)·W/anchor_cols, y_min + (r + ½)·H/anchor_rows)`).
+    /// `(x_min + (c + ½)·W/anchor_cols, y_min + (r + ½)·H/anchor_rows)`), decided exactly by
+    /// [`anchor_cell`] — never by rounding the centre's coordinate in metres.
     ///
     /// This is all the aggregator needs to sum anchor entropies per region without any
     /// per-anchor geometry.
     pub fn anchor_cells(&self, anchor_rows: u32, anchor_cols: u32) -> (Vec<u16>, Vec<u16>) {
-        let e = self.extent.rect();
-        let dy = self.extent.height() / anchor_rows as f64;
-        let dx = self.extent.width() / anchor_cols as f64;
-        let rows = (0..anchor_rows).map(|r| self.row_of(e.y_min + (r as f64 + 0.5) * dy) as u16);
-        let cols = (0..anchor_cols).map(|c| self.col_of(e.x_min + (c as f64 + 0.5) * dx) as u16);
+        let (grid_rows, grid_cols) = (self.shape.rows as u32, self.shape.cols as u32);
+        let rows = (0..anchor_rows).map(|r| anchor_cell(r, anchor_rows, grid_rows) as u16);
+        let cols = (0..anchor_cols).map(|c| anchor_cell(c, anchor_cols, grid_cols) as u16);
         (rows.collect(), cols.collect())
     }
+}
+
+/// The grid cell (row or column, of `cells` along the axis) holding the centre of anchor
+/// `anchor` of `anchors` along the same axis: `⌊(2·anchor + 1)·cells / (2·anchors)⌋`.
+///
+/// The centre of anchor `a` lies at the fraction `(2a + 1) / (2·anchors)` of the extent and the
+/// borders of the cells at the fractions `k / cells`, so this integer rule is exact whatever
+/// the extent's coordinates: a centre exactly on a border belongs to the higher cell (the
+/// [border rule](self)), which rounding the centre in metres does not guarantee (an extent
+/// from -74.09874725341797 to -26.3153133392334 with 30 anchor rows on 20 grid rows put anchor
+/// row 13, exactly on the border of rows 8 and 9, in row 8). Every anchor → region mapping
+/// (the scorer, its reference, the manifest's anchor masks) uses this rule.
+///
+/// `anchor < anchors` and `cells ≥ 1` give a cell `< cells`; out-of-range inputs are clamped
+/// to the last cell (and `anchors == 0` gives 0).
+pub fn anchor_cell(anchor: u32, anchors: u32, cells: u32) -> u32 {
+    if anchors == 0 || cells == 0 {
+        return 0;
+    }
+    let num = (2 * anchor as u64 + 1) * cells as u64;
+    ((num / (2 * anchors as u64)) as u32).min(cells - 1)
 }
 
 /// Index of the half-open slot of `n` equal slots (of size `1 / inv_size`) from `lo` that

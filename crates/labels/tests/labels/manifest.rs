@@ -86,3 +86,27 @@ fn the_python_reader_expands_what_rust_wrote() {
     assert!(out.status.success(), "python reader tests failed:\n{text}");
     assert!(text.contains("test_rust_written_manifest") && !text.contains("skipped"), "{text}");
 }
+
+/// Issue 15, item 2: on an extent where anchor row (and column) 13's centre lies exactly on
+/// the border of region rows 8 and 9 (30 anchors on 20 regions: centre fraction 27/60 = 9/20),
+/// the anchor mask puts it in the higher region, like the scorer.
+#[test]
+fn issue_15_2_manifest_anchor_mask_puts_border_anchors_in_the_higher_region() {
+    let d = TempDir::new("manifest-border");
+    let e =
+        Extent::new(-74.09874725341797, -26.3153133392334, -74.09874725341797, -26.3153133392334).unwrap();
+    let truth = GroundTruth::from_rows(random_actors(3, 1, e, 40));
+    let (ledger, _) = LedgerDir::open(d.path().join("ledger")).unwrap();
+    let req = request("b1", 1, GridShape::PAPER, e, &[(1, vec![rid(9, 9)])]);
+    let returned = from_answer(&oracle::answer(&req, &truth).unwrap(), &req).unwrap();
+    ledger.ingest(&req, &returned, &CostModel::PAPER, 1).unwrap();
+    let rows = manifest::build(&ledger.read().unwrap(), |_| Some(e), 30, 30).unwrap();
+    let mask = rows[0].anchor_mask();
+    // Region 9 holds the anchors a with ⌊(2a + 1)·20 / 60⌋ = 9: a = 13 (on the border) and 14.
+    for r in 0..30usize {
+        for c in 0..30usize {
+            let inside = (13..=14).contains(&r) && (13..=14).contains(&c);
+            assert_eq!(mask[r * 30 + c], inside, "anchor ({r}, {c})");
+        }
+    }
+}
