@@ -120,7 +120,10 @@ pub enum IngestError {
         problem: String,
     },
     /// The label answers another batch.
-    #[error("{path}: {at}: field batch_id = {found:?}, expected {expected:?}")]
+    #[error(
+        "{path}: {at}: field batch_id is {}, expected {expected}",
+        .found.as_deref().map_or("missing (null)".to_owned(), |b| format!("\"{b}\""))
+    )]
     WrongBatch {
         /// The file.
         path: PathBuf,

@@ -48,6 +48,12 @@ pub enum ReadError {
     /// A directory or file could not be listed, opened or decoded.
     #[error(transparent)]
     File(#[from] TableReadError),
+    /// The dataset directory itself does not exist (or is not a directory).
+    #[error("dataset directory {dir} does not exist or is not a directory")]
+    MissingDataDir {
+        /// The directory given.
+        dir: PathBuf,
+    },
     /// A table directory (`scenes/`, `regions/`, `detections/`) holds no committed file.
     #[error("no committed {table} files under {dir}")]
     NoFiles {

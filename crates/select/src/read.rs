@@ -10,7 +10,8 @@
 //! 3. **regions** (only when a score is needed) — `scene_id`, `region_row`, `region_col` and
 //!    the criterion's columns, scattered straight into the dense per-region score array.
 //!    Every value is checked finite (NaN or inf → [`ReadError::NotFinite`] naming the file,
-//!    column and row). Completeness (every scene has every region exactly once) is checked
+//!    column and row) and non-negative (entropies and predicted losses are ≥ 0; a negative
+//!    one → [`ReadError::Invalid`], likewise named). Completeness (every scene has every region exactly once) is checked
 //!    from the row count and an unwritten-slot sentinel; only when that fails is the table
 //!    read again, sequentially, to name the offending row.
 
@@ -57,6 +58,20 @@ fn invalid(origin: &BatchOrigin<'_>, column: &'static str, i: usize, detail: Str
     ReadError::Invalid { path: origin.path.to_owned(), column, row: origin.first_row + i as u64, detail }
 }
 
+/// Scores are entropies and predicted losses: after [`finite`], refuses a negative one like
+/// NaN (never clamped), naming file, column and row.
+fn non_negative(values: &[f32], origin: &BatchOrigin<'_>, column: &'static str) -> Result<(), ReadError> {
+    match values.iter().position(|&v| v < 0.0) {
+        None => Ok(()),
+        Some(i) => Err(invalid(
+            origin,
+            column,
+            i,
+            format!("value {} is negative (entropies and predicted losses are >= 0)", values[i]),
+        )),
+    }
+}
+
 impl Pool {
     /// Loads the pool of one model version (`None`: the only one present) with what `needs`
     /// asks for. The ledger is applied afterwards with [`Pool::exclude`].
@@ -66,6 +81,9 @@ impl Pool {
         needs: Needs,
         progress: Progress<'_>,
     ) -> Result<Pool, ReadError> {
+        if !data_dir.is_dir() {
+            return Err(ReadError::MissingDataDir { dir: data_dir.to_owned() });
+        }
         let available = model_versions(data_dir)?;
         let model = match model_version {
             Some(m) if available.iter().any(|v| v == m) => m.to_owned(),
@@ -468,6 +486,7 @@ fn read_regions(
             for &name in &score_cols {
                 let a = column::<Float32Type>(b, o, name)?;
                 finite(a.values(), o, name)?;
+                non_negative(a.values(), o, name)?;
                 score_arrays.push(a.values());
             }
             let mut lookup = SceneLookup::new(&pool.index);

@@ -131,3 +131,14 @@ fn parquet_labels_are_read_and_nan_or_bad_codes_name_the_row_and_field() {
     let err = read_returned(&p, &req()).unwrap_err();
     assert!(matches!(err, IngestError::UnknownCode { at: Location::Row(1), field: "class", .. }), "{err:?}");
 }
+
+/// Issue 15, item 10: the wrong-batch error prints the batch ids as values, not as Rust's
+/// `Some("…")` Debug form.
+#[test]
+fn issue_15_10_wrong_batch_prints_the_value_not_its_debug() {
+    let d = TempDir::new("wrong-batch-text");
+    let p = jsonl(&d, &[&GOOD.replace(r#""batch_id": "b7""#, r#""batch_id": "other""#)]);
+    let text = read_returned(&p, &req()).unwrap_err().to_string();
+    assert!(text.contains(r#"batch_id is "other", expected b7"#), "{text}");
+    assert!(!text.contains("Some("), "{text}");
+}

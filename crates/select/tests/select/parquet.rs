@@ -339,3 +339,41 @@ fn configuration_refuses_unknown_fields_and_bad_ranges() {
     let cfg: SelectConfig = serde_json::from_str(mix).unwrap();
     assert!(cfg.validate().is_err());
 }
+
+/// Issue 15, item 10: a negative entropy (or predicted loss) is refused like NaN, never
+/// clamped, naming file, column and row; only the columns the criterion reads are checked.
+#[test]
+fn issue_15_10_a_negative_score_names_file_column_and_row() {
+    let tmp = TempDir::new("negative");
+    let mut inst = instance(2, &crate::common::Shape { max_scenes: 3, labeled: false, ..SMALL });
+    let hw = inst.grid.len();
+    inst.scenes.sort_by_key(|s| s.scene_id);
+    inst.scenes[1].regions[3].pred = -3.0;
+    let data = tmp.path().join("data");
+    write(&data, "v1", "2026-01-01", inst.grid, &inst.scenes, 1);
+    for criterion in [Criterion::Prediction, Criterion::Mix(0.5)] {
+        match load_err(&data, None, criterion) {
+            ReadError::Invalid { path, column, row, detail } => {
+                assert!(path.ends_with("regions/model=v1/date=2026-01-01/part-00000000.parquet"), "{path:?}");
+                assert_eq!(column, "pred_entropy");
+                assert_eq!(row, (hw + 3) as u64);
+                assert!(detail.contains("-3") && detail.contains("negative"), "{detail}");
+            }
+            e => panic!("{e}"),
+        }
+    }
+    let needs = tessera_select::Needs { scores: Some(Criterion::Detection), embeddings: false };
+    tessera_select::Pool::load(&data, None, needs, &no_progress).unwrap();
+}
+
+/// Issue 15, item 10: a `--data` directory that does not exist is named as missing, not as
+/// holding no committed files.
+#[test]
+fn issue_15_10_a_missing_data_directory_is_named() {
+    let tmp = TempDir::new("missing-data");
+    let data = tmp.path().join("no-such-dir");
+    let err = load_err(&data, None, Criterion::Prediction);
+    assert!(matches!(&err, ReadError::MissingDataDir { dir } if dir == &data), "{err}");
+    let text = err.to_string();
+    assert!(text.contains("no-such-dir") && text.contains("does not exist"), "{text}");
+}
