@@ -9,11 +9,11 @@
 //!
 //! * **Scoring** is the pure [`tessera_score::Scorer`], run on the sample where it lies in
 //!   shared memory.
-//! * **Tables** ([`tables`]) turn a scored scene into rows of the three schemas of `schemas/`.
-//! * **The dataset** ([`dataset`]) keeps rows per hive partition (`model=<v>/date=<d>`,
-//!   [`partition`]) and rolls them into files by scene count and by age. A commit writes the
+//! * **Tables** ([`ScoreTablesBuilder`]) turn a scored scene into rows of the three schemas of `schemas/`.
+//! * **The dataset** ([`Dataset`]) keeps rows per hive partition (`model=<v>/date=<d>`,
+//!   [`tessera_store::layout::Partition`]) and rolls them into files by scene count and by age. A commit writes the
 //!   three tables' files under in-progress names, makes them durable, appends a record to the
-//!   **commit log** ([`commit_log`]) — the commit point — and only then renames them into
+//!   **commit log** ([`CommitLog`]) — the commit point — and only then renames them into
 //!   place. Opening the dataset rolls recorded commits forward and deletes unrecorded
 //!   in-progress files, so readers only ever see complete files of committed scenes.
 //! * **Exactly once**: the commit log is the memory of which (scene id, model version) pairs

@@ -17,8 +17,6 @@
 //! [`BoxError`], [`ProbabilityError`], [`MixtureError`], [`CostModelError`]); each error
 //! names the offending input and reports its [`Domain`] so callers can route user mistakes
 //! differently from internal bugs.
-//!
-//! Start with the [`prelude`].
 
 pub mod cost;
 pub mod entropy;

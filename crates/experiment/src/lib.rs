@@ -11,7 +11,7 @@
 //!   `tessera_select::run` on that dataset; the simulated oracle answers, the ledger records
 //!   true costs (`tessera_labels`), and the model is retrained from scratch (budgeted) on the
 //!   ledger's labels through the manifest ([`iteration`]).
-//! * **The protocol** ([`run`]): per seed and method, an initial set of equal cost (whole
+//! * **The protocol** ([`run`](fn@run)): per seed and method, an initial set of equal cost (whole
 //!   scenes for scene-level methods, a quarter of each scene's regions for region-level
 //!   ones), N iterations of budget B, evaluation after each on one fixed, fully labeled
 //!   test set of other scenes; then random regions at each density r with the same total

@@ -73,7 +73,7 @@ pub struct TrueCost {
     pub regions: Vec<RegionCost>,
 }
 
-/// The true cost of `returned` for `request`. See the [module docs](self).
+/// The true cost of `returned` for `request`. See the module docs.
 pub fn true_cost(request: &Request, returned: &Returned, cm: &CostModel, prior: &PriorLabels) -> TrueCost {
     // Each actor's first (lowest-index) region: rows are in (scene, region, track) order.
     let mut first: BTreeMap<(u64, u64), (RegionId, ActorClass)> = BTreeMap::new();

@@ -102,7 +102,7 @@ impl ErrorDomain for InitialError {
     }
 }
 
-/// Draws the initial set. See the [module docs](self).
+/// Draws the initial set. See the module docs.
 pub fn initial_set(
     scenes: &[InitialScene],
     truth: &GroundTruth,

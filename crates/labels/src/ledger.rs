@@ -188,7 +188,7 @@ pub fn now_us() -> i64 {
     d.as_micros() as i64
 }
 
-/// A ledger directory. See the [module docs](self).
+/// A ledger directory. See the module docs.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LedgerDir {
     dir: PathBuf,
@@ -248,7 +248,7 @@ impl LedgerDir {
 
     /// Records a batch whose labels returned: its true cost (charging nothing for what
     /// [`LedgerState::prior`] holds), its labels file and its ledger file. Idempotent; see
-    /// the [module docs](self). `recorded_at` is µs since the Unix epoch ([`now_us`]).
+    /// the module docs. `recorded_at` is µs since the Unix epoch ([`now_us`]).
     pub fn ingest(
         &self,
         request: &Request,

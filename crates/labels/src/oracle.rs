@@ -43,7 +43,7 @@ impl ErrorDomain for OracleError {
     }
 }
 
-/// Answers `request` from `truth`. See the [module docs](self).
+/// Answers `request` from `truth`. See the module docs.
 pub fn oracle_answer(request: &Request, truth: &GroundTruth) -> Result<Answer, OracleError> {
     let mut rows = Vec::new();
     let mut touched: Vec<RegionId> = Vec::new();

@@ -17,7 +17,7 @@
 //! * **The loss only where labels are** ([`loss`]): MTP (best-mode regression + mode
 //!   cross-entropy) **summed over labeled actors only** — the paper's eq. 6 and its note on
 //!   `sum` — plus the LearnLoss ranking loss (ξ = 1, λ = 0.001) on the prediction loss.
-//! * **Budgeted training** ([`train`]): a linear learning-rate decay to zero over
+//! * **Budgeted training** ([`train`](fn@train)): a linear learning-rate decay to zero over
 //!   `epochs × ⌈labeled / batch⌉` steps, so the schedule scales with the dataset.
 //! * **Deterministic for a seed**: weights are initialised from a seeded stream, batches
 //!   shuffled by one, and candle's CPU kernels are sequential per output (tested).

@@ -76,7 +76,7 @@ impl Ledger {
 }
 
 impl Pool {
-    /// Applies the ledger: see the [module docs](crate::ledger).
+    /// Applies the ledger: see the module docs of `ledger`.
     pub fn exclude(&mut self, ledger: &Ledger, progress: Progress<'_>) -> Result<Exclusion, ExcludeError> {
         let (h, w) = (self.grid.rows(), self.grid.cols());
         let mut ex = Exclusion { rows: ledger.len() as u64, ..Default::default() };

@@ -21,7 +21,7 @@
 //! 3. **Select** ([`Strategy`]: [`Fine`], [`Coarse`], [`RandomScenes`], [`RandomRegions`],
 //!    [`LearnLoss`], [`CoreSet`], each its own configuration, listed once in
 //!    [`StrategyConfig`]). Costs are estimated per set of regions of a scene, each
-//!    detection counted once ([`cost`]); every strategy spends within the budget by the
+//!    detection counted once (`cost`); every strategy spends within the budget by the
 //!    estimate, breaks ties by scene id then region index, and is deterministic for a seed.
 //!    Budget cutoffs never sort all regions: the region greedy loads candidates in value
 //!    bands found by a radix histogram, scene rankings are consumed through a partial sort.

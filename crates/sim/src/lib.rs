@@ -12,7 +12,7 @@
 //!
 //! * **A pure function of `(config, seed, index)`.** [`Simulator::scene`] derives every random
 //!   stream it uses from the seed and the scene index (log-level streams from the seed and the
-//!   log index) with SplitMix64 hashing into xoshiro256++ ([`rng`]). Scenes can therefore be
+//!   log index) with SplitMix64 hashing into xoshiro256++ (`rng`). Scenes can therefore be
 //!   generated in any order, by any number of worker processes (`tessera worker sim --first K
 //!   --scenes N`), and give the same bytes as one sequential run. [`Simulator::scenes`]
 //!   streams a range in constant memory.
@@ -20,14 +20,14 @@
 //!   and an appearance vector, its layout follows a persistent Markov chain (every scene's
 //!   marginal is the configured layout share), and its scenes are 0.5–1 s apart. Actors are
 //!   drawn independently per scene (no tracking across scenes).
-//! * **Ground truth** ([`scene`], [`layout`], [`behaviour`]). Each scene is one of four
+//! * **Ground truth** (`scene`, `streets`, `behaviour`). Each scene is one of four
 //!   [`SimLayout`]s built from axis-aligned streets, junctions and a parking lot, with pools of
 //!   non-overlapping slots (kerbside, lot, lanes, stop lines). The actor count is Poisson with
 //!   a log-normal (log × scene) density, so 100,000 scenes hold ≈ 2 million actors. Each
 //!   [`SimActor`] has a class, box, action, speed, future trajectory, occlusion (angular
 //!   shadowing by nearer actors plus static occluders) and LiDAR points (∝ 1/distance², ×
 //!   visibility).
-//! * **Simulated model outputs** ([`detector`], [`anchors`], [`embedding`]). The detector's
+//! * **Simulated model outputs** (`detector`, `anchors`, `embedding`). The detector's
 //!   confidence follows the LiDAR points; actors below the threshold are missed, and false
 //!   positives are scattered over the extent. Mixture-weight entropy follows behavioural
 //!   ambiguity (parked ≈ one-hot, U-turns ≈ uniform). The dense anchor map is **rendered on

@@ -204,7 +204,7 @@ pub fn publish_all(files: Vec<StagedFile>) -> Result<Vec<CommittedFile>, StoreEr
     Ok(out)
 }
 
-/// Writes `bytes` to `dest` atomically (see the [module docs](self)).
+/// Writes `bytes` to `dest` atomically (see the module docs).
 pub fn write_atomic(dest: impl Into<PathBuf>, bytes: &[u8]) -> Result<CommittedFile, StoreError> {
     stage_bytes(dest, bytes)?.publish()
 }

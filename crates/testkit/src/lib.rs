@@ -75,7 +75,7 @@ pub fn parquet_files_under(dir: &Path) -> Vec<PathBuf> {
 }
 
 /// The cells hit by a lattice of points strictly inside the box, `step` apart in the box's
-/// frame: an independent reference for [`tessera_core::cells_touched`] (it misses only
+/// frame: an independent reference for [`tessera_core::geometry::cells_touched`] (it misses only
 /// slivers thinner than `step`).
 pub fn sampled_cells(b: &RotatedBox, grid: &Grid, step: f64) -> BTreeSet<RegionId> {
     let (l, w) = (b.length() as f64, b.width() as f64);

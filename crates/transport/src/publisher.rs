@@ -365,7 +365,7 @@ impl FilledScene<'_> {
     /// A subscriber that has not yet connected to this publisher (it connects on its next
     /// receive) cannot take a scene once its buffer is full; iceoryx2 then drops the scene
     /// instead of waiting. `send` resends it until the publish timeout, from a new loan
-    /// holding the same bytes (see [`ScenePublisher::reloan`]).
+    /// holding the same bytes (see `ScenePublisher::reloan`).
     pub fn send(mut self) -> Result<SendReport, SendError> {
         let p = self.publisher;
         let sequence = p.next_sequence.get();

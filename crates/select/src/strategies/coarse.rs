@@ -22,7 +22,7 @@ use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// Whole scenes by value, and its configuration (`"name": "coarse"`). See the
-/// [module docs](self).
+/// module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Coarse {

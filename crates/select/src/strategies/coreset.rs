@@ -38,7 +38,7 @@ use crate::pool::{Needs, Pool};
 use crate::rng::Rng;
 
 /// k-center greedy, and its configuration (`"name": "coreset"`, no parameters). See the
-/// [module docs](self).
+/// module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct CoreSet;
 

@@ -43,7 +43,7 @@ use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
 
 /// The fine-grained strategy, and its configuration (`"name": "fine"`). See the
-/// [module docs](self).
+/// module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Fine {

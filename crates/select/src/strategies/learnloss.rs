@@ -16,7 +16,7 @@ use crate::error::StrategyError;
 use crate::pool::{Needs, Pool};
 
 /// Predicted loss as the score, and its configuration (`"name": "learnloss"`). See the
-/// [module docs](self).
+/// module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearnLoss {

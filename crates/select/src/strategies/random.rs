@@ -19,12 +19,12 @@ use crate::pool::Pool;
 use crate::rng::Rng;
 
 /// Random whole scenes, and its configuration (`"name": "random-scenes"`, no parameters).
-/// See the [module docs](self).
+/// See the module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct RandomScenes;
 
 /// Random scenes, a random fraction `density` of each, and its configuration
-/// (`"name": "random-regions"`). See the [module docs](self).
+/// (`"name": "random-regions"`). See the module docs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RandomRegions {
