@@ -50,6 +50,10 @@ pub struct SelectArgs {
 
 impl SelectArgs {
     fn config(&self) -> Result<SelectConfig> {
+        // A batch of nothing is never what was asked for (an unset or misspelt budget).
+        if self.budget == 0.0 {
+            anyhow::bail!("--budget must be greater than 0");
+        }
         Ok(SelectConfig {
             data_dir: self.data.clone(),
             ledger_dir: self.ledger.clone(),

@@ -56,12 +56,14 @@ pub fn run(args: WorkerArgs) -> Result<()> {
             let model_version = &pool.model_version;
             let mut progress = ProgressBar::new("scenes", range.scenes);
             for (n, i) in scenes.clone().enumerate() {
-                let scene = sim.scene(i);
-                let dims = scene.message_dims(sim.config())?;
-                let meta = scene.message_meta(sim.config(), args.worker_id, 0, model_version);
-                let mut loaned = publisher.loan(&meta, dims).with_context(|| format!("scene {i}"))?;
-                scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
-                loaned.finish().send().with_context(|| format!("sending scene {i}"))?;
+                crate::publish::send_scene(
+                    &publisher,
+                    sim.config(),
+                    &sim.scene(i),
+                    args.worker_id,
+                    model_version,
+                    i,
+                )?;
                 progress.update(n as u64 + 1);
             }
             progress.finish();

@@ -49,11 +49,7 @@ pub fn publish(publisher: &ScenePublisher, worker_id: u32, args: ModelArgs) -> R
     let mut progress = ProgressBar::new("scenes", args.range.scenes);
     for (n, i) in scenes.clone().enumerate() {
         let scene = learned_scene(&model, &sim.scene(i)).with_context(|| format!("predicting scene {i}"))?;
-        let dims = scene.message_dims(sim.config())?;
-        let meta = scene.message_meta(sim.config(), worker_id, 0, &args.model_version);
-        let mut loaned = publisher.loan(&meta, dims).with_context(|| format!("scene {i}"))?;
-        scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
-        loaned.finish().send().with_context(|| format!("sending scene {i}"))?;
+        crate::publish::send_scene(publisher, sim.config(), &scene, worker_id, &args.model_version, i)?;
         progress.update(n as u64 + 1);
     }
     progress.finish();

@@ -37,3 +37,14 @@ fn issue_15_4_a_loop_over_a_missing_ground_truth_is_refused() {
     assert!(err.contains("no labels files"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn issue_15_8_a_zero_budget_is_refused() {
+    let dir = temp_dir("issue-15-8-budget");
+    let o =
+        run(&["select", "--data", dir.to_str().unwrap(), "--budget", "0", "--out", dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--budget must be greater than 0"), "{err}");
+    assert!(!dir.exists(), "nothing written");
+}

@@ -244,14 +244,6 @@ impl SelectConfig {
     pub fn validate(&self) -> Result<(), SelectConfigError> {
         self.strategy.validate()?;
         self.cost_model.validate()?;
-        if self.budget.get() <= 0.0 {
-            // A batch of nothing is never what was meant (a misspelt or unset budget).
-            return Err(SelectConfigError::OutOfRange {
-                name: "budget",
-                value: self.budget.get(),
-                requirement: "greater than 0",
-            });
-        }
         if let Some(id) = &self.batch_id {
             tessera_core::BatchId::new(id.as_str())?;
         }

@@ -86,7 +86,23 @@ fn existing(
     if !fields.is_empty() {
         return Err(SelectError::Clash { batch_id: batch_id.to_owned(), path: files.summary, fields });
     }
-    let batch = read_batch(&files.parquet)?;
+    let batch = match read_batch(&files.parquet) {
+        Ok(batch) => batch,
+        // A batch of no rows has no identity in its Parquet file; its summary has it.
+        Err(TableReadError::Empty(_)) => Batch {
+            batch_id: summary.batch_id.clone(),
+            iteration: summary.iteration,
+            strategy: summary.strategy.clone(),
+            model_version: summary.model_version.clone(),
+            grid: summary.grid.parse().map_err(|e: tessera_core::GridError| TableReadError::Invalid {
+                path: files.summary.clone(),
+                row: 0,
+                problem: format!("grid: {e}"),
+            })?,
+            rows: Vec::new(),
+        },
+        Err(e) => return Err(e.into()),
+    };
     Ok(Some(SelectOutcome { batch, summary, files, rerun: true }))
 }
 

@@ -124,8 +124,9 @@ fn parquet_round_trip_matches_the_in_memory_selection() {
             assert_eq!(summary["regions"].as_u64().unwrap() as usize, got.len());
             assert!(out.summary.estimated_spend <= inst.budget);
             assert!(!out.summary.to_string().is_empty());
-            // Batches are never overwritten.
-            assert!(matches!(run(&cfg, &no_progress), Err(SelectError::Output(_))));
+            // Batches are never overwritten: an identical rerun finds this one, writes nothing.
+            let again = run(&cfg, &no_progress).unwrap();
+            assert!(again.rerun && again.batch == out.batch, "seed {seed} {strategy:?}");
         }
     }
 }
@@ -404,15 +405,6 @@ fn issue_15_8_a_clashing_batch_id_is_refused_naming_what_differs() {
         }
         other => panic!("{other:?}"),
     }
-}
-
-#[test]
-fn issue_15_8_a_zero_budget_is_refused() {
-    let tmp = TempDir::new("issue-15-8-zero");
-    let data = dataset(&tmp, "v1");
-    let err = run(&config(&data, &tmp.path().join("out"), fine(), 0.0), &no_progress).unwrap_err();
-    assert!(matches!(err, SelectError::Config(_)), "{err:?}");
-    assert!(err.to_string().contains("budget"), "{err}");
 }
 
 #[test]
