@@ -17,9 +17,7 @@ use crate::ExperimentError;
 pub struct Labeling<'a> {
     /// The scored dataset selection reads.
     pub dataset: &'a Path,
-    /// Its model version.
-    pub model_version: &'a str,
-    /// The pool read from it (extents, grid).
+    /// The pool read from it (extents, grid, model version).
     pub pool: &'a Pool,
     /// The simulated oracle's ground truth.
     pub truth: &'a GroundTruth,

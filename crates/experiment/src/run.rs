@@ -69,8 +69,7 @@ pub fn run(
     world.score_pool(PoolOutputs::Model(&untrained), &base_dir, &base_version)?;
     let no_scores = Needs { scores: None, embeddings: false };
     let base = Pool::load(&base_dir, Some(&base_version), no_scores, &no_progress)?;
-    let ctx =
-        Ctx { config, world: &world, base: &base, base_dir: &base_dir, base_version: &base_version, anchors };
+    let ctx = Ctx { config, world: &world, base: &base, base_dir: &base_dir, anchors };
     let mut rows = Vec::new();
     for &seed in &config.seeds {
         for &method in &config.methods {
@@ -101,7 +100,6 @@ struct Ctx<'a> {
     world: &'a World,
     base: &'a Pool,
     base_dir: &'a Path,
-    base_version: &'a str,
     anchors: (u16, u16),
 }
 
@@ -115,7 +113,6 @@ impl Ctx<'_> {
     ) -> Labeling<'b> {
         Labeling {
             dataset: self.base_dir,
-            model_version: self.base_version,
             pool: self.base,
             truth: &self.world.truth,
             ledger,
@@ -157,8 +154,7 @@ impl Ctx<'_> {
                 score_seconds = self.world.score_pool(outputs, &ds, &version)?;
                 let pool =
                     Pool::load(&ds, Some(&version), Needs { scores: None, embeddings: false }, &no_progress)?;
-                let lab =
-                    Labeling { dataset: &ds, model_version: &version, pool: &pool, ..base.clone_parts() };
+                let lab = Labeling { dataset: &ds, pool: &pool, ..base.clone_parts() };
                 lab.iterate(it, c.budget)?;
                 std::fs::remove_dir_all(&ds)
                     .map_err(|e| ExperimentError::Io { path: ds.clone(), source: e })?;
@@ -237,7 +233,6 @@ impl<'a> Labeling<'a> {
     fn clone_parts(&self) -> Labeling<'a> {
         Labeling {
             dataset: self.dataset,
-            model_version: self.model_version,
             pool: self.pool,
             truth: self.truth,
             ledger: self.ledger,
