@@ -38,7 +38,7 @@ pub fn run() -> ExitCode {
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("tessera: error: {e:#}");
+            eprintln!("tessera: error: {}", crate::exit::message(&e));
             crate::exit::code(crate::exit::domain(&e))
         }
     }

@@ -10,6 +10,10 @@
 //!
 //! The domain is the first error in the chain that knows its own; errors the binary raises
 //! itself about its arguments are the user's, a bare I/O error is external.
+//!
+//! The message ([`message`]) prints each cause once: many errors put their cause's text in
+//! their own message *and* expose the cause as their `source`, so printing the chain as it is
+//! repeated the same text two to four times (issue 15, item 10).
 
 use std::process::ExitCode;
 
@@ -69,4 +73,54 @@ pub fn domain(e: &anyhow::Error) -> Domain {
         }
     }
     Domain::User
+}
+
+/// The error's chain, outermost first, joined by `": "`, leaving out every cause whose text
+/// the message already holds (an error that quotes its source and also exposes it).
+pub fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("reading parquet f.parquet: {source}")]
+    struct Quotes {
+        source: std::io::Error,
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("opening the dataset")]
+    struct Adds {
+        #[source]
+        source: Quotes,
+    }
+
+    /// Issue 15, item 10: `{:#}` printed "reading parquet f.parquet: bad magic: bad magic".
+    #[test]
+    fn issue_15_10_each_cause_is_printed_once() {
+        let io = std::io::Error::other("bad magic");
+        let e = anyhow::Error::new(Adds { source: Quotes { source: io } }).context("tessera select");
+        assert_eq!(
+            format!("{e:#}"),
+            "tessera select: opening the dataset: reading parquet f.parquet: bad magic: bad magic"
+        );
+        assert_eq!(message(&e), "tessera select: opening the dataset: reading parquet f.parquet: bad magic");
+        // A cause with new text is kept.
+        let e = anyhow::anyhow!("the disk is full").context("committing");
+        assert_eq!(message(&e), "committing: the disk is full");
+    }
 }

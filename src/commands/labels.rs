@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use tessera_labels::{GroundTruth, LedgerDir, Recorded, Request, oracle_answer, read_returned};
+use tessera_labels::{
+    EMPTY_REGIONS_KEY, GroundTruth, IngestOptions, LedgerDir, Recorded, Request, empty_regions_value,
+    from_answer, oracle_answer, read_returned,
+};
 use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
 use tessera_store::tables::read_committed_batch;
@@ -59,6 +62,15 @@ enum LabelsCommand {
         /// Cost model (JSON); default: 1 per actor.
         #[arg(long)]
         cost_model: Option<PathBuf>,
+        /// Every requested region the file lists no label for was inspected and holds no
+        /// actor. Without it, such a region must be declared empty in the file (a JSONL
+        /// `{"empty": true, …}` record, or the Parquet metadata key `tessera.empty_regions`,
+        /// which `tessera oracle` writes) or the file is refused.
+        #[arg(long)]
+        unlisted_empty: bool,
+        /// How far (metres) a returned box may lie outside the region it was returned through.
+        #[arg(long, default_value_t = tessera_labels::DEFAULT_REGION_MARGIN_M)]
+        region_margin: f64,
     },
 }
 
@@ -79,14 +91,20 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
     let answer = oracle_answer(&request, &truth)?;
     let mut builder = LabelsBuilder::new();
     answer.rows.iter().for_each(|r| builder.push(r));
-    let mut file = ParquetFile::create(Table::Labels, &args.out, WriteOptions::default())?;
+    // The oracle answers every requested region: one it returned nothing through is empty,
+    // and the file says so (`tessera labels ingest` refuses silence).
+    let answered = from_answer(&answer, &request)?;
+    let metadata = [(EMPTY_REGIONS_KEY.to_owned(), empty_regions_value(&answered.empty_regions))].into();
+    let mut file =
+        ParquetFile::create_with_metadata(Table::Labels, &args.out, WriteOptions::default(), metadata)?;
     file.write(&builder.finish()?)?;
     let committed = file.commit()?;
     eprintln!(
-        "oracle: {} labels ({} distinct actors) for {} regions of batch {} -> {}",
+        "oracle: {} labels ({} distinct actors) for {} regions ({} empty) of batch {} -> {}",
         answer.rows.len(),
         answer.unique().len(),
         request.region_count(),
+        answered.empty_regions.len(),
         request.batch_id,
         committed.path.display()
     );
@@ -96,9 +114,13 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
 /// Runs `tessera labels ...`.
 pub fn run(args: LabelsArgs) -> Result<()> {
     match args.command {
-        LabelsCommand::Ingest { batch, labels, ledger, data, cost_model } => {
+        LabelsCommand::Ingest { batch, labels, ledger, data, cost_model, unlisted_empty, region_margin } => {
+            if !(region_margin.is_finite() && region_margin >= 0.0) {
+                anyhow::bail!("--region-margin must be a finite number of metres >= 0, got {region_margin}");
+            }
             let request = request(&batch, &data)?;
-            let returned = read_returned(&labels, &request)?;
+            let options = IngestOptions { region_margin_m: region_margin, unlisted_empty };
+            let returned = read_returned(&labels, &request, &options)?;
             for field in &returned.ignored_fields {
                 eprintln!("labels: ignored unknown field {field:?} in {}", labels.display());
             }
@@ -109,12 +131,14 @@ pub fn run(args: LabelsArgs) -> Result<()> {
             }
             match dir.ingest(&request, &returned, &cost_model, tessera_labels::now_us())? {
                 Recorded::Appended { ledger, cost, .. } => eprintln!(
-                    "labels: batch {} recorded: true cost {:.2} (estimated {:.2}), {} actors returned, {} already labeled -> {}",
+                    "labels: batch {} recorded: true cost {:.2} (estimated {:.2}), {} actors returned, {} already labeled, {} of {} regions empty -> {}",
                     request.batch_id,
                     cost.total,
                     cost.estimated,
                     cost.returned_actors,
                     cost.relabeled_actors,
+                    returned.empty_regions.len(),
+                    request.region_count(),
                     ledger.display()
                 ),
                 Recorded::AlreadyIngested { ledger } => {

@@ -48,3 +48,19 @@ fn issue_15_8_a_zero_budget_is_refused() {
     assert!(err.contains("--budget must be greater than 0"), "{err}");
     assert!(!dir.exists(), "nothing written");
 }
+
+/// Issue 15, item 10: a Parquet error was printed three times ("reading parquet F: Parquet
+/// error: X: Parquet error: X"), because errors quote their cause and also expose it.
+#[test]
+fn issue_15_10_each_cause_is_printed_once() {
+    let dir = temp_dir("issue-15-10-once");
+    std::fs::create_dir_all(dir.join("truth")).unwrap();
+    std::fs::write(dir.join("truth/labels.parquet"), "not parquet at all").unwrap();
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let o = run(&["loop", "--truth", &p("truth"), "--data", &p("data"), "--out", &p("out")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("labels.parquet"), "{err}");
+    assert_eq!(err.matches("Corrupt footer").count(), 1, "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

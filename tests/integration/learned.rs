@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::path::Path;
 use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use tessera_aggregate::{Dataset, DatasetConfig};
@@ -16,9 +16,7 @@ use tessera_learn::{LEARNED_MODEL_VERSION, TrainConfig, TrainingSet, checkpoint,
 use tessera_sim::{SimConfig, Simulator, encode_scene};
 use tessera_testkit::parquet_files_under;
 
-use crate::util::{temp_dir, tessera};
-
-const WATCHDOG: Duration = Duration::from_secs(240);
+use crate::util::{temp_dir, tessera, wait};
 
 fn rows(root: &Path, table: &str) -> Vec<String> {
     let mut all = Vec::new();
@@ -32,18 +30,6 @@ fn rows(root: &Path, table: &str) -> Vec<String> {
     }
     all.sort();
     all
-}
-
-fn wait(mut child: std::process::Child, what: &str) -> std::process::Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > WATCHDOG {
-            let _ = child.kill();
-            panic!("watchdog: {what} did not finish");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
 }
 
 #[test]

@@ -1,10 +1,12 @@
 //! End-to-end tests of the `tessera` binary: one entry point, one module per area.
 //! Regression tests are named after the issue they pin (`issue_N_...`).
 
+mod batch_files;
 mod demo;
 mod edges;
 mod learned;
 mod pipeline;
+mod readme;
 mod schema_cli;
 mod sim_cli;
 mod util;

@@ -14,10 +14,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use tessera_testkit::{files_under, parquet_files_under};
 
-use crate::util::{python, repo_root, temp_dir, tessera};
-
-/// Generous: a watchdog, not a performance bound.
-const WATCHDOG: Duration = Duration::from_secs(240);
+use crate::util::{WATCHDOG, python, repo_root, temp_dir, tessera, wait};
 
 fn service(name: &str) -> String {
     format!("it{}{name}", std::process::id())
@@ -73,22 +70,6 @@ fn worker(service: &str, id: u32, first: u64, scenes: u64, config: &Path) -> Chi
         .stderr(Stdio::piped())
         .spawn()
         .expect("worker starts")
-}
-
-/// Waits for a child under the watchdog; panics (after killing it) if it does not finish.
-fn wait(mut child: Child, what: &str) -> std::process::Output {
-    let start = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if start.elapsed() > WATCHDOG {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!("watchdog: {what} did not finish; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// Scene id → how many times it appears in the committed `table`. Opens every file (an

@@ -1,7 +1,27 @@
 //! Helpers shared by the integration tests.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
+
+/// Generous: a watchdog, not a performance bound.
+pub const WATCHDOG: Duration = Duration::from_secs(240);
+
+/// Waits for a child under the [`WATCHDOG`]; panics (after killing it) if it does not finish.
+pub fn wait(mut child: Child, what: &str) -> Output {
+    let start = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!("watchdog: {what} did not finish; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
 
 /// The built `tessera` binary.
 pub fn tessera() -> Command {

@@ -15,8 +15,9 @@
 //!    cost estimates use — one row per (actor, region it came through).
 //! 3. **Ingest** ([`read_returned`], `ingest`, `jsonl`): real annotation teams return
 //!    Parquet (`labels` table) or JSONL; every row is validated (finite numbers, known
-//!    codes, positive sizes, the right batch, a requested region), errors naming file,
-//!    row/line and field.
+//!    codes, positive sizes, the right batch, a requested region, a box near that region),
+//!    errors naming file, row/line and field; every requested region must be labeled or
+//!    declared empty ([`IngestOptions`](crate::IngestOptions)).
 //! 4. **True cost** ([`true_cost`], `cost`): the cost model over the actors that came back,
 //!    each actor once per scene, nothing again for actors and scenes earlier batches labeled;
 //!    per region, the cost of the actors first attributed to it (lowest region index).
@@ -34,16 +35,17 @@
 //! Everything is deterministic: requests are sorted, the oracle's rows are ordered, random
 //! choices come from seeded streams, and the only clock (`recorded_at`) is a parameter.
 
+mod answered;
 mod cost;
 mod ground_truth;
 mod ingest;
 mod initial;
-mod jsonl;
 mod ledger;
 mod manifest;
 mod oracle;
 mod request;
 
+pub use answered::{DEFAULT_REGION_MARGIN_M, EMPTY_REGIONS_KEY, IngestOptions, empty_regions_value};
 pub use cost::{PriorLabels, RegionCost, TrueCost, true_cost};
 pub use ground_truth::{GroundTruth, GroundTruthError};
 pub use ingest::{IngestError, Location, Returned, from_answer, read_returned};

@@ -22,6 +22,7 @@
 
 mod atomic;
 pub mod layout;
+mod narrow;
 mod parquet_file;
 mod read;
 pub mod space;
@@ -32,5 +33,5 @@ pub use atomic::{
     remove_stale_in_progress, stage_bytes, sync_dir, write_atomic,
 };
 pub use parquet_file::{ParquetFile, StoreError, WriteOptions};
-pub use read::{Columns, TableReadError, read_parquet, read_rows};
+pub use read::{Columns, TableReadError, read_key_value, read_parquet, read_rows};
 pub use tables::{LabelReadError, LabelRow, LabelsBuilder};

@@ -1,6 +1,7 @@
 //! One Parquet file of a table, written under its in-progress name and committed atomically
 //! ([`AtomicFile`]).
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 
 use arrow_array::RecordBatch;
@@ -100,7 +101,19 @@ impl std::fmt::Debug for ParquetFile {
 impl ParquetFile {
     /// Starts `dest` (its directory is created if needed). Fails if `dest` exists.
     pub fn create(table: Table, dest: impl Into<PathBuf>, options: WriteOptions) -> Result<Self, StoreError> {
-        Self::on(table, AtomicFile::create(dest)?, options)
+        Self::on(table, AtomicFile::create(dest)?, options, HashMap::new())
+    }
+
+    /// Like [`create`](Self::create), with `metadata` added to the table's schema metadata
+    /// (so pyarrow, which reads the Arrow schema stored in the file, keeps it when it rewrites
+    /// the file); read back with [`read_key_value`](crate::read_key_value).
+    pub fn create_with_metadata(
+        table: Table,
+        dest: impl Into<PathBuf>,
+        options: WriteOptions,
+        metadata: HashMap<String, String>,
+    ) -> Result<Self, StoreError> {
+        Self::on(table, AtomicFile::create(dest)?, options, metadata)
     }
 
     /// Like [`create`](Self::create), with the in-progress name chosen by the caller (it must
@@ -112,10 +125,15 @@ impl ParquetFile {
         temp_name: &str,
         options: WriteOptions,
     ) -> Result<Self, StoreError> {
-        Self::on(table, AtomicFile::create_named(dest, temp_name)?, options)
+        Self::on(table, AtomicFile::create_named(dest, temp_name)?, options, HashMap::new())
     }
 
-    fn on(table: Table, file: AtomicFile, options: WriteOptions) -> Result<Self, StoreError> {
+    fn on(
+        table: Table,
+        file: AtomicFile,
+        options: WriteOptions,
+        metadata: HashMap<String, String>,
+    ) -> Result<Self, StoreError> {
         let temp = file.temp_path().to_owned();
         let dest = file.dest().to_owned();
         let zstd = ZstdLevel::try_new(options.zstd_level)
@@ -134,7 +152,13 @@ impl ParquetFile {
                 props = props.set_column_dictionary_enabled(ColumnPath::from(field.name().as_str()), true);
             }
         }
-        let writer = ArrowWriter::try_new(file, table.schema(), Some(props.build()))
+        let mut schema = table.schema();
+        if !metadata.is_empty() {
+            let mut all = schema.metadata().clone();
+            all.extend(metadata);
+            schema = std::sync::Arc::new(schema.as_ref().clone().with_metadata(all));
+        }
+        let writer = ArrowWriter::try_new(file, schema, Some(props.build()))
             .map_err(|source| StoreError::Parquet { path: temp, source })?;
         Ok(Self { table, dest, writer, rows: 0 })
     }

@@ -76,20 +76,35 @@ impl ErrorDomain for TableReadError {
     }
 }
 
-/// Every record batch of a Parquet file.
-pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, TableReadError> {
-    let pq = |source| TableReadError::Parquet { path: path.to_owned(), source };
+/// The reader of the Parquet file at `path`, its footer read.
+fn open_parquet(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, TableReadError> {
     let file = File::open(path).map_err(|source| TableReadError::Io {
         action: "opening",
         path: path.to_owned(),
         source,
     })?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(pq)?
-        .with_batch_size(64 * 1024)
-        .build()
-        .map_err(pq)?;
-    reader.map(|b| b.map_err(|e| pq(e.into()))).collect()
+    ParquetRecordBatchReaderBuilder::try_new(file)
+        .map_err(|source| TableReadError::Parquet { path: path.to_owned(), source })
+}
+
+/// Every record batch of a Parquet file.
+pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, TableReadError> {
+    let pq = |source| TableReadError::Parquet { path: path.to_owned(), source };
+    let reader = open_parquet(path)?.with_batch_size(64 * 1024).build().map_err(pq)?;
+    // Other writers' string and list layouts (Polars: large_string, large_list) are read as
+    // the table types (`narrow`).
+    reader.map(|b| b.and_then(crate::narrow::narrow_batch).map_err(|e| pq(e.into()))).collect()
+}
+
+/// The value of `key` in the metadata of the Parquet file at `path` — its Arrow schema's
+/// metadata, or else the footer's key-value pairs — whether or not the file has rows.
+pub fn read_key_value(path: &Path, key: &str) -> Result<Option<String>, TableReadError> {
+    let builder = open_parquet(path)?;
+    if let Some(value) = builder.schema().metadata().get(key) {
+        return Ok(Some(value.clone()));
+    }
+    let pairs = builder.metadata().file_metadata().key_value_metadata();
+    Ok(pairs.into_iter().flatten().rev().find(|kv| kv.key == key).and_then(|kv| kv.value.clone()))
 }
 
 /// Typed access to the columns of one record batch of a file, with errors naming the file,
