@@ -17,7 +17,7 @@
 //!    Parquet (`labels` table) or JSONL; every row is validated (finite numbers, known
 //!    codes, positive sizes, the right batch, a requested region, a box near that region),
 //!    errors naming file, row/line and field; every requested region must be labeled or
-//!    declared empty ([`IngestOptions`](crate::IngestOptions)).
+//!    declared empty ([`IngestOptions`]).
 //! 4. **True cost** ([`true_cost`], `cost`): the cost model over the actors that came back,
 //!    each actor once per scene, nothing again for actors and scenes earlier batches labeled;
 //!    per region, the cost of the actors first attributed to it (lowest region index).
