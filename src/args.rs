@@ -7,7 +7,9 @@ use anyhow::{Context, Result, bail};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, ValueEnum};
 use tessera_core::CostModel;
-use tessera_select::{Criterion, Fine, Level, SceneRanking, Strategy, StrategyConfig, StrategyParams};
+use tessera_select::{
+    Criterion, Fine, Level, ReserveConfig, SceneRanking, Strategy, StrategyConfig, StrategyParams,
+};
 use tessera_sim::{SIM_MODEL_VERSION, SimConfig, Simulator};
 
 /// Reads a cost model file, or the paper's model.
@@ -180,4 +182,40 @@ impl StrategyArgs {
         config.set_params(&params);
         config
     }
+}
+
+/// The budget reserve (shared by `select`, `loop` and `demo`; docs/budget-reserve.md).
+#[derive(Debug, Args)]
+pub struct ReserveArgs {
+    /// Probability that an iteration's true cost stays within its budget: each batch is
+    /// selected short of the budget by a reserve calibrated from the ledger's estimated and
+    /// true costs, and regions where the model detects nothing are charged what the ledger
+    /// says they cost. Without history, a first batch spends half the budget.
+    #[arg(long, default_value_t = 0.9)]
+    pub reserve_quantile: f64,
+    /// No reserve: the estimate spends the whole budget and regions without detections are
+    /// free, so the true cost may overshoot the budget.
+    #[arg(long)]
+    pub no_reserve: bool,
+}
+
+impl ReserveArgs {
+    /// The reserve configuration (validated by the selector).
+    pub fn config(&self) -> Result<ReserveConfig> {
+        if self.no_reserve {
+            return Ok(ReserveConfig::Off);
+        }
+        let config = ReserveConfig::with_quantile(self.reserve_quantile);
+        config.validate().context("invalid --reserve-quantile")?;
+        Ok(config)
+    }
+}
+
+/// A line naming an overshoot of `budget` by `spent`, or `None` within budget.
+pub fn overshoot_note(spent: f64, budget: f64) -> Option<String> {
+    (spent > budget).then(|| {
+        let over = spent - budget;
+        let pct = if budget > 0.0 { 100.0 * over / budget } else { f64::INFINITY };
+        format!("OVERSHOOT: true cost {spent:.2} exceeds the budget {budget:.2} by {over:.2} ({pct:.1} %)")
+    })
 }

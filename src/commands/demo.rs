@@ -17,9 +17,12 @@ use tessera_active::{LoopContext, run_iteration};
 use tessera_core::CostModel;
 use tessera_labels::{GroundTruth, LedgerDir};
 use tessera_select::{
-    Coarse, Criterion, Fine, Needs, Pool, RandomRegions, RandomScenes, StrategyConfig, no_progress,
+    Coarse, Criterion, Fine, Needs, Pool, RandomRegions, RandomScenes, ReserveConfig, StrategyConfig,
+    no_progress,
 };
 use tessera_sim::{SimConfig, Simulator, label_rows};
+
+use crate::args::{ReserveArgs, overshoot_note};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
 ///
@@ -52,6 +55,32 @@ pub struct DemoArgs {
     /// Output directory (created; must be empty or a previous demo's).
     #[arg(long, default_value = "tessera-demo")]
     out: PathBuf,
+    /// Strategies compared (comma-separated; fine takes --min-actors, the others their
+    /// defaults).
+    #[arg(long, value_delimiter = ',', default_values_t = DEFAULT_STRATEGIES.map(String::from))]
+    strategies: Vec<String>,
+    #[command(flatten)]
+    reserve: ReserveArgs,
+}
+
+/// The strategies the demo compares by default.
+const DEFAULT_STRATEGIES: [&str; 4] = [Fine::NAME, Coarse::NAME, RandomRegions::NAME, RandomScenes::NAME];
+
+/// What one iteration of a strategy spent.
+#[derive(Debug, Clone, Serialize)]
+pub struct IterationResult {
+    /// Iteration.
+    pub iteration: u32,
+    /// Batches (the first and its top-ups).
+    pub batches: u32,
+    /// Estimated cost of what was selected.
+    pub estimated: f64,
+    /// True cost spent.
+    pub cost: f64,
+    /// Budget of the iteration.
+    pub budget: f64,
+    /// `max(0, cost − budget)`.
+    pub overshoot: f64,
 }
 
 /// What one strategy bought, summed over its iterations.
@@ -71,6 +100,12 @@ pub struct StrategyResult {
     pub cost: f64,
     /// Budget given (all iterations).
     pub budget: f64,
+    /// Overshoot summed over the iterations (each `max(0, true cost − budget)`).
+    pub overshoot: f64,
+    /// Iterations whose true cost exceeded the budget.
+    pub iterations_over: u32,
+    /// Each iteration's spend.
+    pub iterations: Vec<IterationResult>,
     /// Share of labeled actors that move.
     pub moving_share: f64,
     /// Moving actors per unit of cost.
@@ -114,10 +149,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
     .context("reading the scored pool")?;
 
     let mut results = Vec::new();
-    for strategy in strategies(args.min_actors) {
+    let reserve = args.reserve.config()?;
+    for strategy in strategies(&args.strategies, args.min_actors)? {
         let name = strategy.name();
-        let r = run_strategy(&args, strategy, &dataset, &pool, &truth, &moving)?;
-        eprintln!("demo: {name}: {} actors in {} scenes for {:.0} cost units", r.actors, r.scenes, r.cost);
+        let r = run_strategy(&args, strategy, reserve, &dataset, &pool, &truth, &moving)?;
+        eprintln!(
+            "demo: {name}: {} actors in {} scenes for {:.0} cost units; {} of {} iterations overshot (by {:.0} in all)",
+            r.actors, r.scenes, r.cost, r.iterations_over, args.iterations, r.overshoot
+        );
         results.push(r);
     }
     print_comparison(&args, &results);
@@ -215,13 +254,14 @@ fn wait_status(child: &mut Child) -> Result<std::process::ExitStatus> {
 }
 
 /// The strategies compared, each with the demo's parameters.
-fn strategies(m: u32) -> [StrategyConfig; 4] {
-    [
-        StrategyConfig::Fine(Fine { m, ..Fine::default() }),
-        StrategyConfig::Coarse(Coarse::default()),
-        StrategyConfig::RandomRegions(RandomRegions::default()),
-        StrategyConfig::RandomScenes(RandomScenes),
-    ]
+fn strategies(names: &[String], m: u32) -> Result<Vec<StrategyConfig>> {
+    names
+        .iter()
+        .map(|name| match name.parse::<StrategyConfig>()? {
+            StrategyConfig::Fine(f) => Ok(StrategyConfig::Fine(Fine { m, ..f })),
+            other => Ok(other),
+        })
+        .collect()
 }
 
 /// The strategy's iterations (select → oracle → true cost → ledger, topped up to the
@@ -229,6 +269,7 @@ fn strategies(m: u32) -> [StrategyConfig; 4] {
 fn run_strategy(
     args: &DemoArgs,
     strategy: StrategyConfig,
+    reserve: ReserveConfig,
     dataset: &Path,
     pool: &Pool,
     truth: &GroundTruth,
@@ -247,9 +288,22 @@ fn run_strategy(
         budget: args.budget,
         seed: args.seed,
         cost_model: CostModel::PAPER,
+        reserve,
     };
+    let mut iterations = Vec::new();
     for iteration in 1..=args.iterations {
-        run_iteration(&ctx, iteration)?;
+        let r = run_iteration(&ctx, iteration)?;
+        if let Some(note) = overshoot_note(r.spent, r.budget) {
+            eprintln!("demo: {name}: iteration {iteration}: {note}");
+        }
+        iterations.push(IterationResult {
+            iteration,
+            batches: r.batches,
+            estimated: r.estimated,
+            cost: r.spent,
+            budget: r.budget,
+            overshoot: r.overshoot(),
+        });
     }
     let state = ledger.read()?;
     let actors = state.labeled_actors();
@@ -274,6 +328,9 @@ fn run_strategy(
         regions: regions.len() as u64,
         cost,
         budget: args.budget * args.iterations as f64,
+        overshoot: iterations.iter().map(|i| i.overshoot).sum(),
+        iterations_over: iterations.iter().filter(|i| i.overshoot > 0.0).count() as u32,
+        iterations,
         moving_share: if actors.is_empty() { 0.0 } else { moving_n as f64 / actors.len() as f64 },
         moving_per_cost: per(moving_n as f64),
         entropy_per_cost: per(entropy),
@@ -290,18 +347,27 @@ fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
     );
     let _ = writeln!(
         out,
-        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>9} {:>13} {:>15}",
-        "strategy", "actors", "scenes", "regions", "cost", "moving %", "moving/cost", "H_P per cost"
+        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9} {:>13} {:>15}",
+        "strategy",
+        "actors",
+        "scenes",
+        "regions",
+        "cost",
+        "overshoot",
+        "moving %",
+        "moving/cost",
+        "H_P per cost"
     );
     for r in results {
         let _ = writeln!(
             out,
-            "{:<16} {:>8} {:>8} {:>8} {:>9.0} {:>8.1}% {:>13.3} {:>15.3}",
+            "{:<16} {:>8} {:>8} {:>8} {:>9.0} {:>10.0} {:>8.1}% {:>13.3} {:>15.3}",
             r.strategy,
             r.actors,
             r.scenes,
             r.regions,
             r.cost,
+            r.overshoot,
             100.0 * r.moving_share,
             r.moving_per_cost,
             r.entropy_per_cost

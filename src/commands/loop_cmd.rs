@@ -9,7 +9,7 @@ use tessera_active::{LoopContext, label_initial_set, run_iteration};
 use tessera_labels::{GroundTruth, LedgerDir, build_manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
-use crate::args::{StrategyArgs, load_cost_model};
+use crate::args::{ReserveArgs, StrategyArgs, load_cost_model, overshoot_note};
 
 /// Run N active-learning iterations: select, label through the simulated oracle, top up with
 /// true costs, record, write the partial-supervision manifest, retrain.
@@ -50,12 +50,16 @@ pub struct LoopArgs {
     cost_model: Option<PathBuf>,
     #[command(flatten)]
     strategy: StrategyArgs,
+    #[command(flatten)]
+    reserve: ReserveArgs,
 }
 
 /// Runs `tessera loop`.
 pub fn run(args: LoopArgs) -> Result<()> {
     let cost_model = load_cost_model(args.cost_model.as_ref())?;
     let strategy = args.strategy.config();
+    let reserve = args.reserve.config()?;
+    let mut over = 0u32;
     let needs = Needs { scores: None, embeddings: false };
     let (ledger, _) = LedgerDir::open(args.out.join("ledger"))?;
     let truth = GroundTruth::read_dir(&args.truth, None)?;
@@ -76,6 +80,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
             budget: args.budget,
             seed: args.strategy.seed,
             cost_model,
+            reserve,
         };
         if iteration == 0 {
             let cost = label_initial_set(&ctx, args.initial)?;
@@ -84,9 +89,17 @@ pub fn run(args: LoopArgs) -> Result<()> {
         }
         let r = run_iteration(&ctx, iteration)?;
         eprintln!(
-            "loop: iteration {iteration}: {} batches, estimated {:.0}, true cost {:.0} of {:.0}",
-            r.batches, r.estimated, r.true_cost, args.budget
+            "loop: iteration {iteration}: {} batches, estimated {:.0}, true cost {:.0} of {:.0}, overshoot {:.0}",
+            r.batches,
+            r.estimated,
+            r.spent,
+            args.budget,
+            r.overshoot()
         );
+        if let Some(note) = overshoot_note(r.spent, args.budget) {
+            over += 1;
+            eprintln!("loop: iteration {iteration}: {note}");
+        }
         let state = ledger.read()?;
         let extent = |scene: u64| pool.scene_index(scene).map(|s| pool.extent(s));
         let rows = build_manifest(&state, extent, args.anchors.rows(), args.anchors.cols())?;
@@ -108,5 +121,9 @@ pub fn run(args: LoopArgs) -> Result<()> {
             }
         }
     }
+    eprintln!(
+        "loop: {over} of {} iterations overshot the budget {:.0} (true cost above it)",
+        args.iterations, args.budget
+    );
     Ok(())
 }

@@ -10,7 +10,7 @@ use tessera_active::IterationSpent;
 use tessera_core::Budget;
 use tessera_select::{ProgressEvent, SelectConfig};
 
-use crate::args::{StrategyArgs, load_cost_model};
+use crate::args::{ReserveArgs, StrategyArgs, load_cost_model, overshoot_note};
 use crate::progress::ProgressBar;
 
 /// Select the next labeling batch from committed score tables, under a budget.
@@ -46,6 +46,8 @@ pub struct SelectArgs {
     /// Output directory for the batch files.
     #[arg(long)]
     out: PathBuf,
+    #[command(flatten)]
+    reserve: ReserveArgs,
 }
 
 impl SelectArgs {
@@ -65,6 +67,7 @@ impl SelectArgs {
             iteration: self.iteration,
             batch_id: self.batch_id.clone(),
             cost_model: load_cost_model(self.cost_model.as_ref())?,
+            reserve: self.reserve.config()?,
         })
     }
 }
@@ -81,8 +84,11 @@ pub fn run(args: SelectArgs) -> Result<()> {
         } else {
             String::new()
         };
+        let over = (spent.cost - args.budget).max(0.0);
+        if let Some(note) = overshoot_note(spent.cost, args.budget) {
+            eprintln!("select: iteration {}: {note}{pending}", args.iteration);
+        }
         let Some(remaining) = spent.remaining(args.budget, &config.cost_model) else {
-            let over = (spent.cost - args.budget).max(0.0);
             writeln!(
                 std::io::stdout(),
                 "iteration {}: {:.2} of the budget {:.2} is spent{pending}; nothing left to top up (overshoot {over:.2})",
@@ -141,6 +147,12 @@ pub fn run(args: SelectArgs) -> Result<()> {
             outcome.files.parquet.display()
         );
         return Ok(());
+    }
+    if let Some(plan) = outcome.summary.reserve.filter(|p| p.basis == tessera_select::Basis::Pilot) {
+        eprintln!(
+            "select: the ledger has too little history to calibrate the budget reserve: a pilot batch of {:.2} of {:.2}; top up with --continue once its labels return (--no-reserve spends it all)",
+            plan.selection_budget, plan.budget
+        );
     }
     if outcome.batch.rows.is_empty() {
         eprintln!("select: no candidate fits the budget of {:.2}", config.budget.get());

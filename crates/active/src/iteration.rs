@@ -10,7 +10,7 @@ use tessera_labels::{
     GroundTruth, InitialConfig, InitialMode, InitialScene, LedgerDir, Recorded, Request, from_answer,
     initial_set, oracle_answer,
 };
-use tessera_select::{Pool, SelectConfig, Strategy, StrategyConfig, no_progress};
+use tessera_select::{Pool, ReserveConfig, SelectConfig, Strategy, StrategyConfig, no_progress};
 
 use crate::error::ActiveError;
 use crate::spent::IterationSpent;
@@ -37,6 +37,10 @@ pub struct LoopContext<'a> {
     pub seed: u64,
     /// Cost model of estimates and true costs.
     pub cost_model: CostModel,
+    /// The budget reserve of every batch (`tessera_select::ReserveConfig`): the first batch
+    /// is selected short of the budget so that its true cost stays within it; the top-ups
+    /// fill toward the budget with true costs, each with its own reserve.
+    pub reserve: ReserveConfig,
 }
 
 /// What one iteration spent.
@@ -48,6 +52,23 @@ pub struct IterationReport {
     pub estimated: f64,
     /// True cost of what came back.
     pub true_cost: f64,
+    /// The iteration's budget.
+    pub budget: f64,
+    /// What the ledger records the iteration spent in all (true costs; estimates of regions
+    /// still awaiting labels): this run's batches and any recorded before it.
+    pub spent: f64,
+}
+
+impl IterationReport {
+    /// How far the iteration's spend exceeds its budget: `max(0, spent − budget)`.
+    pub fn overshoot(&self) -> f64 {
+        (self.spent - self.budget).max(0.0)
+    }
+
+    /// Whether the iteration spent more than its budget.
+    pub fn overshot(&self) -> bool {
+        self.spent > self.budget
+    }
 }
 
 /// Most batches per iteration: the first and its top-ups (each spends what the previous
@@ -56,14 +77,16 @@ pub const MAX_PARTS: usize = 4;
 
 /// Runs iteration `iteration`: a batch, then top-ups until the budget is spent or nothing fits
 /// (the ledger's [`IterationSpent::remaining`], the rule of `tessera select --continue`), at
-/// most [`MAX_PARTS`] batches. Batch `part` (the iteration's batches in the ledger so far: 0
+/// most [`MAX_PARTS`] batches, each selected under `ctx.reserve`. The report's
+/// [`IterationReport::overshoot`] says by how much the true spend exceeded the budget. Batch `part` (the iteration's batches in the ledger so far: 0
 /// for the first) is `<strategy>-it<iteration>-part<part>`, selected with seed
 /// `seed + 1000 · iteration + part`.
 pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationReport> {
-    let mut report = IterationReport::default();
+    let mut report = IterationReport { budget: ctx.budget, ..IterationReport::default() };
     let name = ctx.strategy.name();
     for _ in 0..MAX_PARTS {
         let spent = IterationSpent::of(&ctx.ledger.read()?, iteration);
+        report.spent = spent.cost;
         let Some(remaining) = spent.remaining(ctx.budget, &ctx.cost_model) else { break };
         let part = spent.batches as u64;
         let config = SelectConfig {
@@ -77,6 +100,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
             iteration,
             batch_id: Some(format!("{name}-it{iteration}-part{part}")),
             cost_model: ctx.cost_model,
+            reserve: ctx.reserve,
         };
         let outcome = tessera_select::run(&config, &no_progress)
             .map_err(|source| ActiveError::Select { strategy: name, source })?;
@@ -87,6 +111,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
         report.estimated += outcome.summary.estimated_spend;
         report.true_cost += label(ctx, &Request::from_batch(&outcome.batch, |id| ctx.pool.extent_of(id))?)?;
     }
+    report.spent = IterationSpent::of(&ctx.ledger.read()?, iteration).cost;
     Ok(report)
 }
 

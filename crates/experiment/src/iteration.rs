@@ -46,6 +46,9 @@ impl Labeling<'_> {
             budget,
             seed: self.seed,
             cost_model: self.cost_model,
+            // The committed run (docs/experiments/learned-model) was made without the budget
+            // reserve; keeping it off keeps that run reproducible.
+            reserve: tessera_select::ReserveConfig::Off,
         }
     }
 

@@ -201,6 +201,8 @@ fn child(job: &Job) {
             iteration: it as u32,
             batch_id: None,
             cost_model: CostModel::PAPER,
+            // The benchmark times the selection of the whole budget (as in benches/RESULTS.md).
+            reserve: tessera_select::ReserveConfig::Off,
         };
         let t = Instant::now();
         if std::env::var_os("TESSERA_BENCH_PHASES").is_some() {

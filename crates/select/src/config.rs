@@ -19,6 +19,7 @@ use tessera_core::{Budget, CostModel};
 
 use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::{Needs, Pool};
+use crate::reserve::ReserveConfig;
 use crate::strategies::{
     Coarse, CoreSet, Fine, LearnLoss, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
     StrategyParams,
@@ -237,13 +238,18 @@ pub struct SelectConfig {
     /// Cost model of the estimate.
     #[serde(default)]
     pub cost_model: CostModel,
+    /// The budget reserve that keeps the true cost within the budget
+    /// ([`ReserveConfig`], module `reserve`); default: calibrated, 90 % of iterations.
+    #[serde(default)]
+    pub reserve: ReserveConfig,
 }
 
 impl SelectConfig {
-    /// Checks the strategy parameters, the cost model and the batch id.
+    /// Checks the strategy parameters, the cost model, the reserve and the batch id.
     pub fn validate(&self) -> Result<(), SelectConfigError> {
         self.strategy.validate()?;
         self.cost_model.validate()?;
+        self.reserve.validate()?;
         if let Some(id) = &self.batch_id {
             tessera_core::BatchId::new(id.as_str())?;
         }

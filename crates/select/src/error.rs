@@ -224,13 +224,25 @@ pub enum ExcludeError {
         /// The pool's shape.
         pool: GridShape,
     },
+    /// A ledger row the budget reserve calibrates from has a NaN, infinite or negative cost.
+    #[error("ledger {path}: row {row}: {column} = {value} is not a cost (finite, non-negative)")]
+    BadCost {
+        /// The file.
+        path: PathBuf,
+        /// Row in the file.
+        row: u64,
+        /// `est_cost` or `true_cost`.
+        column: &'static str,
+        /// The value found.
+        value: f64,
+    },
 }
 
 impl ErrorDomain for ExcludeError {
     fn domain(&self) -> Domain {
         match self {
             ExcludeError::Read(e) => e.domain(),
-            ExcludeError::GridMismatch { .. } => Domain::User,
+            ExcludeError::GridMismatch { .. } | ExcludeError::BadCost { .. } => Domain::User,
         }
     }
 }

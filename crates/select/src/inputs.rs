@@ -1,5 +1,6 @@
 //! What determines a batch ([`BatchInputs`]): the committed data, the ledger, the whole
-//! strategy configuration, the budget, the cost model, the seed and the iteration.
+//! strategy configuration, the budget, the cost model, the seed, the iteration and the
+//! budget reserve.
 //!
 //! The default batch id is derived from all of them, so two selections that could differ get
 //! different ids, and an identical rerun gets the same id and finds its batch already written:
@@ -19,6 +20,7 @@ use tessera_schema::Table;
 use tessera_store::{TableReadError, layout};
 
 use crate::config::SelectConfig;
+use crate::reserve::ReserveConfig;
 
 /// Everything a selection's result depends on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +42,9 @@ pub struct BatchInputs {
     pub seed: u64,
     /// The iteration.
     pub iteration: u32,
+    /// The budget reserve (summaries written before it had none: [`ReserveConfig::Off`]).
+    #[serde(default = "ReserveConfig::absent")]
+    pub reserve: ReserveConfig,
 }
 
 fn fingerprint(root: &Path, files: &[std::path::PathBuf]) -> Result<String, TableReadError> {
@@ -80,6 +85,7 @@ impl BatchInputs {
             cost_model: config.cost_model,
             seed: config.seed,
             iteration: config.iteration,
+            reserve: config.reserve,
         })
     }
 
@@ -105,6 +111,7 @@ impl BatchInputs {
         check("cost_model", self.cost_model == other.cost_model);
         check("seed", self.seed == other.seed);
         check("iteration", self.iteration == other.iteration);
+        check("reserve", self.reserve == other.reserve);
         out
     }
 }

@@ -47,6 +47,7 @@ mod ledger;
 mod output;
 mod pool;
 mod read;
+mod reserve;
 mod run;
 // The random streams are the core's (`tessera_core::rng`); strategies name them `crate::rng`.
 pub(crate) use tessera_core::rng;
@@ -62,7 +63,10 @@ pub use ledger::{Exclusion, Ledger};
 pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch};
 pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneSpec, Scenes};
 pub use read::model_versions;
-pub use run::{SelectOutcome, load_pool, run, select};
+pub use reserve::{
+    Basis, Calibration, INITIAL, ReserveConfig, ReservePlan, normal_cdf, normal_quantile, selection_budget,
+};
+pub use run::{SelectOutcome, load_pool, run, select, select_with_reserve};
 pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
     StrategyParams, sq_dist, verify,

@@ -16,6 +16,7 @@ use crate::error::OutputError;
 use crate::inputs::BatchInputs;
 use crate::ledger::Exclusion;
 use crate::pool::Pool;
+use crate::reserve::{Basis, ReservePlan};
 use crate::strategies::Selection;
 
 /// The batch of a selection: its picks in selection order, with each region's bounds.
@@ -105,8 +106,21 @@ pub struct Summary {
     pub cost_model: CostModel,
     /// Budget.
     pub budget: f64,
-    /// Estimated spend (≤ budget).
+    /// Estimated spend (≤ budget): the model's estimate, the batch's `est_cost` summed.
     pub estimated_spend: f64,
+    /// What the selection charged against its budget: the estimate plus the reserve's
+    /// per-region overhead (`reserve.per_region_overhead`); ≤ `reserve.selection_budget`.
+    /// 0 in summaries written before the reserve.
+    #[serde(default)]
+    pub charged_spend: f64,
+    /// How the budget reserve set the selection budget (module `reserve`); absent in
+    /// summaries written before it.
+    #[serde(default)]
+    pub reserve: Option<ReservePlan>,
+    /// The probability, under the ledger's calibration, that the batch's true cost overshoots
+    /// `budget` (whatever the reserve mode); `None` without a calibration (no history).
+    #[serde(default)]
+    pub overshoot_risk: Option<f64>,
     /// Budget left.
     pub remaining: f64,
     /// Scenes with at least one region in the batch.
@@ -179,6 +193,9 @@ impl Summary {
             cost_model,
             budget,
             estimated_spend: spend,
+            charged_spend: spend,
+            reserve: None,
+            overshoot_risk: None,
             remaining: budget - spend,
             scenes_touched: cells.len() as u64,
             scenes_new,
@@ -216,6 +233,27 @@ impl fmt::Display for Summary {
             "  regions         {} in {} scenes ({} new) on a {} grid",
             self.regions, self.scenes_touched, self.scenes_new, self.grid
         )?;
+        if let Some(r) = &self.reserve {
+            let risk = match self.overshoot_risk {
+                Some(p) => format!("{:.1} %", 100.0 * p),
+                None => "unknown (no history)".into(),
+            };
+            let how = match r.basis {
+                Basis::Off => "off".to_owned(),
+                Basis::Pilot => {
+                    format!("pilot (too little history): {:.2} of {:.2}", r.selection_budget, r.budget)
+                }
+                Basis::Calibrated => format!(
+                    "calibrated at {:.4}: {:.2} of {:.2}, {:.4} per region",
+                    r.batch_quantile, r.selection_budget, r.budget, r.per_region_overhead
+                ),
+            };
+            writeln!(
+                f,
+                "  reserve         {how}; charged {:.2}; risk of overshooting {risk}",
+                self.charged_spend
+            )?;
+        }
         let a = &self.expected_actors;
         writeln!(
             f,

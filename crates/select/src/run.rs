@@ -1,18 +1,23 @@
 //! The batch job the CLI calls: load, exclude, select, verify, write — or nothing, when an
 //! identical run wrote the batch already.
 
+use std::collections::HashMap;
 use std::path::Path;
+
+use tessera_core::{Budget, CostModel};
 
 use tessera_store::TableReadError;
 use tessera_store::tables::{Batch, BatchFiles, read_batch};
 
 use crate::config::SelectConfig;
-use crate::error::SelectError;
+use crate::cost::SceneCoster;
+use crate::error::{SelectConfigError, SelectError};
 use crate::files::{Progress, ProgressEvent};
 use crate::inputs::BatchInputs;
 use crate::ledger::{Exclusion, Ledger};
 use crate::output::{Summary, batch_of, write_batch};
 use crate::pool::Pool;
+use crate::reserve::{Calibration, ReservePlan};
 use crate::strategies::{self, SelectContext, Selection, Strategy};
 
 /// What a job produced.
@@ -31,6 +36,10 @@ pub struct SelectOutcome {
 
 /// Loads the pool a configuration asks for and applies its ledger.
 pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion), SelectError> {
+    load(config, progress).map(|(pool, exclusion, _)| (pool, exclusion))
+}
+
+fn load(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion, Ledger), SelectError> {
     let needs = config.strategy.needs();
     let mut pool = Pool::load(&config.data_dir, config.model_version.as_deref(), needs, progress)?;
     let ledger = match &config.ledger_dir {
@@ -38,17 +47,59 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
         None => Ledger::empty(),
     };
     let exclusion = pool.exclude(&ledger, progress)?;
-    Ok((pool, exclusion))
+    Ok((pool, exclusion, ledger))
 }
 
-/// Runs the configured strategy on a loaded pool and checks the result's invariants.
+/// Runs the configured strategy on a loaded pool with the whole budget and the cost model as
+/// given (no reserve), and checks the result's invariants.
 pub fn select(pool: &Pool, config: &SelectConfig, progress: Progress<'_>) -> Result<Selection, SelectError> {
-    let strategy = &config.strategy;
     let ctx = SelectContext { budget: config.budget, cost_model: config.cost_model, seed: config.seed };
+    select_in(pool, config, &ctx, progress)
+}
+
+fn select_in(
+    pool: &Pool,
+    config: &SelectConfig,
+    ctx: &SelectContext,
+    progress: Progress<'_>,
+) -> Result<Selection, SelectError> {
+    let strategy = &config.strategy;
     progress(ProgressEvent::Selecting { strategy: strategy.name() });
-    let sel = strategy.select(pool, &ctx)?;
-    strategies::verify(pool, &ctx, strategy.name(), &sel)?;
+    let sel = strategy.select(pool, ctx)?;
+    strategies::verify(pool, ctx, strategy.name(), &sel)?;
     Ok(sel)
+}
+
+/// Selects under the budget reserve ([`ReservePlan`], module `reserve`): the strategy spends
+/// the plan's selection budget, charging its per-region overhead through the cost model;
+/// the picks are then priced back with the cost model as given (the batch's `est_cost`, the
+/// model's estimate). Returns the plan, the selection (estimated costs) and its charge.
+pub fn select_with_reserve(
+    pool: &Pool,
+    ledger: &Ledger,
+    config: &SelectConfig,
+    progress: Progress<'_>,
+) -> Result<(ReservePlan, Selection, f64), SelectError> {
+    let calibration = Calibration::from_ledger(ledger, config.strategy.name(), &config.cost_model)?;
+    let plan = ReservePlan::plan(&config.reserve, config.budget.get(), calibration);
+    let ctx = SelectContext {
+        budget: Budget::new(plan.selection_budget).map_err(SelectConfigError::from)?,
+        cost_model: plan.charging(&config.cost_model),
+        seed: config.seed,
+    };
+    let sel = select_in(pool, config, &ctx, progress)?;
+    let charged = sel.spend();
+    Ok((plan, reprice(pool, &config.cost_model, sel), charged))
+}
+
+/// The selection's marginal costs under `cm`, each scene's regions added in selection order.
+fn reprice(pool: &Pool, cm: &CostModel, mut sel: Selection) -> Selection {
+    let mut costers: HashMap<u32, SceneCoster> = HashMap::new();
+    for p in &mut sel.picks {
+        let coster = costers.entry(p.scene).or_insert_with(|| SceneCoster::new(pool, cm, p.scene as usize));
+        p.est_cost = coster.select(cm, p.cell, |_| {});
+    }
+    sel
 }
 
 /// The model version a configuration selects over, when the dataset alone tells it (the one
@@ -107,7 +158,8 @@ fn existing(
 }
 
 /// The whole job: validate the configuration, load the pool (only the columns the strategy
-/// needs), apply the ledger, select, verify, and write the batch into `out_dir`.
+/// needs), apply the ledger, calibrate the budget reserve from it, select, verify, and write
+/// the batch into `out_dir`.
 ///
 /// The batch id defaults to [`BatchInputs::batch_id`]. If a run with the same inputs wrote
 /// the batch already, nothing is done ([`SelectOutcome::rerun`]); if a batch of that id was
@@ -132,15 +184,18 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
         tracing::info!(batch = %done.batch.batch_id, "batch already written by an identical run");
         return Ok(done);
     }
-    let (pool, exclusion) = load_pool(config, progress)?;
+    let (pool, exclusion, ledger) = load(config, progress)?;
     let inputs = match early {
         Some(inputs) => inputs,
         None => BatchInputs::of(config, pool.model_version())?,
     };
     let batch_id = id_of(&inputs);
-    let sel = select(&pool, config, progress)?;
+    let (plan, sel, charged) = select_with_reserve(&pool, &ledger, config, progress)?;
     let batch = batch_of(&pool, &sel, &batch_id, config.iteration, config.strategy.name());
-    let summary = Summary::new(&pool, &sel, &batch, config, exclusion, inputs);
+    let mut summary = Summary::new(&pool, &sel, &batch, config, exclusion, inputs);
+    summary.charged_spend = charged;
+    summary.overshoot_risk = plan.overshoot_risk(charged, summary.regions);
+    summary.reserve = Some(plan);
     let files = write_batch(&batch, Path::new(&config.out_dir), &summary)?;
     tracing::info!(batch = %batch_id, regions = summary.regions, spend = summary.estimated_spend, "batch written");
     Ok(SelectOutcome { batch, summary, files, rerun: false })

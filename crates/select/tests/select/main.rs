@@ -4,4 +4,5 @@ mod common;
 mod exhaustive;
 mod parquet;
 mod properties;
+mod reserve;
 mod strategies;

@@ -11,7 +11,7 @@ use tessera_schema::Table;
 use tessera_select::testing::{self, SceneRows};
 use tessera_select::{
     Coarse, CoreSet, Criterion, ExcludeError, Fine, LearnLoss, Level, RandomRegions, RandomScenes, ReadError,
-    SceneRanking, SelectConfig, SelectError, Strategy, StrategyConfig, no_progress, run,
+    ReserveConfig, SceneRanking, SelectConfig, SelectError, Strategy, StrategyConfig, no_progress, run,
 };
 
 use crate::common::{SMALL, TempDir, instance};
@@ -33,6 +33,8 @@ fn config(data: &Path, out: &Path, strategy: StrategyConfig, budget: f64) -> Sel
         iteration: 1,
         batch_id: None,
         cost_model: CostModel::PAPER,
+        // These tests are about the round trip of the selection, not the reserve.
+        reserve: ReserveConfig::Off,
     }
 }
 
