@@ -61,7 +61,7 @@ pub struct SimPool {
     pub config: Option<PathBuf>,
     /// Override the config's informativeness (1 = uncertainty follows difficulty, 0 = an
     /// uninformative simulated model).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub informativeness: Option<f64>,
     /// Model version written into the prediction messages.
     #[arg(long, default_value = SIM_MODEL_VERSION)]
@@ -107,13 +107,13 @@ pub struct StrategyArgs {
     #[arg(long)]
     pub min_actors: Option<u32>,
     /// Fraction of each scene's regions (random-regions; default 0.25).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub density: Option<f64>,
     /// Score for fine and coarse (default prediction).
     #[arg(long, value_enum)]
     pub criterion: Option<CriterionName>,
     /// Weight of prediction entropy in `--criterion mix` (w·prediction + (1−w)·detection).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
     pub mix_weight: f64,
     /// How fine ranks scenes: by scene score (the paper; default) or by the value of the
     /// M-chunk.

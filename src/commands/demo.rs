@@ -41,7 +41,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 2)]
     iterations: u32,
     /// Budget per iteration, in actors.
-    #[arg(long, default_value_t = 600.0)]
+    #[arg(long, default_value_t = 600.0, allow_negative_numbers = true)]
     budget: f64,
     /// Sparsity regularizer M of the fine strategy.
     #[arg(long, default_value_t = 5)]

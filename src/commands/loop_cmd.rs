@@ -31,7 +31,7 @@ pub struct LoopArgs {
     #[arg(long, default_value_t = 5)]
     iterations: u32,
     /// Budget per iteration (paper: 20,000 actors).
-    #[arg(long, default_value_t = 20_000.0)]
+    #[arg(long, default_value_t = 20_000.0, allow_negative_numbers = true)]
     budget: f64,
     /// Actors in the initial labeled set X_L^(0), labeled as iteration 0 (paper: 40,000);
     /// whole scenes for scene-level strategies, partial scenes for region-level ones.

@@ -23,7 +23,7 @@ pub struct SelectArgs {
     #[arg(long)]
     data: PathBuf,
     /// Budget in cost units (paper: actors).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     budget: f64,
     #[command(flatten)]
     strategy: StrategyArgs,
@@ -53,8 +53,8 @@ pub struct SelectArgs {
 impl SelectArgs {
     fn config(&self) -> Result<SelectConfig> {
         // A batch of nothing is never what was asked for (an unset or misspelt budget).
-        if self.budget == 0.0 {
-            anyhow::bail!("--budget must be greater than 0");
+        if self.budget <= 0.0 {
+            anyhow::bail!("--budget must be greater than 0, got {}", self.budget);
         }
         Ok(SelectConfig {
             data_dir: self.data.clone(),

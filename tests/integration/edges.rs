@@ -64,3 +64,20 @@ fn issue_15_10_each_cause_is_printed_once() {
     assert_eq!(err.matches("Corrupt footer").count(), 1, "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Issue 15, item 10: `--budget -5` got clap's "unexpected argument '-5'"; it now reaches the
+/// budget's own validation. A missing `--data` directory is named as missing.
+#[test]
+fn issue_15_10_a_negative_budget_gets_the_budgets_own_message() {
+    let dir = temp_dir("issue-15-10-budget");
+    let p = |name: &str| dir.join(name).to_str().unwrap().to_owned();
+    let o = run(&["select", "--data", &p("data"), "--budget", "-5", "--out", &p("out")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "a refused value, not a usage error: {err}");
+    assert!(!err.contains("unexpected argument") && err.contains("--budget") && err.contains("-5"), "{err}");
+    std::fs::create_dir_all(&dir).unwrap();
+    let o = run(&["select", "--data", &p("no-such-dataset"), "--budget", "5", "--out", &p("out")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no-such-dataset") && !err.contains("no committed"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
