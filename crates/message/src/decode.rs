@@ -14,6 +14,16 @@ use tessera_core::{Domain, ErrorDomain, UnknownCode};
 use crate::header::{FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION};
 use crate::layout::{DETECTION_FIXED_SIZE, SECTION_ALIGN, SceneDims, Section};
 
+/// The earliest capture time a message may carry: 1970-01-01T00:00:00Z (µs since the Unix
+/// epoch).
+pub const TIMESTAMP_US_MIN: i64 = 0;
+/// The latest capture time a message may carry: 2262-04-11T23:47:16.854775Z, the last
+/// microsecond a signed 64-bit *nanosecond* timestamp holds. Every reader of the tables
+/// represents `[TIMESTAMP_US_MIN, TIMESTAMP_US_MAX]` (DuckDB, Polars and pandas nanosecond
+/// timestamps, pyarrow); beyond it a partition such as `date=294247-01-10` appears, which
+/// DuckDB reads as `infinity`.
+pub const TIMESTAMP_US_MAX: i64 = i64::MAX / 1000;
+
 /// A refused message: which scene (as the header claims) and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("message for scene {scene_id} from worker {worker_id} (sequence {sequence}) refused: {kind}")]
@@ -60,6 +70,16 @@ pub enum DecodeErrorKind {
     ReservedNotZero {
         /// The field.
         field: &'static str,
+    },
+    /// `timestamp_us` lies outside [`TIMESTAMP_US_MIN`] ..= [`TIMESTAMP_US_MAX`] (before
+    /// 1970 or after 2262-04-11 UTC).
+    #[error(
+        "timestamp_us = {value} is outside {TIMESTAMP_US_MIN} ..= {TIMESTAMP_US_MAX} \
+         (1970-01-01 to 2262-04-11 UTC, the range every reader of the tables represents)"
+    )]
+    Timestamp {
+        /// The value found.
+        value: i64,
     },
     /// The model version is empty, not UTF-8, or has bytes after its NUL padding.
     #[error("model version is not 1 to 32 bytes of NUL-padded UTF-8")]
@@ -349,6 +369,9 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
         return Err(K::ReservedNotZero { field: "reserved1" });
     }
     let model_version = model_version(h).ok_or(K::ModelVersion)?;
+    if !(TIMESTAMP_US_MIN..=TIMESTAMP_US_MAX).contains(&h.timestamp_us) {
+        return Err(K::Timestamp { value: h.timestamp_us });
+    }
     let extent = Extent::new(
         h.extent_x_min as f64,
         h.extent_x_max as f64,

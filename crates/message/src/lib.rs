@@ -23,7 +23,8 @@ mod layout;
 pub mod log;
 
 pub use decode::{
-    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, decode,
+    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, TIMESTAMP_US_MAX,
+    TIMESTAMP_US_MIN, decode,
 };
 pub use encode::{Detection, EncodeError, OwnedMessage, SceneEncoder, SceneMeta, header_for};
 pub use header::{

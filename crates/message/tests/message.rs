@@ -322,3 +322,28 @@ fn logs_round_trip_and_report_a_torn_tail() {
     bad[16..24].copy_from_slice(&u64::MAX.to_le_bytes());
     assert!(matches!(LogReader::new(&bad[..]).unwrap().next(), Some(Err(LogError::BadLength { .. }))));
 }
+
+/// Issue 15, item 3: a capture time outside what every reader represents (2^63 - 1 µs
+/// would land in partition `date=294247-01-10`, which DuckDB reads as `infinity`) is
+/// refused at decode, naming the field and its value; both ends of the range decode.
+#[test]
+fn issue_15_3_out_of_range_timestamps_are_refused_at_decode() {
+    let msg = message(small_dims(5, 0));
+    let p = msg.payload();
+    for bad in [i64::MAX, TIMESTAMP_US_MAX + 1, -1, i64::MIN] {
+        let mut h = msg.header;
+        h.timestamp_us = bad;
+        let kind = refused(&h, p);
+        assert_eq!(kind, DecodeErrorKind::Timestamp { value: bad });
+        let text = kind.to_string();
+        assert!(text.contains("timestamp_us") && text.contains(&bad.to_string()), "{text}");
+    }
+    for good in [0, 1_700_000_000_000_000, TIMESTAMP_US_MAX] {
+        let mut h = msg.header;
+        h.timestamp_us = good;
+        assert!(decode(&h, p).is_ok(), "{good} is in range");
+    }
+    // The upper end is the last microsecond a signed 64-bit nanosecond timestamp holds.
+    assert_eq!(TIMESTAMP_US_MAX, i64::MAX / 1000);
+    assert_eq!(tessera_core::time::utc_date(TIMESTAMP_US_MAX), "2262-04-11");
+}

@@ -113,6 +113,19 @@ impl SequenceTracker {
         }
     }
 
+    /// Records a message whose header cannot be trusted (its magic is wrong, so its worker
+    /// id and sequence number are garbage) from the publisher `origin`. iceoryx2 sets the
+    /// origin, not the header, so the message is attributed to the worker that publisher
+    /// belongs to and takes the number that worker's next message would have had: it was
+    /// delivered (and refused), not lost, and the next message is not reported as a gap.
+    /// From an origin no worker has used yet, nothing is recorded (that worker's first
+    /// readable message is then a `Joined`, not a gap).
+    pub fn observe_unreadable(&mut self, origin: u128) {
+        if let Some(w) = self.workers.values_mut().find(|w| w.origin == origin) {
+            w.next = w.next.saturating_add(1);
+        }
+    }
+
     /// The next number expected from `worker` (`None` if never seen).
     pub fn expected(&self, worker: u32) -> Option<u64> {
         self.workers.get(&worker).map(|w| w.next)
@@ -172,6 +185,24 @@ mod tests {
             assert_eq!(t.observe(2, 200, s), None, "sequence {s} after the restart");
         }
         assert_eq!(t.counts(), SequenceCounts { restarts: 1, ..Default::default() });
+    }
+
+    /// Issue 15, item 3: a refused message whose header is unreadable (bad magic) is
+    /// followed by no spurious gap: it took its publisher's next number.
+    #[test]
+    fn issue_15_3_an_unreadable_message_is_not_followed_by_a_gap() {
+        let mut t = SequenceTracker::new();
+        assert_eq!(t.observe(4, 70, 0), None);
+        t.observe_unreadable(70); // sequence 1, refused
+        assert_eq!(t.observe(4, 70, 2), None, "2 follows the refused message");
+        t.observe_unreadable(99); // a publisher no worker has used: nothing to attribute
+        assert_eq!(t.observe(4, 70, 3), None);
+        assert_eq!(
+            t.observe(4, 70, 5),
+            Some(Gap { worker: 4, expected: 4, got: 5 }),
+            "a real gap still is one"
+        );
+        assert_eq!(t.counts(), SequenceCounts { gaps: 1, missing: 1, ..Default::default() });
     }
 
     #[test]

@@ -429,6 +429,10 @@ impl State {
                     self.record(event);
                     self.emit(on_event, SceneEvent::Sequence(event));
                 }
+            } else {
+                // Not even the magic is right: the header's worker and sequence are garbage.
+                // The message still took its publisher's next number (no gap follows it).
+                self.tracker.observe_unreadable(sample.origin().value());
             }
             let event = match ReceivedScene::new(sample, slot) {
                 Ok(scene) => SceneEvent::Scene(scene),
