@@ -15,6 +15,17 @@ use crate::args::load_cost_model;
 ///
 /// Runs until SIGTERM/SIGINT (then drains, commits and exits 0), until --expect scenes are
 /// committed, or until --idle-exit seconds pass without a scene.
+///
+/// One aggregator per dataset: a second one on the same --out is refused, naming the PID of
+/// the first (the lock is `<out>/_tessera/aggregate.lock`; a killed aggregator leaves none).
+///
+/// A copy of a scene already committed for the same model version is dropped when its
+/// content is the same, and refused as a conflict (logged with both workers) when it is not.
+///
+/// Recovery: if a committed file was deleted, the dataset does not open and the error names
+/// the file and its commit. `tessera aggregate --out <dir> --repair` then forgets every such
+/// commit (removing its other files) and says what it forgot; start the aggregator again
+/// and re-send those scenes: they are committed once.
 #[derive(Debug, Args)]
 pub struct AggregateArgs {
     /// Dataset directory (scenes/, regions/, detections/, _tessera/).
@@ -45,6 +56,11 @@ pub struct AggregateArgs {
     /// Cost model (JSON, unknown fields refused); default: 1 per actor.
     #[arg(long)]
     cost_model: Option<PathBuf>,
+    /// Repair the dataset instead of aggregating: forget every commit one of whose files is
+    /// missing (its other files are removed), so that its scenes can be sent again; report
+    /// what was forgotten, and exit.
+    #[arg(long)]
+    repair: bool,
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {
@@ -52,8 +68,33 @@ fn seconds(name: &str, s: f64) -> Result<Duration> {
         .map_err(|_| anyhow::anyhow!("{name} = {s} is not a non-negative number of seconds"))
 }
 
+/// `tessera aggregate --repair`.
+fn repair(out: &std::path::Path) -> Result<()> {
+    let repaired =
+        tessera_aggregate::Dataset::repair(out).with_context(|| format!("repairing {}", out.display()))?;
+    for (commit, f) in &repaired.forgotten {
+        eprintln!(
+            "aggregate: forgot commit {commit} ({} scenes): missing {}; removed {}",
+            f.scenes,
+            f.missing.join(", "),
+            if f.removed.is_empty() { "nothing".to_owned() } else { f.removed.join(", ") }
+        );
+    }
+    let scenes: u64 = repaired.forgotten.iter().map(|(_, f)| f.scenes).sum();
+    eprintln!(
+        "aggregate: repaired {}: {} of {} commits forgotten, {scenes} scenes to send again",
+        out.display(),
+        repaired.forgotten.len(),
+        repaired.commits
+    );
+    Ok(())
+}
+
 /// Runs `tessera aggregate`.
 pub fn run(args: AggregateArgs) -> Result<()> {
+    if args.repair {
+        return repair(&args.out);
+    }
     let transport = TransportConfig::for_service(&args.service);
     transport.validate().context("invalid --service")?;
     let mut dataset = DatasetConfig::new(&args.out);
@@ -70,13 +111,15 @@ pub fn run(args: AggregateArgs) -> Result<()> {
     };
     let report = tessera_aggregate::run(config, &mut |s| {
         eprintln!(
-            "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s | {} rejected, {} duplicates, {} gaps{}",
+            "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s (last {} s) | {} rejected, {} duplicates, {} conflicts, {} gaps{}",
             s.committed,
             s.pending,
             s.scoring,
             s.rate,
+            tessera_aggregate::RATE_WINDOW.as_secs(),
             s.rejected,
             s.duplicates,
+            s.conflicts,
             s.gaps,
             if s.waiting_for_space { " | the disk is full: waiting for space" } else { "" }
         );
@@ -97,11 +140,15 @@ pub fn run(args: AggregateArgs) -> Result<()> {
         StopReason::Interrupted => "interrupted",
         StopReason::Terminated => "terminated",
     };
+    let s = &report.status;
     eprintln!(
-        "aggregate: stopped ({why}); {} scenes committed in {}, {} accepted this run",
-        report.status.committed,
+        "aggregate: stopped ({why}); {} scenes committed in {}, {} accepted this run, {} rejected, {} duplicates, {} conflicts",
+        s.committed,
         args.out.display(),
-        report.status.accepted
+        s.accepted,
+        s.rejected,
+        s.duplicates,
+        s.conflicts
     );
     Ok(())
 }

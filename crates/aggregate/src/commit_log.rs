@@ -38,6 +38,47 @@ pub struct CommitRecord {
     pub files: Vec<FileRecord>,
     /// Scene ids per model version.
     pub scenes: BTreeMap<String, Vec<u64>>,
+    /// Per model version, `[content hash, worker]` of each scene, in the order of
+    /// `scenes` (see [`crate::content_hash`]). Absent in commits written before content
+    /// hashes were recorded: their scenes are remembered without a hash (a later copy is
+    /// a duplicate, never a conflict).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub content: BTreeMap<String, Vec<[u64; 2]>>,
+    /// Set by `tessera aggregate --repair` ([`crate::Dataset::repair`]): the commit's files
+    /// went missing, so its scenes were forgotten (`files` and `scenes` are empty) and may be
+    /// sent again.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forgotten: Option<Forgotten>,
+}
+
+/// What a repair forgot of a commit whose files went missing.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Forgotten {
+    /// The commit's files that were missing (relative to the dataset root).
+    pub missing: Vec<String>,
+    /// The commit's other files, removed (their rows would otherwise be there twice once
+    /// the scenes are sent again).
+    pub removed: Vec<String>,
+    /// Scenes the commit held.
+    pub scenes: u64,
+}
+
+impl CommitRecord {
+    /// A commit of `files` holding `scenes` and their `content`, both per model version.
+    pub fn new(
+        commit: u64,
+        files: Vec<FileRecord>,
+        scenes: BTreeMap<String, Vec<u64>>,
+        content: BTreeMap<String, Vec<[u64; 2]>>,
+    ) -> Self {
+        Self { commit, files, scenes, content, forgotten: None }
+    }
+
+    /// Scenes the commit holds.
+    pub fn scene_count(&self) -> u64 {
+        self.scenes.values().map(|ids| ids.len() as u64).sum()
+    }
 }
 
 /// Why the commit log could not be read or appended.
@@ -50,6 +91,15 @@ pub enum CommitLogError {
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
+    },
+    /// Making the repaired log's rename durable (`CommitLog::rewrite`) failed.
+    #[error("rewriting commit log {path}")]
+    Rewrite {
+        /// The log.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: tessera_store::StoreError,
     },
     /// A complete line in the middle of the log does not parse: the log was damaged by
     /// something other than a crash (a crash can only tear the last line).
@@ -108,6 +158,15 @@ impl CommitLog {
             let damaged =
                 |problem: String| CommitLogError::Damaged { path: path.clone(), line: line_no, problem };
             let record: CommitRecord = serde_json::from_slice(line).map_err(|e| damaged(e.to_string()))?;
+            for (model, ids) in &record.scenes {
+                let n = record.content.get(model).map_or(ids.len(), Vec::len);
+                if n != ids.len() {
+                    return Err(damaged(format!(
+                        "{} scenes but {n} content hashes for model version {model:?}",
+                        ids.len()
+                    )));
+                }
+            }
             if record.commit != records.len() as u64 {
                 return Err(damaged(format!(
                     "commit {} where {} was expected",
@@ -126,6 +185,26 @@ impl CommitLog {
         file.seek(SeekFrom::End(0)).map_err(io)?;
         let next = records.len() as u64;
         Ok((CommitLog { path, file, next }, records, torn))
+    }
+
+    /// Replaces the whole log of the dataset at `root` with `records` (a repair), atomically:
+    /// the new log is written beside it, made durable and renamed over it, so a crash leaves
+    /// one or the other.
+    pub fn rewrite(root: &Path, records: &[CommitRecord]) -> Result<(), CommitLogError> {
+        let path = log_path(root);
+        let temp = path.with_extension("jsonl.repair");
+        let io = |source| CommitLogError::Io { path: temp.clone(), source };
+        let mut text = Vec::new();
+        for r in records {
+            serde_json::to_writer(&mut text, r).expect("commit records serialise");
+            text.push(b'\n');
+        }
+        let mut file = File::create(&temp).map_err(io)?;
+        tessera_store::space::Patient::new(&mut file, &temp).write_all(&text).map_err(io)?;
+        file.sync_all().map_err(io)?;
+        fs::rename(&temp, &path).map_err(io)?;
+        tessera_store::sync_dir(path.parent().expect("log has a parent"))
+            .map_err(|source| CommitLogError::Rewrite { path, source })
     }
 
     /// The number the next commit gets.

@@ -2,6 +2,8 @@
 //! each scene written exactly once per model version, across restarts.
 
 use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -13,8 +15,8 @@ use tessera_store::{
     IN_PROGRESS_PREFIX, ParquetFile, StagedFile, StoreError, WriteOptions, clean_in_progress,
 };
 
-use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord};
-use crate::keys::SceneKeys;
+use crate::commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord, Forgotten};
+use crate::keys::{Content, SceneKeys};
 use crate::scored::ScoredScene;
 use crate::tables::ScoreTablesBuilder;
 
@@ -53,7 +55,11 @@ impl DatasetConfig {
     }
 }
 
-/// Why the dataset could not be opened or committed.
+/// The dataset's lock file, relative to its root: held (`flock`) by the one process that
+/// writes the dataset, and holding that process's id.
+pub const LOCK_FILE: &str = "_tessera/aggregate.lock";
+
+/// Why the dataset could not be opened, committed or repaired.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// The commit log failed.
@@ -62,6 +68,58 @@ pub enum DatasetError {
     /// Writing or publishing a file failed.
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// Another process holds the dataset's lock: two aggregators on one dataset would each
+    /// delete the other's in-progress files and lose its accepted scenes.
+    #[error(
+        "dataset {} is in use by another aggregator ({}): stop it, or aggregate into another --out",
+        .root.display(),
+        holder(*.pid)
+    )]
+    Locked {
+        /// The dataset root.
+        root: PathBuf,
+        /// The holder's process id, as its lock file says (`None` if unreadable).
+        pid: Option<u32>,
+    },
+    /// The lock file could not be created, read or locked.
+    #[error("locking the dataset with {path}")]
+    Lock {
+        /// The lock file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A recorded commit's file is neither in place nor in progress: something other than
+    /// Tessera deleted it, and the commit's scenes are no longer all readable.
+    #[error(
+        "commit {commit} of dataset {} names {file}, which is missing (deleted?); \
+         `tessera aggregate --out {} --repair` forgets that commit's scenes (removing its other \
+         files) so that they can be sent again",
+        .root.display(),
+        .root.display()
+    )]
+    MissingFile {
+        /// The dataset root.
+        root: PathBuf,
+        /// The commit that names it.
+        commit: u64,
+        /// The missing file, relative to the root.
+        file: String,
+    },
+    /// A repair could not remove a file of a commit it forgets (nothing is forgotten then).
+    #[error("repair: removing {path}")]
+    Remove {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+fn holder(pid: Option<u32>) -> String {
+    pid.map_or_else(|| "process id unknown".to_owned(), |p| format!("PID {p}"))
 }
 
 impl tessera_core::ErrorDomain for DatasetError {
@@ -69,8 +127,43 @@ impl tessera_core::ErrorDomain for DatasetError {
         match self {
             DatasetError::Log(e) => e.domain(),
             DatasetError::Store(e) => e.domain(),
+            DatasetError::Locked { .. } => tessera_core::Domain::User,
+            DatasetError::Lock { .. } | DatasetError::MissingFile { .. } | DatasetError::Remove { .. } => {
+                tessera_core::Domain::External
+            }
         }
     }
+}
+
+/// What [`Dataset::repair`] did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Repaired {
+    /// Commits in the log.
+    pub commits: u64,
+    /// The commits it forgot (files missing), each with what it forgot.
+    pub forgotten: Vec<(u64, Forgotten)>,
+}
+
+/// Takes the dataset's lock (see [`LOCK_FILE`]) and writes this process's id into it. The
+/// OS releases it when the file is closed, also when the process is killed.
+fn lock(root: &Path) -> Result<File, DatasetError> {
+    let path = root.join(LOCK_FILE);
+    let io = |source| DatasetError::Lock { path: path.clone(), source };
+    std::fs::create_dir_all(path.parent().expect("the lock file has a parent")).map_err(io)?;
+    let mut file =
+        OpenOptions::new().read(true).write(true).create(true).truncate(false).open(&path).map_err(io)?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            let pid = file.read_to_string(&mut text).ok().and_then(|_| text.trim().parse().ok());
+            return Err(DatasetError::Locked { root: root.to_owned(), pid });
+        }
+        Err(TryLockError::Error(e)) => return Err(io(e)),
+    }
+    file.set_len(0).map_err(io)?;
+    file.write_all(format!("{}\n", std::process::id()).as_bytes()).map_err(io)?;
+    Ok(file)
 }
 
 /// What opening the dataset found and repaired.
@@ -93,8 +186,15 @@ pub struct Recovery {
 pub enum Added {
     /// New: it will be in the next commit of its partition.
     Accepted,
-    /// Already committed or pending for this model version: dropped.
+    /// Already committed or pending for this model version, with the same content (or a
+    /// commit that recorded none): dropped.
     Duplicate,
+    /// Already committed or pending for this model version with other content: refused (the
+    /// first copy is kept).
+    Conflict {
+        /// The copy already accepted.
+        first: Content,
+    },
 }
 
 /// A commit that happened.
@@ -114,6 +214,7 @@ struct Pending {
     builder: ScoreTablesBuilder,
     files: Option<OpenFiles>,
     keys: Vec<u64>,
+    content: Vec<[u64; 2]>,
     model_version: String,
     since: Instant,
 }
@@ -133,10 +234,12 @@ const TABLES: [Table; 3] = [Table::Scenes, Table::Regions, Table::Detections];
 pub struct Dataset {
     config: DatasetConfig,
     log: CommitLog,
-    seen: SceneKeys,
+    seen: SceneKeys<Content>,
     pending: BTreeMap<Partition, Pending>,
     committed_scenes: u64,
     next_file: u64,
+    /// Held for the dataset's lifetime (see [`LOCK_FILE`]).
+    _lock: File,
 }
 
 impl std::fmt::Debug for Dataset {
@@ -149,9 +252,12 @@ impl std::fmt::Debug for Dataset {
 }
 
 impl Dataset {
-    /// Opens the dataset at `config.root`: reads the commit log, rolls recorded commits
-    /// forward, removes in-progress files no commit names.
+    /// Opens the dataset at `config.root`: takes its lock (refused while another process
+    /// holds it), reads the commit log, rolls recorded commits forward, removes in-progress
+    /// files no commit names. A recorded file that is gone is [`DatasetError::MissingFile`]
+    /// (see [`Dataset::repair`]).
     pub fn open(config: DatasetConfig) -> Result<(Dataset, Recovery), DatasetError> {
+        let lock = lock(&config.root)?;
         let (log, records, torn) = CommitLog::open(&config.root)?;
         let mut recovery =
             Recovery { commits: records.len() as u64, torn_record: torn, ..Recovery::default() };
@@ -162,12 +268,22 @@ impl Dataset {
                     StagedFile { temp: config.root.join(&f.temp), dest: config.root.join(&f.dest), bytes: 0 };
                 if staged.temp.exists() {
                     recovery.rolled_forward += 1;
+                } else if !staged.dest.exists() {
+                    let file = f.dest.clone();
+                    return Err(DatasetError::MissingFile {
+                        root: config.root.clone(),
+                        commit: r.commit,
+                        file,
+                    });
                 }
                 staged.publish()?;
             }
             for (model, ids) in &r.scenes {
-                for &id in ids {
-                    seen.insert(id, model);
+                let content = r.content.get(model);
+                for (i, &id) in ids.iter().enumerate() {
+                    let c = content
+                        .map_or(Content::default(), |c| Content { hash: c[i][0], worker: c[i][1] as u32 });
+                    seen.insert_with(id, model, c);
                 }
             }
         }
@@ -187,8 +303,58 @@ impl Dataset {
             .max()
             .unwrap_or(0)
             .max(log.next_commit());
-        let dataset = Dataset { config, log, seen, pending: BTreeMap::new(), committed_scenes, next_file };
+        let dataset =
+            Dataset { config, log, seen, pending: BTreeMap::new(), committed_scenes, next_file, _lock: lock };
         Ok((dataset, recovery))
+    }
+
+    /// `tessera aggregate --repair`: forgets every commit of the dataset at `root` one of
+    /// whose files is missing (neither in place nor in progress), so that the dataset opens
+    /// again and its scenes, no longer remembered, can be sent again. The commit's other
+    /// files are removed first (their rows would otherwise be there twice once the scenes
+    /// come again), then the log is rewritten atomically with the commit's record emptied
+    /// and marked [`Forgotten`]; a crash in between leaves a dataset the next repair
+    /// finishes. Takes the dataset's lock; a damaged log is still an error.
+    pub fn repair(root: &Path) -> Result<Repaired, DatasetError> {
+        let _lock = lock(root)?;
+        let (log, mut records, _) = CommitLog::open(root)?;
+        drop(log);
+        let mut forgotten = Vec::new();
+        for r in &mut records {
+            let gone = |rel: &String| !root.join(rel).exists();
+            let missing: Vec<String> =
+                r.files.iter().filter(|f| gone(&f.temp) && gone(&f.dest)).map(|f| f.dest.clone()).collect();
+            if missing.is_empty() {
+                continue;
+            }
+            let mut removed = Vec::new();
+            for rel in r.files.iter().flat_map(|f| [&f.temp, &f.dest]).filter(|rel| !gone(rel)) {
+                let path = root.join(rel);
+                std::fs::remove_file(&path)
+                    .map_err(|source| DatasetError::Remove { path: path.clone(), source })?;
+                tessera_store::sync_dir(&tessera_store::dir_of(&path))?;
+                removed.push(rel.clone());
+            }
+            let f = Forgotten { missing, removed, scenes: r.scene_count() };
+            forgotten.push((r.commit, f.clone()));
+            *r = CommitRecord {
+                forgotten: Some(f),
+                ..CommitRecord::new(r.commit, vec![], BTreeMap::new(), BTreeMap::new())
+            };
+        }
+        if !forgotten.is_empty() {
+            CommitLog::rewrite(root, &records)?;
+        }
+        Ok(Repaired { commits: records.len() as u64, forgotten })
+    }
+
+    /// Ends the dataset as a crash would (for tests of recovery): its open in-progress files
+    /// are left behind unfinished and its memory is lost, and the lock is released, as the
+    /// OS releases it from a killed process.
+    pub fn crash(self) {
+        let Dataset { pending, _lock, .. } = self;
+        std::mem::forget(pending);
+        drop(_lock);
     }
 
     /// The dataset root.
@@ -211,9 +377,14 @@ impl Dataset {
         self.seen.contains(scene_id, model_version)
     }
 
-    /// Every (scene, model version) committed or pending.
-    pub fn keys(&self) -> &SceneKeys {
-        &self.seen
+    /// Every (scene, model version) committed or pending (a copy, without contents).
+    pub fn keys(&self) -> SceneKeys {
+        self.seen.keys()
+    }
+
+    /// What the dataset remembers of a committed or pending (scene, model version).
+    pub fn content(&self, scene_id: u64, model_version: &str) -> Option<Content> {
+        self.seen.get(scene_id, model_version).copied()
     }
 
     /// Adds a scored scene (from its view and scores) unless it is already committed or
@@ -224,29 +395,32 @@ impl Dataset {
         scores: &SceneScores,
         now: Instant,
     ) -> Result<Added, DatasetError> {
-        if self.contains(view.header.scene_id, view.model_version) {
-            return Ok(Added::Duplicate);
-        }
         self.add_scored(&ScoredScene::of(view, scores), now)
     }
 
-    /// Adds a scored scene unless it is already committed or pending. May encode a batch
-    /// into the partition's in-progress files (the only I/O it does; commits are
-    /// [`Dataset::commit_due`]'s).
+    /// Adds a scored scene unless it is already committed or pending: then it is a
+    /// [`Added::Duplicate`] if its content is the same, a [`Added::Conflict`] if not. May
+    /// encode a batch into the partition's in-progress files (the only I/O it does; commits
+    /// are [`Dataset::commit_due`]'s).
     pub fn add_scored(&mut self, scene: &ScoredScene, now: Instant) -> Result<Added, DatasetError> {
-        if !self.seen.insert(scene.scene_id(), &scene.model_version) {
-            return Ok(Added::Duplicate);
+        let (id, model) = (scene.scene_id(), scene.model_version.as_str());
+        if let Some(first) = self.content(id, model) {
+            return Ok(compare(first, scene.content_hash));
         }
+        let content = Content { hash: scene.content_hash, worker: scene.header.worker_id };
+        self.seen.insert_with(id, model, content);
         let partition = Partition::of(&scene.model_version, scene.header.timestamp_us);
         let p = self.pending.entry(partition.clone()).or_insert_with(|| Pending {
             builder: ScoreTablesBuilder::new(),
             files: None,
             keys: Vec::new(),
+            content: Vec::new(),
             model_version: scene.model_version.clone(),
             since: now,
         });
         p.builder.push(scene);
         p.keys.push(scene.scene_id());
+        p.content.push([content.hash, content.worker as u64]);
         if p.builder.scenes() >= self.config.batch_scenes.max(1) {
             self.flush(&partition)?;
         }
@@ -334,11 +508,13 @@ impl Dataset {
         }
         let scenes = p.keys.len() as u64;
         let commit = self.log.next_commit();
-        let record = CommitRecord {
+        let model = std::mem::take(&mut p.model_version);
+        let record = CommitRecord::new(
             commit,
             files,
-            scenes: BTreeMap::from([(std::mem::take(&mut p.model_version), p.keys)]),
-        };
+            BTreeMap::from([(model.clone(), p.keys)]),
+            BTreeMap::from([(model, p.content)]),
+        );
         self.log.append(&record)?;
         let mut bytes = 0;
         for s in staged {
@@ -348,4 +524,11 @@ impl Dataset {
         self.committed_scenes += scenes;
         Ok(Committed { commit, scenes, bytes })
     }
+}
+
+/// A copy of a scene the dataset already holds as `first`, with content `hash`: the same
+/// scene again, or a conflict (an unknown first hash — a commit from before hashes — cannot
+/// conflict).
+pub(crate) fn compare(first: Content, hash: u64) -> Added {
+    if first.is_known() && first.hash != hash { Added::Conflict { first } } else { Added::Duplicate }
 }

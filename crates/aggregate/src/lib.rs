@@ -18,9 +18,20 @@
 //!   in-progress files, so readers only ever see complete files of committed scenes.
 //! * **Exactly once**: the commit log is the memory of which (scene id, model version) pairs
 //!   are committed; a scene that arrives again — a restarted worker re-publishing, two workers
-//!   overlapping — is dropped, also across aggregator restarts.
+//!   overlapping — is dropped, also across aggregator restarts. The log also holds each
+//!   scene's content hash ([`content_hash`]) and accepting worker: a copy with other content
+//!   is a conflict, refused and logged with both workers, so a buggy or rogue worker cannot
+//!   replace what was committed.
+//! * **One writer per dataset**: opening it takes `_tessera/aggregate.lock` ([`LOCK_FILE`],
+//!   `flock`, holding the PID); a second aggregator is refused naming the first's PID. The
+//!   OS drops the lock with the process, so a killed aggregator leaves none behind.
+//! * **A committed file that went missing** stops the dataset from opening
+//!   ([`DatasetError::MissingFile`] names file and commit); [`Dataset::repair`]
+//!   (`tessera aggregate --repair`) forgets such commits so that their scenes can be sent
+//!   again.
 
 mod commit_log;
+mod content;
 mod dataset;
 mod keys;
 mod scored;
@@ -29,10 +40,11 @@ mod status;
 mod tables;
 mod writer;
 
-pub use commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord, log_path};
-pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, Recovery};
-pub use keys::SceneKeys;
+pub use commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord, Forgotten, log_path};
+pub use content::content_hash;
+pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, LOCK_FILE, Recovery, Repaired};
+pub use keys::{Content, SceneKeys};
 pub use scored::{DetectionFields, Recycler, ScoredScene};
 pub use service::{AggregateConfig, AggregateError, Report, StopReason, run};
-pub use status::Status;
+pub use status::{RATE_WINDOW, RecentRate, Status};
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

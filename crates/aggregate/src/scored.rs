@@ -41,6 +41,9 @@ pub struct ScoredScene {
     pub embedding: Vec<f32>,
     /// Region, scene and detection scores.
     pub scores: SceneScores,
+    /// The message's content hash ([`crate::content_hash`]): a later copy of the scene with
+    /// another hash is a conflict.
+    pub content_hash: u64,
 }
 
 impl ScoredScene {
@@ -53,6 +56,7 @@ impl ScoredScene {
             detections: Vec::new(),
             embedding: Vec::new(),
             scores: SceneScores::empty(),
+            content_hash: 0,
         }
     }
 
@@ -64,9 +68,10 @@ impl ScoredScene {
         Ok(())
     }
 
-    /// Copies the header, model version, detection fields and embedding of `view` (the
-    /// scores are left as they are).
+    /// Copies the header, model version, detection fields and embedding of `view` and
+    /// hashes its content (the scores are left as they are).
     pub fn capture(&mut self, view: &SceneView<'_>) {
+        self.content_hash = crate::content::content_hash(view);
         self.header = *view.header;
         self.model_version.clear();
         self.model_version.push_str(view.model_version);

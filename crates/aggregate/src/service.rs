@@ -4,8 +4,11 @@
 //! Three kinds of thread, each doing one thing, joined by crossbeam channels:
 //!
 //! * **receive** (the caller's thread): the iceoryx2 WaitSet loop, asleep in the kernel
-//!   between events. It drops scenes it has already seen (committed, pending or being
-//!   scored) and hands every new one to rayon. It never encodes or writes.
+//!   between events. It hands every new scene to rayon to be scored, and every copy of one
+//!   it has already seen (committed, pending or being scored) to rayon to be hashed only, so
+//!   that the writer can tell a duplicate (same content: dropped) from a conflict (other
+//!   content: refused). It never encodes or writes. Refusals and sequence events are logged
+//!   once, by the subscriber; the service counts them.
 //! * **score** (the rayon pool): each scene is scored where it lies in shared memory, the
 //!   few fields the tables need are copied into a recycled [`ScoredScene`], and the sample
 //!   is **released** at once, so the samples held never depend on how fast files are
@@ -33,8 +36,8 @@ use tessera_transport::{
 use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
 use crate::keys::SceneKeys;
 use crate::scored::Recycler;
-use crate::status::Status;
-use crate::writer::{Counters, Scored, writer};
+use crate::status::{RATE_WINDOW, RecentRate, Status};
+use crate::writer::{CopyOf, Counters, Scored, writer};
 
 /// Scored scenes the writer may have queued (a few batches' worth, ~25 MB).
 const WRITER_BACKLOG: usize = 1024;
@@ -73,7 +76,8 @@ pub enum AggregateError {
     #[error("the aggregator's writer thread panicked")]
     WriterPanicked,
     /// The dataset failed (the disk stayed full until shutdown, say) with scenes accepted
-    /// but not committed: they are not in the dataset, and a restarted aggregator accepts
+    /// but not committed — being scored, queued for the writer, in open files or in the
+    /// commit that failed: they are not in the dataset, and a restarted aggregator accepts
     /// them again, exactly once, when they are re-published.
     #[error("{pending} accepted scenes were not committed: {source}")]
     Uncommitted {
@@ -130,7 +134,7 @@ struct Loop {
     cost: CostModel,
     status: Status,
     refused_messages: u64,
-    started: Instant,
+    rate: RecentRate,
     last_scene: Instant,
     last_status: Instant,
     stop: Option<StopReason>,
@@ -143,9 +147,10 @@ impl Loop {
         }
         let view = scene.view();
         if !self.seen.insert(view.header.scene_id, view.model_version) {
-            self.counters.duplicates.fetch_add(1, Ordering::Relaxed);
+            self.spawn_copy(scene);
             return;
         }
+        self.counters.admitted.fetch_add(1, Ordering::Release);
         self.counters.scoring.fetch_add(1, Ordering::Relaxed);
         let (tx, done, counters) = (self.tx.clone(), self.done.0.clone(), Arc::clone(&self.counters));
         let (recycler, grid, cost) = (self.recycler.clone(), self.grid, self.cost);
@@ -181,15 +186,39 @@ impl Loop {
         });
     }
 
-    /// Blocks until no scene is being scored.
+    /// Hashes a copy of an already accepted scene on rayon and hands it to the writer,
+    /// which drops it as a duplicate or refuses it as a conflict.
+    fn spawn_copy(&self, scene: ReceivedScene) {
+        self.counters.hashing.fetch_add(1, Ordering::Relaxed);
+        let (tx, done, counters) = (self.tx.clone(), self.done.0.clone(), Arc::clone(&self.counters));
+        rayon::spawn(move || {
+            let view = scene.view();
+            let copy = CopyOf {
+                scene_id: view.header.scene_id,
+                model_version: view.model_version.to_owned(),
+                worker: view.header.worker_id,
+                sequence: view.header.sequence,
+                hash: crate::content::content_hash(&view),
+            };
+            drop(scene);
+            counters.sent.fetch_add(1, Ordering::Release);
+            let _ = tx.send(Scored::Copy(copy));
+            counters.hashing.fetch_sub(1, Ordering::Release);
+            let _ = done.send(());
+        });
+    }
+
+    /// Blocks until no scene is being scored or hashed.
     fn wait_for_scoring(&self) {
-        while self.counters.scoring.load(Ordering::Acquire) > 0 {
+        let busy = |c: &Counters| c.scoring.load(Ordering::Acquire) + c.hashing.load(Ordering::Acquire);
+        while busy(&self.counters) > 0 {
             let _ = self.done.1.recv_timeout(Duration::from_millis(50));
         }
     }
 
     fn refresh(&mut self) {
-        self.counters.fill(&mut self.status, self.refused_messages, self.started);
+        self.counters.fill(&mut self.status, self.refused_messages);
+        self.status.rate = self.rate.observe(Instant::now(), self.status.accepted);
     }
 
     /// Whether `--expect` is met: once the scenes seen (committed at open + new ones) reach
@@ -210,10 +239,11 @@ impl Loop {
 /// `on_status` is called on every tick (for a status line).
 pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Result<Report, AggregateError> {
     let (dataset, recovery) = Dataset::open(config.dataset.clone())?;
-    let seen = dataset.keys().clone();
+    let seen = dataset.keys();
     let committed_at_open = dataset.committed_scenes();
     let counters = Arc::new(Counters::default());
     counters.committed.store(committed_at_open, Ordering::Relaxed);
+    counters.committed_at_open.store(committed_at_open, Ordering::Relaxed);
     counters.in_dataset.store(committed_at_open, Ordering::Relaxed);
     let recycler = Recycler::new(64);
     // Bounded, so that a writer that cannot keep up (or waits for disk space) stops the
@@ -240,7 +270,7 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
         cost: config.cost,
         status: Status::default(),
         refused_messages: 0,
-        started: now,
+        rate: RecentRate::new(RATE_WINDOW),
         last_scene: now,
         last_status: now,
         stop: None,
@@ -253,12 +283,12 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
     }
     // Finish what is being scored, then close the channel: the writer commits everything.
     l.wait_for_scoring();
-    let Loop { tx, counters, mut status, refused_messages, started, stop, .. } = l;
+    let Loop { tx, counters, mut status, refused_messages, stop, .. } = l;
     drop(tx);
     let written = writer.join().map_err(|_| AggregateError::WriterPanicked)?;
     received?;
-    counters.fill(&mut status, refused_messages, started);
-    written.map_err(|source| match status.pending {
+    counters.fill(&mut status, refused_messages);
+    written.map_err(|source| match status.uncommitted() {
         0 => AggregateError::Dataset(source),
         pending => AggregateError::Uncommitted { pending, source },
     })?;
@@ -285,15 +315,12 @@ fn receive(
                     l.last_scene = Instant::now();
                     l.spawn(scene);
                 }
-                SceneEvent::Rejected(e) => {
-                    l.refused_messages += 1;
-                    tracing::warn!(error = %e, "message refused");
-                }
+                // Both are logged by the subscriber, once; here they are counted.
+                SceneEvent::Rejected(_) => l.refused_messages += 1,
                 SceneEvent::Sequence(e) => {
                     if matches!(e, tessera_transport::SequenceEvent::Gap { .. }) {
                         l.status.gaps += 1;
                     }
-                    tracing::warn!(event = ?e, "sequence");
                 }
                 SceneEvent::Tick => {}
             }

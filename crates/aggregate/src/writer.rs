@@ -4,12 +4,14 @@
 //! (`--roll-secs`), so an idle aggregator does not wake up. Progress is published through
 //! [`Counters`] (atomics) for the receive thread's status line and `--expect` check.
 
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 
-use crate::dataset::{Added, Dataset, DatasetError};
+use crate::dataset::{Added, Dataset, DatasetError, compare};
+use crate::keys::Content;
 use crate::scored::{Recycler, ScoredScene};
 use crate::status::Status;
 
@@ -27,6 +29,63 @@ pub enum Scored {
         /// Why.
         problem: String,
     },
+    /// Another copy of a scene the receive side had already accepted (committed, pending or
+    /// being scored), hashed but not scored: the writer tells a duplicate from a conflict.
+    Copy(CopyOf),
+}
+
+/// A copy of an already accepted scene: who sent it, and its content hash.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CopyOf {
+    /// Scene id.
+    pub scene_id: u64,
+    /// Model version.
+    pub model_version: String,
+    /// The worker that sent this copy.
+    pub worker: u32,
+    /// This copy's sequence number.
+    pub sequence: u64,
+    /// This copy's content hash.
+    pub hash: u64,
+}
+
+impl CopyOf {
+    /// Logs and counts the copy against the one accepted first (`None`: that one was
+    /// refused by the scorer).
+    fn resolve(&self, first: Option<Content>, counters: &Counters) {
+        let CopyOf { scene_id, model_version, worker, sequence, hash } = self;
+        match first.map(|f| (f, compare(f, *hash))) {
+            Some((first, Added::Conflict { .. })) => {
+                counters.conflicts.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(
+                    "conflict: scene {scene_id} (model {model_version}) from worker {worker}, sequence \
+                     {sequence}, differs from the copy accepted from worker {} (content {hash:016x}, \
+                     accepted {:016x}): refused, the first copy is kept",
+                    first.worker,
+                    first.hash
+                );
+            }
+            Some((first, _)) => {
+                counters.duplicates.fetch_add(1, Ordering::Relaxed);
+                let from = if first.is_known() {
+                    format!("worker {}", first.worker)
+                } else {
+                    "an earlier run".into()
+                };
+                tracing::info!(
+                    "scene {scene_id} (model {model_version}) from worker {worker}, sequence {sequence}: \
+                     dropped as a duplicate of the copy accepted from {from}"
+                );
+            }
+            None => {
+                counters.duplicates.fetch_add(1, Ordering::Relaxed);
+                tracing::warn!(
+                    "scene {scene_id} (model {model_version}) from worker {worker}, sequence {sequence}: \
+                     dropped as a duplicate of a copy the scorer refused; send it again if it is corrected"
+                );
+            }
+        }
+    }
 }
 
 /// Progress shared between the receive, scoring and writer threads.
@@ -34,6 +93,10 @@ pub enum Scored {
 pub struct Counters {
     /// Scenes being scored.
     pub scoring: AtomicU64,
+    /// Copies of accepted scenes being hashed.
+    pub hashing: AtomicU64,
+    /// New scenes the receive side handed to scoring in this run.
+    pub admitted: AtomicU64,
     /// Messages scoring tasks have sent to the writer.
     pub sent: AtomicU64,
     /// Messages the writer has handled.
@@ -42,9 +105,15 @@ pub struct Counters {
     pub accepted: AtomicU64,
     /// Scenes the scorer refused.
     pub refused: AtomicU64,
-    /// Scenes dropped as already committed, pending or being scored (most by the receive
-    /// side, before scoring).
+    /// Scenes dropped as already committed, pending or being scored, same content.
     pub duplicates: AtomicU64,
+    /// Copies refused because their content differs from the accepted one.
+    pub conflicts: AtomicU64,
+    /// Admitted scenes the dataset itself dropped (duplicates or conflicts the receive side
+    /// did not know of).
+    pub dropped: AtomicU64,
+    /// Scenes committed when the dataset was opened.
+    pub committed_at_open: AtomicU64,
     /// Scenes committed (including earlier runs).
     pub committed: AtomicU64,
     /// Scenes accepted, not yet committed.
@@ -54,15 +123,23 @@ pub struct Counters {
 }
 
 impl Counters {
-    /// Fills the counters of a status line.
-    pub fn fill(&self, status: &mut Status, refused_messages: u64, started: Instant) {
+    /// Fills the counters of a status line (all but the rate and the gaps).
+    ///
+    /// What is accepted and not committed is counted from the run's totals — admitted,
+    /// minus refused by the scorer, minus dropped by the dataset, minus committed — so that
+    /// scenes in the writer's queue, in open files and in a commit under way (waiting for
+    /// disk space, say) are all in it, wherever they are.
+    pub fn fill(&self, status: &mut Status, refused_messages: u64) {
+        let refused = self.refused.load(Ordering::Acquire);
+        let dropped = self.dropped.load(Ordering::Acquire);
         status.committed = self.committed.load(Ordering::Acquire);
-        status.pending = self.pending.load(Ordering::Acquire);
-        status.scoring = self.scoring.load(Ordering::Relaxed);
-        status.accepted = self.accepted.load(Ordering::Relaxed);
-        status.rejected = refused_messages + self.refused.load(Ordering::Relaxed);
+        let committed_now = status.committed.saturating_sub(self.committed_at_open.load(Ordering::Relaxed));
+        status.scoring = self.scoring.load(Ordering::Acquire);
+        status.accepted = self.admitted.load(Ordering::Acquire).saturating_sub(refused + dropped);
+        status.pending = status.accepted.saturating_sub(committed_now + status.scoring);
+        status.rejected = refused_messages + refused;
         status.duplicates = self.duplicates.load(Ordering::Relaxed);
-        status.rate = status.accepted as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        status.conflicts = self.conflicts.load(Ordering::Relaxed);
         status.waiting_for_space = tessera_store::space::waiting_for_space();
     }
 
@@ -87,10 +164,28 @@ pub fn writer(
     counters: &Counters,
     recycler: &Recycler,
 ) -> Result<(), DatasetError> {
-    let result = write_loop(&mut dataset, &rx, &forget, counters, recycler);
+    let mut copies = Copies::default();
+    let result = write_loop(&mut dataset, &rx, &forget, counters, recycler, &mut copies);
     // Unblock anyone waiting for the writer, whatever happened.
     counters.handled.store(u64::MAX, Ordering::Release);
     result
+}
+
+/// Copies whose first copy has not reached the writer yet (it is still being scored: a
+/// copy is only hashed, so it can overtake it), by (scene id, model version).
+#[derive(Debug, Default)]
+struct Copies(HashMap<(u64, String), Vec<CopyOf>>);
+
+impl Copies {
+    /// Resolves the copies waiting for `(scene_id, model_version)` against its first copy.
+    fn resolve(&mut self, scene_id: u64, model_version: &str, first: Option<Content>, counters: &Counters) {
+        if self.0.is_empty() {
+            return;
+        }
+        for copy in self.0.remove(&(scene_id, model_version.to_owned())).unwrap_or_default() {
+            copy.resolve(first, counters);
+        }
+    }
 }
 
 fn write_loop(
@@ -99,6 +194,7 @@ fn write_loop(
     forget: &Sender<(u64, String)>,
     counters: &Counters,
     recycler: &Recycler,
+    copies: &mut Copies,
 ) -> Result<(), DatasetError> {
     loop {
         let next = match dataset.next_due() {
@@ -109,17 +205,35 @@ fn write_loop(
         let handled = !matches!(next, Err(RecvTimeoutError::Timeout));
         match next {
             Ok(Scored::Scene(scene)) => {
-                match dataset.add_scored(&scene, now)? {
-                    Added::Accepted => counters.accepted.fetch_add(1, Ordering::Relaxed),
-                    Added::Duplicate => counters.duplicates.fetch_add(1, Ordering::Relaxed),
-                };
+                let added = dataset.add_scored(&scene, now)?;
+                if added == Added::Accepted {
+                    counters.accepted.fetch_add(1, Ordering::Relaxed);
+                } else {
+                    counters.dropped.fetch_add(1, Ordering::Release);
+                    let h = &scene.header;
+                    let copy = CopyOf {
+                        scene_id: h.scene_id,
+                        model_version: scene.model_version.clone(),
+                        worker: h.worker_id,
+                        sequence: h.sequence,
+                        hash: scene.content_hash,
+                    };
+                    copy.resolve(dataset.content(h.scene_id, &scene.model_version), counters);
+                }
+                let first = dataset.content(scene.scene_id(), &scene.model_version);
+                copies.resolve(scene.scene_id(), &scene.model_version, first, counters);
                 recycler.give(scene);
             }
             Ok(Scored::Refused { scene_id, model_version, problem }) => {
-                counters.refused.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(scene_id, %model_version, %problem, "scene refused by the scorer");
+                counters.refused.fetch_add(1, Ordering::Release);
+                tracing::warn!("scene {scene_id} (model {model_version}) refused by the scorer: {problem}");
+                copies.resolve(scene_id, &model_version, dataset.content(scene_id, &model_version), counters);
                 let _ = forget.send((scene_id, model_version));
             }
+            Ok(Scored::Copy(copy)) => match dataset.content(copy.scene_id, &copy.model_version) {
+                Some(first) => copy.resolve(Some(first), counters),
+                None => copies.0.entry((copy.scene_id, copy.model_version.clone())).or_default().push(copy),
+            },
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
@@ -128,6 +242,10 @@ fn write_loop(
         if handled {
             counters.handled.fetch_add(1, Ordering::Release);
         }
+    }
+    // Every first copy has reached the writer by now (each scoring task sends one message).
+    for copy in std::mem::take(&mut copies.0).into_values().flatten() {
+        copy.resolve(None, counters);
     }
     dataset.commit_all()?;
     publish(dataset, counters);

@@ -10,7 +10,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt32Type, UInt64Type};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use tessera_aggregate::{Added, Dataset, DatasetConfig};
-use tessera_aggregate::{CommitRecord, FileRecord, log_path};
+use tessera_aggregate::{CommitRecord, Content, DatasetError, FileRecord, LOCK_FILE, log_path};
 use tessera_core::CostModel;
 use tessera_core::geometry::GridShape;
 use tessera_message::{OwnedMessage, decode};
@@ -179,17 +179,20 @@ fn every_crash_state_recovers_to_complete_committed_files() {
     let dest = "scenes/model=sim-v1/date=2020-09-13/part-00000001.parquet";
     let src = parquet_files_under(&root.join("scenes"))[0].clone();
     std::fs::copy(&src, root.join(temp)).unwrap();
-    let record = CommitRecord {
-        commit: 1,
-        files: vec![FileRecord { table: "scenes".into(), temp: temp.into(), dest: dest.into(), rows: 1 }],
-        scenes: BTreeMap::from([("sim-v1".to_owned(), vec![99])]),
-    };
+    // A record as written before content hashes (no `content`): still read.
+    let record = CommitRecord::new(
+        1,
+        vec![FileRecord { table: "scenes".into(), temp: temp.into(), dest: dest.into(), rows: 1 }],
+        BTreeMap::from([("sim-v1".to_owned(), vec![99])]),
+        BTreeMap::new(),
+    );
     let mut log = std::fs::read_to_string(log_path(&root)).unwrap();
     log.push_str(&serde_json::to_string(&record).unwrap());
     log.push('\n');
     std::fs::write(log_path(&root), &log).unwrap();
     let (ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
     assert_eq!((rec.commits, rec.rolled_forward), (2, 1));
+    assert_eq!(ds.content(99, "sim-v1"), Some(Content::default()), "remembered without a hash");
     assert!(root.join(dest).exists() && !root.join(temp).exists());
     assert!(ds.contains(99, "sim-v1"));
     // Every visible file opens.
@@ -280,7 +283,7 @@ fn file_numbers_after_a_crash_never_collide_with_committed_names() {
     add(&mut ds, 0, "a"); // opens files no. 0
     add(&mut ds, 0, "b"); // opens files no. 1
     assert_eq!(add(&mut ds, 1, "b").len(), 1, "b is committed: commit 0 = files no. 1");
-    std::mem::forget(ds); // a crash: "a" never committed, its in-progress files left behind
+    ds.crash(); // "a" never committed, its in-progress files left behind
     let (mut ds, rec) = Dataset::open(cfg).unwrap();
     assert_eq!((rec.commits, rec.removed_in_progress), (1, 3));
     add(&mut ds, 2, "b");
@@ -380,5 +383,125 @@ fn issue_5_a_full_disk_is_waited_for_and_nothing_partial_is_committed() {
     let (ds, rec) = Dataset::open(DatasetConfig::new(&root)).unwrap();
     assert_eq!((rec.commits, ds.committed_scenes()), (0, 0), "no commit recorded");
     assert!(files_under(&root.join("regions")).is_empty(), "in-progress files removed");
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Issue 15, item 3: a copy of a committed (scene, model version) whose content differs is
+/// a conflict naming the worker whose copy was accepted — also after a restart, since the
+/// commit log holds the content hash — while an identical copy is a duplicate.
+#[test]
+fn issue_15_3_a_copy_with_other_content_conflicts_also_after_a_restart() {
+    let root = temp_dir("conflict");
+    let msgs = messages(2);
+    let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
+    let mut add = |ds: &mut Dataset, m: &OwnedMessage| {
+        let v = decode(&m.header, m.payload()).unwrap();
+        let s = scorer.score(&v).unwrap();
+        ds.add(&v, &s, Instant::now()).unwrap()
+    };
+    let from = |m: &OwnedMessage, worker: u32| {
+        let mut m = m.clone();
+        m.header.worker_id = worker;
+        m.header.sequence = 40 + worker as u64;
+        m
+    };
+    let mut rogue = from(&msgs[0], 2);
+    let first_anchor = rogue.header.anchors_offset as usize;
+    rogue.payload_mut()[first_anchor..first_anchor + 4].copy_from_slice(&0.125f32.to_le_bytes());
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!(add(&mut ds, &from(&msgs[0], 1)), Added::Accepted);
+    let first = ds.content(msgs[0].header.scene_id, "sim-v1").unwrap();
+    assert_eq!(first.worker, 1);
+    assert_eq!(add(&mut ds, &rogue), Added::Conflict { first }, "pending: other content conflicts");
+    ds.commit_all().unwrap();
+    drop(ds);
+    let (mut ds, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    assert_eq!(add(&mut ds, &rogue), Added::Conflict { first }, "committed, after a restart");
+    assert_eq!(add(&mut ds, &from(&msgs[0], 3)), Added::Duplicate, "the same content from another worker");
+    assert_eq!(add(&mut ds, &from(&msgs[1], 2)), Added::Accepted);
+    ds.commit_all().unwrap();
+    assert_eq!(scene_ids(&root).len(), 2, "the rogue copy was never written");
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Issue 15, item 12: a second aggregator on one dataset is refused, naming the holder's
+/// PID and the directory (two used to start, and one died at its first commit losing its
+/// accepted scenes); the lock goes with the first.
+#[test]
+fn issue_15_12_a_second_holder_of_a_dataset_is_refused_naming_the_pid() {
+    let root = temp_dir("lock");
+    let (first, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    let lock = std::fs::read_to_string(root.join(LOCK_FILE)).unwrap();
+    assert_eq!(lock.trim(), std::process::id().to_string(), "the lock file holds the PID");
+    let err = Dataset::open(DatasetConfig::new(&root)).unwrap_err();
+    match &err {
+        DatasetError::Locked { root: r, pid } => {
+            assert_eq!((r, *pid), (&root, Some(std::process::id())));
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = err.to_string();
+    assert!(
+        text.contains(&format!("PID {}", std::process::id())) && text.contains(&*root.to_string_lossy()),
+        "{text}"
+    );
+    assert!(
+        matches!(Dataset::repair(&root), Err(DatasetError::Locked { .. })),
+        "a repair waits its turn too"
+    );
+    drop(first);
+    let (_second, _) = Dataset::open(DatasetConfig::new(&root)).unwrap();
+    std::fs::remove_dir_all(&root).unwrap();
+}
+
+/// Issue 15, item 12: a committed file deleted by hand makes opening fail naming the file
+/// and its commit (it used to be "renaming into place … No such file or directory"); the
+/// repair forgets that commit — removing its other files — and reports it; the dataset then
+/// opens without those scenes, and sending them again commits them, once.
+#[test]
+fn issue_15_12_a_missing_committed_file_is_named_and_repair_forgets_its_commit() {
+    let root = temp_dir("missing");
+    let msgs = messages(5);
+    let mut cfg = DatasetConfig::new(&root);
+    cfg.roll_scenes = 3;
+    let (mut ds, _) = Dataset::open(cfg.clone()).unwrap();
+    add_all(&mut ds, &msgs[..3]);
+    ds.commit_due(Instant::now()).unwrap(); // commit 0: scenes 0..3
+    add_all(&mut ds, &msgs[3..]);
+    ds.commit_all().unwrap(); // commit 1: scenes 3..5
+    drop(ds);
+    let files = parquet_files_under(&root.join("detections"));
+    let deleted = files.iter().find(|f| f.ends_with("part-00000000.parquet")).unwrap();
+    std::fs::remove_file(deleted).unwrap();
+    let rel = deleted.strip_prefix(&root).unwrap().to_string_lossy().into_owned();
+    let err = Dataset::open(cfg.clone()).unwrap_err();
+    match &err {
+        DatasetError::MissingFile { commit, file, .. } => {
+            assert_eq!((*commit, file.as_str()), (0, rel.as_str()))
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains(&rel) && text.contains("commit 0") && text.contains("--repair"), "{text}");
+    let repaired = Dataset::repair(&root).unwrap();
+    assert_eq!(repaired.commits, 2);
+    assert_eq!(repaired.forgotten.len(), 1);
+    let (commit, forgotten) = &repaired.forgotten[0];
+    assert_eq!((*commit, forgotten.scenes, forgotten.missing.clone()), (0, 3, vec![rel.clone()]));
+    assert_eq!(forgotten.removed.len(), 2, "the scenes and regions files of commit 0: {forgotten:?}");
+    assert_eq!(Dataset::repair(&root).unwrap().forgotten, vec![], "a second repair finds nothing");
+    let (mut ds, rec) = Dataset::open(cfg).unwrap();
+    assert_eq!((rec.commits, rec.scenes), (2, 2));
+    assert_eq!(scene_ids(&root), vec![msgs[3].header.scene_id, msgs[4].header.scene_id]);
+    assert!(!ds.contains(msgs[0].header.scene_id, "sim-v1"), "commit 0's scenes are forgotten");
+    assert_eq!(add_all(&mut ds, &msgs), [vec![Added::Accepted; 3], vec![Added::Duplicate; 2]].concat());
+    ds.commit_all().unwrap();
+    assert_eq!(scene_ids(&root), msgs.iter().map(|m| m.header.scene_id).collect::<Vec<_>>());
+    let dets: usize = read(&root, Table::Detections).iter().map(|b| b.num_rows()).sum();
+    assert_eq!(
+        dets,
+        msgs.iter().map(|m| m.header.num_detections as usize).sum::<usize>(),
+        "every detection once"
+    );
     std::fs::remove_dir_all(&root).unwrap();
 }

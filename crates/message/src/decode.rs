@@ -233,6 +233,12 @@ fn word(rec: &[u8], i: usize) -> u32 {
 }
 
 impl<'a> Detections<'a> {
+    /// The records' bytes as they lie in the payload (N records of
+    /// `DETECTION_FIXED_SIZE + 4 K` bytes).
+    pub fn as_bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
     /// N.
     pub fn len(&self) -> usize {
         self.bytes.len() / (DETECTION_FIXED_SIZE + 4 * self.k)
