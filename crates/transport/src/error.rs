@@ -56,12 +56,48 @@ pub enum OpenError {
         #[source]
         source: Source,
     },
+    /// Every subscriber slot of the service is taken (iceoryx2
+    /// `ExceedsMaxSupportedSubscribers`): another aggregator already subscribes to this
+    /// pipeline. Stop it, or give this one another service name.
+    #[error(
+        "service {service:?} already has its {max_subscribers} subscriber(s): another aggregator is \
+         subscribed to it (a pipeline has at most {max_subscribers}); stop that aggregator, or run this \
+         one with another --service"
+    )]
+    SubscribersTaken {
+        /// The iceoryx2 service name.
+        service: String,
+        /// The service's subscriber limit (`max_subscribers`).
+        max_subscribers: usize,
+    },
+    /// This process may not use iceoryx2's files (iceoryx2 reports
+    /// `NodeCreationFailure::InternalError` or `InsufficientPermissions`): they belong to
+    /// another user, or are not readable, writable and searchable by this one.
+    #[error(
+        "opening service {service:?}: no permission to use iceoryx2's shared-memory files: {path} is \
+         not accessible to this user ({problem}); run every process of the pipeline as the user (or a \
+         member of the group) that owns {path}, or, if no iceoryx2 process runs, remove it so that it \
+         is created again"
+    )]
+    PermissionDenied {
+        /// The iceoryx2 service name.
+        service: String,
+        /// The first directory found inaccessible (the iceoryx2 root, its node or service
+        /// directory, or the shared-memory directory), or the iceoryx2 root when iceoryx2
+        /// itself reported insufficient permissions.
+        path: String,
+        /// What the access check found (`Permission denied (os error 13)`), or iceoryx2's
+        /// own verdict.
+        problem: String,
+    },
 }
 
 impl ErrorDomain for OpenError {
     fn domain(&self) -> Domain {
         match self {
-            OpenError::Config(_) => Domain::User,
+            OpenError::Config(_)
+            | OpenError::SubscribersTaken { .. }
+            | OpenError::PermissionDenied { .. } => Domain::User,
             OpenError::Iceoryx { .. } => Domain::External,
         }
     }

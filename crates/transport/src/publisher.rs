@@ -270,6 +270,10 @@ impl ScenePublisher {
     /// and whenever the number of subscribers changes, the publisher waits for a
     /// subscriber's `CONNECTED` confirmation, which it notifies right after updating its
     /// connections (on a new publisher, at its start, and on every tick).
+    ///
+    /// Never waits on the listener with a zero timeout: iceoryx2 takes that as "no timeout"
+    /// and blocks until an event arrives, which a subscriber that never confirms (or a
+    /// killed one not yet cleaned up) never sends.
     fn wait_for_subscriber(&self, start: Instant) -> usize {
         let mut pause = Duration::from_micros(200);
         loop {
@@ -277,6 +281,9 @@ impl ScenePublisher {
             let left = self.timeout.saturating_sub(start.elapsed());
             if n > 0 && self.handshake.get() == Some(n) {
                 return n;
+            }
+            if left.is_zero() {
+                return 0;
             }
             if n > 0 {
                 if self.handshake.get().is_some() {
@@ -297,12 +304,9 @@ impl ScenePublisher {
                     self.handshake.set(Some(n));
                     continue;
                 }
-            } else if !left.is_zero() {
+            } else {
                 std::thread::sleep(pause.min(left));
                 pause = (pause * 2).min(Duration::from_millis(20));
-            }
-            if left.is_zero() {
-                return 0;
             }
         }
     }

@@ -1,5 +1,9 @@
 //! Opening the node and the two services, identically in every process.
 
+use std::io;
+use std::path::{Path, PathBuf};
+
+use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use tessera_message::{HEADER_TYPE_NAME, PredictionHeader};
@@ -56,6 +60,61 @@ pub(crate) fn fail<E: std::error::Error + Send + Sync + 'static>(
     move |e| OpenError::Iceoryx { service, step, source: Box::new(e) }
 }
 
+/// The directories iceoryx2 creates its files in: its root (`/tmp/iceoryx2/`), the node and
+/// service directories under it, and the shared-memory directory (`/dev/shm/`).
+fn iceoryx2_dirs(cfg: &Config) -> Vec<PathBuf> {
+    let g = &cfg.global;
+    [g.root_path().to_string(), g.node_dir().to_string(), g.service_dir().to_string()]
+        .into_iter()
+        .chain([iceoryx2_bb_posix::config::SHARED_MEMORY_DIRECTORY.to_string()])
+        .map(PathBuf::from)
+        .collect()
+}
+
+/// Whether this process may list, create and remove files in `dir` (`Ok` also when it does
+/// not exist: iceoryx2 creates it).
+fn accessible(dir: &Path) -> io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(c) = std::ffi::CString::new(dir.as_os_str().as_bytes()) else { return Ok(()) };
+    let mode = libc::R_OK | libc::W_OK | libc::X_OK;
+    // SAFETY: `c` is a NUL-terminated path that outlives the call; faccessat only reads it.
+    if unsafe { libc::faccessat(libc::AT_FDCWD, c.as_ptr(), mode, libc::AT_EACCESS) } == 0 {
+        return Ok(());
+    }
+    match io::Error::last_os_error() {
+        e if e.kind() == io::ErrorKind::NotFound => Ok(()),
+        e => Err(e),
+    }
+}
+
+/// The error of a failed node creation on `service`. iceoryx2 reports a directory this
+/// process may not use as `InternalError` (or, sometimes, `InsufficientPermissions`): the
+/// first of `dirs` that `access` refuses makes it [`OpenError::PermissionDenied`]; any
+/// other failure stays iceoryx2's.
+pub(crate) fn node_failure(
+    service: &str,
+    e: NodeCreationFailure,
+    dirs: &[PathBuf],
+    access: impl Fn(&Path) -> io::Result<()>,
+) -> OpenError {
+    let permission = |path: &Path, problem: String| OpenError::PermissionDenied {
+        service: service.to_owned(),
+        path: path.display().to_string(),
+        problem,
+    };
+    if matches!(e, NodeCreationFailure::InternalError | NodeCreationFailure::InsufficientPermissions) {
+        for dir in dirs {
+            if let Err(denied) = access(dir) {
+                return permission(dir, denied.to_string());
+            }
+        }
+        if let (NodeCreationFailure::InsufficientPermissions, Some(root)) = (e, dirs.first()) {
+            return permission(root, e.to_string());
+        }
+    }
+    fail(service, "node")(e)
+}
+
 /// Creates a node named `node_name` and opens (or creates) both services with the options
 /// of `config`. Creating the node also removes the resources of dead nodes.
 pub(crate) fn open(config: &TransportConfig, node_name: &str) -> Result<Opened, OpenError> {
@@ -68,7 +127,7 @@ pub(crate) fn open(config: &TransportConfig, node_name: &str) -> Result<Opened, 
         .name(&NodeName::new(node_name).map_err(fail(name, "node name"))?)
         .config(&cfg)
         .create::<Ipc>()
-        .map_err(fail(name, "node"))?;
+        .map_err(|e| node_failure(name, e, &iceoryx2_dirs(&cfg), accessible))?;
     let service_name = ServiceName::new(name).map_err(fail(name, "service name"))?;
     let pubsub = node
         .service_builder(&service_name)
@@ -105,4 +164,55 @@ pub(crate) fn open(config: &TransportConfig, node_name: &str) -> Result<Opened, 
         .open_or_create()
         .map_err(fail(name, "connected event service"))?;
     Ok(Opened { node, pubsub, events, connected, options: o })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue 15.12: a user who may not use iceoryx2's directories gets iceoryx2's
+    /// `NodeCreationFailure::InternalError`. The test process runs as root here (which may use
+    /// any directory), so the access check is given as a function; the integration test
+    /// `issue_15_12_an_aggregator_without_access_to_shared_memory_says_so` runs the binary as
+    /// another user.
+    #[test]
+    fn issue_15_12_an_inaccessible_iceoryx2_directory_is_a_permission_error() {
+        let dirs = iceoryx2_dirs(&Config::default());
+        assert_eq!(dirs.first(), Some(&PathBuf::from("/tmp/iceoryx2/")), "{dirs:?}");
+        assert!(dirs.contains(&PathBuf::from("/dev/shm/")), "{dirs:?}");
+        let nodes = dirs[1].clone();
+        let denied = |d: &Path| {
+            if d == nodes { Err(io::Error::from_raw_os_error(libc::EACCES)) } else { Ok(()) }
+        };
+        let err = node_failure("p/predictions", NodeCreationFailure::InternalError, &dirs, denied);
+        let OpenError::PermissionDenied { service, path, problem } = &err else {
+            panic!("expected PermissionDenied, got {err:?}")
+        };
+        assert_eq!((service.as_str(), path.as_str()), ("p/predictions", nodes.to_str().unwrap()));
+        assert!(problem.contains("Permission denied"), "{problem}");
+        let text = err.to_string();
+        for part in ["no permission", nodes.to_str().unwrap(), "Permission denied", "run every process"] {
+            assert!(text.contains(part), "{part:?} in {text}");
+        }
+        assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::User);
+        // iceoryx2's own verdict names the root when every directory looks accessible.
+        let err =
+            node_failure("p/predictions", NodeCreationFailure::InsufficientPermissions, &dirs, |_| Ok(()));
+        assert!(
+            matches!(&err, OpenError::PermissionDenied { path, .. } if path == "/tmp/iceoryx2/"),
+            "{err:?}"
+        );
+        // Accessible directories: iceoryx2's error, unchanged.
+        let err = node_failure("p/predictions", NodeCreationFailure::InternalError, &dirs, |_| Ok(()));
+        assert!(matches!(err, OpenError::Iceoryx { step: "node", .. }), "{err:?}");
+        let err = node_failure("p/predictions", NodeCreationFailure::SystemCorrupted, &dirs, denied);
+        assert!(matches!(err, OpenError::Iceoryx { step: "node", .. }), "{err:?}");
+    }
+
+    #[test]
+    fn the_access_check_passes_existing_and_missing_directories() {
+        let tmp = std::env::temp_dir();
+        accessible(&tmp).unwrap();
+        accessible(&tmp.join("tessera-no-such-directory-h-transport")).unwrap();
+    }
 }

@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::waitset::WaitSetRunResult;
@@ -208,8 +208,13 @@ impl SceneSubscriber {
     pub fn open(config: &TransportConfig, name: &str) -> Result<Self, OpenError> {
         let opened = open(config, name)?;
         let o = &opened.options;
-        let subscriber =
-            opened.pubsub.subscriber_builder().create().map_err(fail(&o.service_name, "subscriber"))?;
+        let subscriber = opened.pubsub.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => OpenError::SubscribersTaken {
+                service: o.service_name.clone(),
+                max_subscribers: o.max_subscribers,
+            },
+            e => fail(&o.service_name, "subscriber")(e),
+        })?;
         let listener =
             opened.events.listener_builder().create().map_err(fail(&o.service_name, "listener"))?;
         let confirm = opened

@@ -353,3 +353,97 @@ fn replay_dir_sends_refuses_and_skips_as_documented() {
     assert!(matches!(replay::replay_dir(&p, &dir, &mut |_| {}), Err(replay::ReplayError::NoLogs { .. })));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 15.1: a publisher never reports success for a scene no subscriber took, and says
+/// so within the publish timeout. A subscriber that exists but never confirms its connection
+/// (here: one that never runs; in the field, a stalled or killed aggregator) gets no scene:
+/// `NoSubscriber` — this send used to hang, waiting on the confirmation listener with a zero
+/// timeout, which iceoryx2 takes as "forever". Once the handshake is done a scene is
+/// delivered; once the only subscriber has left, the next send is `NoSubscriber` again.
+#[test]
+fn issue_15_1_a_send_that_reaches_no_subscriber_is_an_error() {
+    let _w = Watchdog::new("issue_15_1_no_subscriber");
+    let config = TransportConfig { publish_timeout_ms: 300, ..unique_config() };
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 3).unwrap();
+    match publish(&p, 1, 0) {
+        Err(SendError::NoSubscriber { sequence: 0, .. }) => {}
+        other => panic!("a subscriber that never confirmed must get nothing, got {other:?}"),
+    }
+    events(&mut sub, 0, 1); // the subscriber connects and confirms (the handshake)
+    let sent = publish(&p, 1, 1).unwrap();
+    assert_eq!((sent.sequence, sent.delivered), (1, 1));
+    let got = events(&mut sub, 2, 50);
+    assert_eq!(got.iter().filter(|e| matches!(e, SceneEvent::Scene(_))).count(), 1, "{got:?}");
+    drop(sub);
+    match publish(&p, 1, 2) {
+        Err(SendError::NoSubscriber { sequence: 2, .. }) => {}
+        other => panic!("a scene sent to no subscriber must fail, got {other:?}"),
+    }
+}
+
+/// Issue 15.1 (stated in `schemas/transport.md`): a replayed log keeps its scenes' bytes, but
+/// the replaying worker writes its own `worker_id` and numbers the scenes 0, 1, 2 … in send
+/// order, whatever the log recorded.
+#[test]
+fn issue_15_1_replay_rewrites_worker_id_and_sequence() {
+    use std::io::Write;
+    let _w = Watchdog::new("issue_15_1_replay_rewrites");
+    let dir = std::env::temp_dir().join(format!("tessera-replay-rewrite-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("a.tpl");
+    let mut w = tessera_message::LogWriter::new(std::fs::File::create(&path).unwrap()).unwrap();
+    let mut logged = Vec::new();
+    for i in 0..3u64 {
+        // Recorded by worker 77 with sequence numbers 500, 502, 504.
+        let m =
+            tessera_message::SceneMeta { worker_id: 77, sequence: 500 + 2 * i, ..synthetic::meta(6, 1, i) };
+        let msg = tessera_message::OwnedMessage::encode(&m, Preset::Small.dims(i), |e| {
+            synthetic::fill(e, 6, synthetic::scene_id(1, i))
+        })
+        .unwrap();
+        assert_eq!((msg.header.worker_id, msg.header.sequence), (77, 500 + 2 * i));
+        w.append(&msg.header, msg.payload()).unwrap();
+        logged.push(msg);
+    }
+    w.finish().unwrap().flush().unwrap();
+    let config = unique_config();
+    let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
+    let p = ScenePublisher::open(&config, 4).unwrap();
+    events(&mut sub, 0, 1);
+    let report = replay::replay_dir(&p, &dir, &mut |e| panic!("nothing to skip: {e:?}")).unwrap();
+    assert_eq!(report.sent, 3);
+    let got: Vec<_> = events(&mut sub, 3, 50)
+        .into_iter()
+        .filter_map(|e| if let SceneEvent::Scene(s) = e { Some(s) } else { None })
+        .collect();
+    assert_eq!(got.len(), 3);
+    for (i, (s, m)) in got.iter().zip(&logged).enumerate() {
+        let h = s.header();
+        assert_eq!((h.worker_id, h.sequence), (4, i as u64), "scene {i}: the replaying worker's identity");
+        assert_eq!((h.scene_id, h.timestamp_us), (m.header.scene_id, m.header.timestamp_us));
+        assert_eq!(s.payload(), m.payload(), "the payload as logged");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 15.12: a second aggregator on a service whose one subscriber slot is taken is told
+/// so, not handed iceoryx2's `ExceedsMaxSupportedSubscribers`.
+#[test]
+fn issue_15_12_a_second_subscriber_is_told_another_aggregator_holds_the_service() {
+    let config = unique_config();
+    let _first = SceneSubscriber::open(&config, "agg-1").unwrap();
+    let err = SceneSubscriber::open(&config, "agg-2").unwrap_err();
+    let service = format!("{}/predictions", config.service);
+    match &err {
+        OpenError::SubscribersTaken { service: s, max_subscribers: 1 } => assert_eq!(s, &service),
+        other => panic!("expected SubscribersTaken, got {other:?}"),
+    }
+    let text = err.to_string();
+    for part in [service.as_str(), "another aggregator", "--service", "stop"] {
+        assert!(text.contains(part), "{part:?} in {text}");
+    }
+    assert!(!text.contains("ExceedsMaxSupportedSubscribers"), "{text}");
+    assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::User);
+}
