@@ -7,4 +7,5 @@ mod learned;
 mod pipeline;
 mod schema_cli;
 mod sim_cli;
+mod transport_protocol;
 mod util;

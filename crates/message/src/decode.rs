@@ -11,7 +11,9 @@ use tessera_core::entropy::{check_mixture, check_probability};
 use tessera_core::{ActorClass, BoxError, Extent, ExtentError, MixtureError, ProbabilityError, RotatedBox};
 use tessera_core::{Domain, ErrorDomain, UnknownCode};
 
-use crate::header::{FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION};
+use crate::header::{
+    FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION, TIMESTAMP_MAX_US, TIMESTAMP_MIN_US,
+};
 use crate::layout::{DETECTION_FIXED_SIZE, SECTION_ALIGN, SceneDims, Section};
 
 /// A refused message: which scene (as the header claims) and why.
@@ -64,6 +66,15 @@ pub enum DecodeErrorKind {
     /// The model version is empty, not UTF-8, or has bytes after its NUL padding.
     #[error("model version is not 1 to 32 bytes of NUL-padded UTF-8")]
     ModelVersion,
+    /// `timestamp_us` is before 0001-01-01 or after 9999-12-31 (UTC).
+    #[error(
+        "timestamp_us {found} is outside [{TIMESTAMP_MIN_US}, {TIMESTAMP_MAX_US}] \
+         (0001-01-01T00:00:00Z to 9999-12-31T23:59:59.999999Z)"
+    )]
+    Timestamp {
+        /// The value found.
+        found: i64,
+    },
     /// The extent is invalid.
     #[error("extent: {0}")]
     Extent(#[from] ExtentError),
@@ -349,6 +360,9 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
         return Err(K::ReservedNotZero { field: "reserved1" });
     }
     let model_version = model_version(h).ok_or(K::ModelVersion)?;
+    if !(TIMESTAMP_MIN_US..=TIMESTAMP_MAX_US).contains(&h.timestamp_us) {
+        return Err(K::Timestamp { found: h.timestamp_us });
+    }
     let extent = Extent::new(
         h.extent_x_min as f64,
         h.extent_x_max as f64,

@@ -12,6 +12,12 @@ pub const FLAG_DET_EMBEDDINGS: u16 = 1;
 pub const MODEL_VERSION_LEN: usize = 32;
 /// The type name both Rust and Python publishers give the header in iceoryx2.
 pub const HEADER_TYPE_NAME: &str = "tessera::PredictionHeader";
+/// The earliest `timestamp_us` accepted: 0001-01-01T00:00:00Z. With [`TIMESTAMP_MAX_US`], every
+/// capture date has a four-digit year, as the `date=yyyy-mm-dd` partitions and the readers'
+/// date types need.
+pub const TIMESTAMP_MIN_US: i64 = -62_135_596_800_000_000;
+/// The latest `timestamp_us` accepted: 9999-12-31T23:59:59.999999Z.
+pub const TIMESTAMP_MAX_US: i64 = 253_402_300_799_999_999;
 
 #[cfg(not(target_endian = "little"))]
 compile_error!("the prediction message is little-endian and read in place; big-endian hosts are unsupported");

@@ -28,7 +28,7 @@ pub use decode::{
 pub use encode::{Detection, EncodeError, OwnedMessage, SceneEncoder, SceneMeta, header_for};
 pub use header::{
     FLAG_DET_EMBEDDINGS, HEADER_FIELDS, HEADER_SIZE, HEADER_TYPE_NAME, MAGIC, MODEL_VERSION_LEN,
-    PredictionHeader, SCHEMA_VERSION,
+    PredictionHeader, SCHEMA_VERSION, TIMESTAMP_MAX_US, TIMESTAMP_MIN_US,
 };
 pub use layout::{DETECTION_FIXED_SIZE, Layout, SECTION_ALIGN, SceneDims, Section};
 pub use log::{LogError, LogReader, LogWriter};

@@ -7,6 +7,8 @@
 //! on — loses scenes silently). So every Tessera process derives its options from a
 //! [`TransportConfig`] through [`TransportConfig::service_options`], and the Python worker
 //! mirrors both (`python/tessera_worker/config.py`, checked against this file by the tests).
+//! `schemas/transport.md` specifies all of it for publishers in any language (its constants,
+//! `transport` in `schemas/prediction-message.json`, are checked against this file too).
 
 use std::time::Duration;
 

@@ -95,10 +95,12 @@ pub enum OpenError {
 impl ErrorDomain for OpenError {
     fn domain(&self) -> Domain {
         match self {
-            OpenError::Config(_)
+            OpenError::Config(_) => Domain::User,
+            // A peer holds the service, or the shared memory is not this user's: like any other
+            // shared-memory or file-system failure (an I/O `EACCES` is external too).
+            OpenError::Iceoryx { .. }
             | OpenError::SubscribersTaken { .. }
-            | OpenError::PermissionDenied { .. } => Domain::User,
-            OpenError::Iceoryx { .. } => Domain::External,
+            | OpenError::PermissionDenied { .. } => Domain::External,
         }
     }
 }

@@ -194,7 +194,7 @@ mod tests {
         for part in ["no permission", nodes.to_str().unwrap(), "Permission denied", "run every process"] {
             assert!(text.contains(part), "{part:?} in {text}");
         }
-        assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::User);
+        assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::External);
         // iceoryx2's own verdict names the root when every directory looks accessible.
         let err =
             node_failure("p/predictions", NodeCreationFailure::InsufficientPermissions, &dirs, |_| Ok(()));

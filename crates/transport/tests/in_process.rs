@@ -445,5 +445,5 @@ fn issue_15_12_a_second_subscriber_is_told_another_aggregator_holds_the_service(
         assert!(text.contains(part), "{part:?} in {text}");
     }
     assert!(!text.contains("ExceedsMaxSupportedSubscribers"), "{text}");
-    assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::User);
+    assert_eq!(tessera_core::ErrorDomain::domain(&err), tessera_core::Domain::External);
 }
