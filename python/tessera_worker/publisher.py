@@ -6,6 +6,8 @@
     loaned.set_detections(...)              # or write loaned.detections (structured dtype)
     report = loaned.finish().send()         # only a FilledScene can be sent
 
+The protocol (services, options, handshake, resends) is specified in ``schemas/transport.md``.
+
 Connection handshake: a subscriber connects to a new publisher only when it next updates its
 connections, and scenes sent before that are lost if the worker exits first. So before the
 first send (and whenever the subscriber count changes) the publisher waits for a subscriber's

@@ -12,7 +12,7 @@ sys.path.insert(0, str(ROOT / "python"))
 import numpy as np  # noqa: E402
 
 from tessera_worker import layout  # noqa: E402
-from tessera_worker.config import TransportConfig  # noqa: E402
+from tessera_worker.config import EVENT_CONNECTED, TransportConfig  # noqa: E402
 
 SPEC = json.loads((ROOT / "schemas" / "prediction-message.json").read_text())
 CTYPES = {
@@ -100,11 +100,37 @@ class LayoutFollowsTheRules(unittest.TestCase):
 class ConfigMatchesSpec(unittest.TestCase):
     def test_service_name_and_type_name(self):
         o = TransportConfig().service_options()
-        self.assertIn('prefix default "tessera"', SPEC["iceoryx2"]["service_name"])
+        self.assertIn('default "tessera"', SPEC["iceoryx2"]["service_name"])
         self.assertEqual(o["service_name"], "tessera/predictions")
-        self.assertTrue(SPEC["iceoryx2"]["service_name"].startswith("<prefix>/predictions"))
+        self.assertTrue(SPEC["iceoryx2"]["service_name"].startswith("<service>/predictions"))
         self.assertEqual(o["header_type_name"], SPEC["iceoryx2"]["user_header_type_name"])
         self.assertFalse(o["enable_safe_overflow"], "safe overflow must be off by default")
+
+    def test_options_are_the_transport_section_of_the_spec(self):
+        """Issue 15.1: the Python worker opens what schemas/ specifies for any publisher."""
+        t, o = SPEC["transport"], TransportConfig().service_options()
+        named = lambda pattern: pattern.replace("<service>", TransportConfig().service)  # noqa: E731
+        ps, ev, conn, pub = t["publish_subscribe"], t["event"], t["connected"], t["publisher"]
+        self.assertEqual(named(t["file_prefix"]), o["prefix"])
+        self.assertEqual((named(ps["name"]), named(conn["name"])), (o["service_name"], o["connected_service_name"]))
+        self.assertEqual(ps["user_header_type_name"], o["header_type_name"])
+        pairs = {
+            "payload_alignment": ps["payload_alignment"], "max_publishers": ps["max_publishers"],
+            "max_subscribers": ps["max_subscribers"], "subscriber_max_buffer_size": ps["subscriber_max_buffer_size"],
+            "subscriber_max_borrowed_samples": ps["subscriber_max_borrowed_samples"],
+            "history_size": ps["history_size"], "enable_safe_overflow": ps["enable_safe_overflow"],
+            "max_nodes": ps["max_nodes"], "max_notifiers": ev["max_notifiers"], "max_listeners": ev["max_listeners"],
+            "max_slice_len": pub["initial_max_slice_len"], "max_loaned_samples": pub["max_loaned_samples"],
+        }
+        for key, value in pairs.items():
+            self.assertEqual(o[key], value, key)
+        self.assertEqual(
+            o["event_ids"],
+            [ev["sent_event"], ev["notifier_created_event"], ev["notifier_dropped_event"], ev["notifier_dead_event"]],
+        )
+        self.assertEqual((conn["max_notifiers"], conn["max_listeners"]), (o["max_listeners"], o["max_notifiers"]))
+        self.assertEqual(conn["connected_event"], EVENT_CONNECTED)
+        self.assertEqual(pub["publish_timeout_ms"], TransportConfig().publish_timeout_ms)
 
     def test_unknown_fields_and_bad_values_are_refused(self):
         with self.assertRaises(ValueError):

@@ -12,7 +12,14 @@ import numpy as np  # noqa: E402
 
 from tessera_worker import synthetic  # noqa: E402
 from tessera_worker.config import TransportConfig  # noqa: E402
-from tessera_worker.publisher import NoSubscriberError, SceneTooLargeError, ScenePublisher  # noqa: E402
+from tessera_worker.config import EVENT_CONNECTED  # noqa: E402
+from tessera_worker.publisher import (  # noqa: E402
+    NoSubscriberError,
+    SceneTooLargeError,
+    ScenePublisher,
+    TransportError,
+    open_services,
+)
 
 _N = [0]
 
@@ -49,6 +56,44 @@ class Publisher(unittest.TestCase):
             loaned.finish().send()
         self.assertIn("sequence 0", str(cm.exception))
         self.assertEqual(pub.next_sequence, 1)
+
+    def _scene(self, pub, index):
+        loaned = pub.loan(synthetic.meta(1, pub.worker_id, index), synthetic.dims("small", index))
+        synthetic.fill(loaned, 1, synthetic.scene_id(pub.worker_id, index))
+        return loaned.finish()
+
+    def test_issue_15_1_a_send_reaching_no_subscriber_raises_and_never_reports_delivered(self):
+        """A subscriber that exists but never confirmed its connection gets nothing (the send
+        raises, it does not report delivered=1); after a confirmation a scene is delivered;
+        once that subscriber is gone the next send raises again."""
+        import iceoryx2 as iox2
+
+        config = unique_config(publish_timeout_ms=300)
+        pub = ScenePublisher(config, worker_id=6)
+        # The subscriber side of the protocol, by hand: a subscriber port and a notifier on
+        # the "connected" event service.
+        node, service, _events, connected = open_services(config, "test-subscriber")
+        sub = service.subscriber_builder().create()
+        self.assertEqual(pub.subscribers, 1)
+        with self.assertRaises(NoSubscriberError) as cm:
+            self._scene(pub, 0).send()
+        self.assertIn("sequence 0", str(cm.exception))
+        sub.receive()  # connects to the publisher
+        confirm = connected.notifier_builder().create()
+        confirm.notify_with_custom_event_id(iox2.EventId.new(EVENT_CONNECTED))
+        report = self._scene(pub, 1).send()
+        self.assertEqual((report.sequence, report.delivered), (1, 1))
+        sample = sub.receive()
+        self.assertIsNotNone(sample, "the delivered scene is in the subscriber's buffer")
+        sample.delete()
+        sub.delete()
+        self.assertEqual(pub.subscribers, 0)
+        with self.assertRaises(TransportError) as cm:
+            self._scene(pub, 2).send()
+        self.assertIsInstance(cm.exception, NoSubscriberError)
+        self.assertIn("sequence 2", str(cm.exception))
+        confirm.delete()
+        del node
 
     def test_an_oversized_scene_is_refused_before_loaning(self):
         pub = ScenePublisher(unique_config(max_slice_len=4096), worker_id=5)
