@@ -10,4 +10,5 @@ mod pipeline;
 mod readme;
 mod schema_cli;
 mod sim_cli;
+mod transport_protocol;
 mod util;

@@ -11,18 +11,10 @@ use tessera_core::entropy::{check_mixture, check_probability};
 use tessera_core::{ActorClass, BoxError, Extent, ExtentError, MixtureError, ProbabilityError, RotatedBox};
 use tessera_core::{Domain, ErrorDomain, UnknownCode};
 
-use crate::header::{FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION};
+use crate::header::{
+    FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION, TIMESTAMP_US_MAX, TIMESTAMP_US_MIN,
+};
 use crate::layout::{DETECTION_FIXED_SIZE, SECTION_ALIGN, SceneDims, Section};
-
-/// The earliest capture time a message may carry: 1970-01-01T00:00:00Z (µs since the Unix
-/// epoch).
-pub const TIMESTAMP_US_MIN: i64 = 0;
-/// The latest capture time a message may carry: 2262-04-11T23:47:16.854775Z, the last
-/// microsecond a signed 64-bit *nanosecond* timestamp holds. Every reader of the tables
-/// represents `[TIMESTAMP_US_MIN, TIMESTAMP_US_MAX]` (DuckDB, Polars and pandas nanosecond
-/// timestamps, pyarrow); beyond it a partition such as `date=294247-01-10` appears, which
-/// DuckDB reads as `infinity`.
-pub const TIMESTAMP_US_MAX: i64 = i64::MAX / 1000;
 
 /// A refused message: which scene (as the header claims) and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -12,6 +12,15 @@ pub const FLAG_DET_EMBEDDINGS: u16 = 1;
 pub const MODEL_VERSION_LEN: usize = 32;
 /// The type name both Rust and Python publishers give the header in iceoryx2.
 pub const HEADER_TYPE_NAME: &str = "tessera::PredictionHeader";
+/// The earliest capture time a message may carry: 1970-01-01T00:00:00Z (µs since the Unix
+/// epoch).
+pub const TIMESTAMP_US_MIN: i64 = 0;
+/// The latest capture time a message may carry: 2262-04-11T23:47:16.854775Z, the last
+/// microsecond a signed 64-bit *nanosecond* timestamp holds. Every reader of the tables
+/// represents `[TIMESTAMP_US_MIN, TIMESTAMP_US_MAX]` (DuckDB, Polars and pandas nanosecond
+/// timestamps, pyarrow); beyond it a partition such as `date=294247-01-10` appears, which
+/// DuckDB reads as `infinity`.
+pub const TIMESTAMP_US_MAX: i64 = i64::MAX / 1000;
 
 #[cfg(not(target_endian = "little"))]
 compile_error!("the prediction message is little-endian and read in place; big-endian hosts are unsupported");

@@ -23,13 +23,12 @@ mod layout;
 pub mod log;
 
 pub use decode::{
-    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, TIMESTAMP_US_MAX,
-    TIMESTAMP_US_MIN, decode,
+    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, decode,
 };
 pub use encode::{Detection, EncodeError, OwnedMessage, SceneEncoder, SceneMeta, header_for};
 pub use header::{
     FLAG_DET_EMBEDDINGS, HEADER_FIELDS, HEADER_SIZE, HEADER_TYPE_NAME, MAGIC, MODEL_VERSION_LEN,
-    PredictionHeader, SCHEMA_VERSION,
+    PredictionHeader, SCHEMA_VERSION, TIMESTAMP_US_MAX, TIMESTAMP_US_MIN,
 };
 pub use layout::{DETECTION_FIXED_SIZE, Layout, SECTION_ALIGN, SceneDims, Section};
 pub use log::{LogError, LogReader, LogWriter};
