@@ -4,6 +4,7 @@
 mod aggregate_ops;
 mod batch_files;
 mod demo;
+mod deploy;
 mod edges;
 mod learned;
 mod pipeline;
