@@ -28,7 +28,8 @@ services:
               --log-format, json]
     # The owner of the pipeline's /dev/shm, which the workers join. Docker's default is 64 MiB;
     # the transport in tessera.toml admits 16 workers of 18 MiB each (README, "Sizing shared
-    # memory"): 16 x 18 MiB + 4 MiB for the services, rounded up.
+    # memory"): 16 x 18.1 MiB + 1 MiB for the services = 291.2 MiB,
+    # rounded up.
     ipc: shareable
     shm_size: 320m
     # SIGTERM drains and commits; 120 s covers the measured drain with a wide margin.

@@ -23,7 +23,7 @@ data:
     # The shared-memory size follows from these four (deploy/README.md, "Sizing shared memory"):
     # each running worker preallocates
     #   (max_subscribers x (subscriber_buffer + max_in_flight) + 2) x max_slice_len
-    # = (1 x (8 + 8) + 2) x 1 MiB = 18 MiB.
+    # = (1 x (8 + 8) + 2) x 1 MiB = 18 MiB (18.1 MiB with iceoryx2's headers and page rounding).
     max_publishers = 16
     max_subscribers = 1
     subscriber_buffer = 8

@@ -30,7 +30,7 @@ spec:
         prometheus.io/path: /metrics
     spec:
       # Workers get SIGTERM first (45 s: one blocked send is 30 s), then the aggregator drains
-      # (deploy/README.md, "Stopping": 120 s). Past the grace period the kubelet sends SIGKILL,
+      # (120 s; deploy/README.md, "Stop timeout"). Past the grace period the kubelet sends SIGKILL,
       # which loses nothing committed.
       terminationGracePeriodSeconds: 180
       securityContext:
@@ -171,8 +171,9 @@ spec:
           volumeMounts: *mounts
       volumes:
         # /dev/shm: the iceoryx2 segments. sizeLimit = workers x per-worker segment + the
-        # services' own memory (deploy/README.md, "Sizing shared memory"): 2 x 18 MiB + 4 MiB,
-        # rounded up. The pages count against the memory limit of the container that writes them.
+        # services' own memory (deploy/README.md, "Sizing shared memory"): 2 x 18.1 MiB + 1 MiB =
+        # 37.3 MiB, rounded up. The pages count against the memory limit of the container that
+        # writes them.
         - name: dshm
           emptyDir:
             medium: Memory

@@ -142,7 +142,8 @@ fn issue_16_systemd_units_share_one_iceoryx2_root_as_a_system_user() {
     let uid: u32 = fields[2].parse().unwrap();
     assert!(uid < 1000, "tessera has UID {uid}: not a system user (logind's RemoveIPC would apply)");
     let out = run(Command::new("systemd-tmpfiles").args([&r, "--create"]), "systemd-tmpfiles");
-    assert!(out.status.success() && out.stderr.is_empty(), "{}", text(&out));
+    // Giving the directories to UID 999 takes root, as CI and the dev machines run.
+    assert!(out.status.success() && out.stderr.is_empty(), "systemd-tmpfiles (needs root): {}", text(&out));
 
     let service = unit_entries(&src.join(DROP_IN), "Service");
     assert_eq!(values(&service, "User"), ["tessera"]);
@@ -354,26 +355,26 @@ fn shm_allocated(svc: &str) -> u64 {
         .sum()
 }
 
+/// `deploy/sizing.py size TOML --workers 1`: the bytes /dev/shm must hold for one worker.
+fn predicted(toml: &Path) -> u64 {
+    let sizing = deploy().join("sizing.py");
+    let out = run(python().arg(sizing).arg("size").arg(toml).args(["--workers", "1"]), "sizing.py size");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let line = stdout.lines().find_map(|l| l.strip_prefix("/dev/shm, 1 workers:"));
+    line.and_then(|l| l.split_whitespace().next()?.parse().ok()).unwrap_or_else(|| panic!("{}", text(&out)))
+}
+
 /// Issue 16.5: what a real aggregator and worker allocate in /dev/shm, sampled while the worker
-/// publishes, never exceeds what `deploy/sizing.py` says one worker needs.
+/// publishes standard scenes, never exceeds the formula of `deploy/sizing.py` — neither for
+/// deploy/tessera.toml nor with `max_slice_len` cut to exactly one standard scene.
 #[test]
 fn issue_16_measured_shared_memory_fits_the_sizing_formula() {
-    let out = run(
-        python()
-            .arg(deploy().join("sizing.py"))
-            .args(["size"])
-            .arg(deploy().join("tessera.toml"))
-            .args(["--workers", "1"]),
-        "sizing.py size",
-    );
-    assert!(out.status.success(), "{}", text(&out));
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let predicted: u64 = stdout
-        .lines()
-        .find_map(|l| l.strip_prefix("/dev/shm, 1 workers:"))
-        .and_then(|l| l.split_whitespace().next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no prediction in {stdout}"));
+    let loose = predicted(&deploy().join("tessera.toml"));
+    let scene = tessera_message::Layout::of(&tessera_message::SceneDims::STANDARD).payload_len;
+    let tight_toml = temp_dir("deploy-shm-toml");
+    fs::create_dir_all(&tight_toml).unwrap();
+    fs::write(tight_toml.join("t.toml"), format!("[transport]\nmax_slice_len = {scene}\n")).unwrap();
+    let tight = predicted(&tight_toml.join("t.toml"));
     let svc = format!("dshm{}", std::process::id());
     let data = temp_dir("deploy-shm");
     let agg = tessera()
@@ -398,10 +399,11 @@ fn issue_16_measured_shared_memory_fits_the_sizing_formula() {
     let a = wait(agg, "aggregator");
     assert!(a.status.success(), "aggregator: {}", text(&a));
     // At least one standard scene (489,536 bytes) was in a sample while we looked.
-    assert!(peak >= 489_536, "peak {peak} B: the worker's segment was never seen");
-    assert!(peak <= predicted, "measured {peak} B in /dev/shm, more than the formula's {predicted} B");
-    eprintln!("deploy: /dev/shm peak {peak} B, formula {predicted} B for one worker");
+    assert!(peak as usize >= scene, "peak {peak} B: the worker's segment was never seen");
+    assert!(peak <= tight && tight < loose, "measured {peak} B; formula {tight} B (one scene), {loose} B");
+    eprintln!("deploy: /dev/shm peak {peak} B; formula {tight} B for one-scene slots, {loose} B as deployed");
     fs::remove_dir_all(&data).unwrap();
+    fs::remove_dir_all(&tight_toml).unwrap();
 }
 
 /// `(instruction, arguments)` of a Containerfile, continuation lines joined.
