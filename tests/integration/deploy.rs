@@ -183,6 +183,15 @@ fn issue_16_systemd_units_share_one_iceoryx2_root_as_a_system_user() {
         // The exit codes of src/exit.rs a retry cannot fix: refused input, usage, a bug.
         assert_eq!(values(s, "RestartPreventExitStatus"), ["1 2 70"]);
     }
+    for (unit, target) in
+        [(UNITS[0], "multi-user.target"), (UNITS[1], "multi-user.target"), (UNITS[3], "timers.target")]
+    {
+        assert_eq!(
+            values(&unit_entries(&src.join(unit), "Install"), "WantedBy"),
+            [target],
+            "{unit} can be enabled"
+        );
+    }
     let timer = unit_entries(&src.join(UNITS[3]), "Timer");
     assert!(src.join(&values(&timer, "Unit")[0]).exists(), "the timer's Unit= exists");
     fs::remove_dir_all(&root).unwrap();
@@ -322,6 +331,11 @@ fn issue_16_shared_memory_is_sized_from_the_transport_config() {
     let defaults = serde_json::to_value(TransportConfig::default()).unwrap();
     for (key, value) in toml["transport"].as_object().unwrap() {
         assert_eq!(value, &defaults[key], "deploy/tessera.toml [transport] {key} is not the default");
+    }
+    // `tessera config check` arrives with issue 16 item 3; from then on it judges the file too.
+    if run(tessera().args(["config", "--help"]), "tessera config --help").status.success() {
+        let out = run(tessera().args(["config", "check"]).arg(deploy().join("tessera.toml")), "config check");
+        assert!(out.status.success(), "tessera config check deploy/tessera.toml: {}", text(&out));
     }
     let sizing = deploy().join("sizing.py");
     let out = run(python().arg(&sizing).arg("check").arg(deploy()), "sizing.py check");
