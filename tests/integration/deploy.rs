@@ -532,3 +532,49 @@ fn issue_16_containerfile_copies_what_the_build_reads() {
     let ignore = fs::read_to_string(deploy().join("Containerfile.dockerignore")).unwrap();
     assert!(ignore.lines().any(|l| l == "target") && ignore.lines().any(|l| l == ".venv"), "{ignore}");
 }
+
+/// `tessera ARGS` in its own mount namespace with a private `/tmp` — what `PrivateTmp=yes` gives
+/// each unit — and, with `root`, that directory bound at `/tmp/iceoryx2` (the drop-in's `BindPaths=`).
+fn sandboxed(root: Option<&Path>, args: &[&str]) -> std::process::Child {
+    let bind =
+        root.map(|r| format!("mkdir /tmp/iceoryx2 && mount --bind '{}' /tmp/iceoryx2 && ", r.display()));
+    let script = format!("mount -t tmpfs tmpfs /tmp && {}exec \"$@\"", bind.unwrap_or_default());
+    Command::new("unshare")
+        .args(["-m", "sh", "-c", &script, "sandbox", env!("CARGO_BIN_EXE_tessera")])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("unshare (util-linux) runs")
+}
+
+/// Issue 16.5: the units' design, run: an aggregator and a worker, each with its own private
+/// `/tmp`, commit every scene when one directory is bound at `/tmp/iceoryx2` in both — and
+/// without that bind (a private `/tmp` alone, as `DynamicUser=` gives) the worker finds no
+/// aggregator and fails after the publish timeout, although `/dev/shm` is shared.
+#[test]
+fn issue_16_private_tmp_works_only_with_the_shared_iceoryx2_root() {
+    let base = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("deploy-ns-{}", std::process::id()));
+    let (root, bound, alone) = (base.join("root"), base.join("bound"), base.join("alone"));
+    fs::create_dir_all(&root).unwrap();
+    let svc = |s: &str| format!("ns{}{s}", std::process::id());
+    let (a, b) = (svc("a"), svc("b"));
+    let lonely_agg = sandboxed(None, &["aggregate", "--out", alone.to_str().unwrap(), "--service", &a]);
+    let lonely_worker = sandboxed(None, &["worker", "--service", &a, "sim", "--scenes", "5"]);
+    let agg = sandboxed(
+        Some(&root),
+        &["aggregate", "--out", bound.to_str().unwrap(), "--service", &b, "--expect", "50"],
+    );
+    let worker = sandboxed(Some(&root), &["worker", "--service", &b, "sim", "--scenes", "50"]);
+    let (w, a_out) = (wait(worker, "bound worker"), wait(agg, "bound aggregator"));
+    assert!(w.status.success() && a_out.status.success(), "{}\n{}", text(&w), text(&a_out));
+    assert!(text(&a_out).contains("50 scenes committed"), "{}", text(&a_out));
+    assert!(root.join("services").is_dir(), "iceoryx2 wrote its root into the bound directory");
+    let lonely = wait(lonely_worker, "worker without the shared root");
+    assert_eq!(lonely.status.code(), Some(3), "{}", text(&lonely));
+    assert!(text(&lonely).contains("no subscriber connected"), "{}", text(&lonely));
+    let pid = lonely_agg.id().to_string();
+    assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let _ = wait(lonely_agg, "aggregator without the shared root");
+    fs::remove_dir_all(&base).unwrap();
+}
