@@ -578,3 +578,86 @@ fn issue_16_private_tmp_works_only_with_the_shared_iceoryx2_root() {
     let _ = wait(lonely_agg, "aggregator without the shared root");
     fs::remove_dir_all(&base).unwrap();
 }
+
+/// The system calls in group `group` of `systemd-analyze syscall-filter`, nested groups expanded.
+fn syscall_group(listing: &str, group: &str) -> BTreeSet<String> {
+    let mut members = Vec::new();
+    let mut inside = false;
+    for line in listing.lines() {
+        if line.starts_with('@') {
+            inside = line.split_whitespace().next() == Some(group);
+        } else if inside && !line.trim().is_empty() && !line.trim().starts_with('#') {
+            members.push(line.trim().to_owned());
+        }
+    }
+    assert!(!members.is_empty(), "no group {group} in systemd-analyze syscall-filter");
+    members
+        .iter()
+        .flat_map(|m| if m.starts_with('@') { syscall_group(listing, m) } else { [m.clone()].into() })
+        .collect()
+}
+
+/// Issue 16.5: the drop-in's `SystemCallFilter=`, `RestrictAddressFamilies=` and
+/// `MemoryDenyWriteExecute=` admit everything the aggregator, a worker and a selection do:
+/// each runs under strace, and every system call is in the filter's groups as this systemd
+/// expands them, every socket's family is allowed, and no mapping is writable and executable.
+#[test]
+fn issue_16_the_units_sandbox_admits_every_system_call_the_pipeline_makes() {
+    let service = unit_entries(&deploy().join("systemd").join(DROP_IN), "Service");
+    assert_eq!(values(&service, "MemoryDenyWriteExecute"), ["yes"]);
+    let listing =
+        run(Command::new("systemd-analyze").arg("syscall-filter"), "systemd-analyze syscall-filter");
+    let listing = String::from_utf8_lossy(&listing.stdout).into_owned();
+    let allowed: BTreeSet<String> = values(&service, "SystemCallFilter")
+        .iter()
+        .flat_map(|v| v.split_whitespace())
+        .flat_map(|g| syscall_group(&listing, g))
+        .collect();
+    let families: Vec<String> =
+        values(&service, "RestrictAddressFamilies").join(" ").split(' ').map(str::to_owned).collect();
+
+    let dir = temp_dir("deploy-strace");
+    fs::create_dir_all(&dir).unwrap();
+    let (data, svc) = (dir.join("data"), format!("st{}", std::process::id()));
+    let traced = |name: &str, args: &[&str]| {
+        let mut c = Command::new("strace");
+        c.args(["-f", "-qq", "-o"]).arg(dir.join(name)).arg(env!("CARGO_BIN_EXE_tessera")).args(args);
+        c.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().expect("strace runs")
+    };
+    let d = data.to_str().unwrap();
+    let agg = traced("aggregate", &["aggregate", "--out", d, "--service", &svc, "--expect", "30"]);
+    let worker = traced("worker", &["worker", "--service", &svc, "sim", "--scenes", "30"]);
+    for (child, what) in [(worker, "worker"), (agg, "aggregator")] {
+        let out = wait(child, what);
+        assert!(out.status.success(), "{what} under strace: {}", text(&out));
+    }
+    let batches = dir.join("batches");
+    let select =
+        traced("select", &["select", "--data", d, "--budget", "20", "--out", batches.to_str().unwrap()]);
+    let out = wait(select, "select");
+    assert!(out.status.success(), "select under strace: {}", text(&out));
+
+    for name in ["aggregate", "worker", "select"] {
+        let trace = fs::read_to_string(dir.join(name)).unwrap();
+        let mut calls = BTreeSet::new();
+        for line in trace.lines() {
+            let call = line.split_once(' ').map_or(line, |(_, rest)| rest).trim_start();
+            if let Some((name, _)) =
+                call.split_once('(').filter(|(n, _)| n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            {
+                calls.insert(name.to_owned());
+            }
+            if let Some(family) = call.strip_prefix("socket(").and_then(|a| a.split(',').next()) {
+                assert!(families.iter().any(|f| f == family), "{name}: socket({family}) is not allowed");
+            }
+            assert!(
+                !(call.contains("PROT_WRITE") && call.contains("PROT_EXEC")),
+                "{name}: W+X mapping: {call}"
+            );
+        }
+        assert!(calls.len() > 20, "{name}: {calls:?}");
+        let refused: Vec<&String> = calls.iter().filter(|c| !allowed.contains(*c)).collect();
+        assert!(refused.is_empty(), "{name} calls {refused:?}, outside SystemCallFilter=");
+    }
+    fs::remove_dir_all(&dir).unwrap();
+}
