@@ -357,16 +357,21 @@ fn issue_16_shared_memory_is_sized_from_the_transport_config() {
     fs::remove_dir_all(&copy).unwrap();
 }
 
+/// The shared-memory files of pipeline `svc`.
+fn shm_files(svc: &str) -> Vec<fs::DirEntry> {
+    let prefix = format!("{svc}_");
+    let entries = fs::read_dir("/dev/shm").unwrap().filter_map(|e| e.ok());
+    entries.filter(|e| e.file_name().to_string_lossy().starts_with(&prefix)).collect()
+}
+
 /// Bytes allocated (not the apparent size) by the shared-memory files of pipeline `svc`.
 fn shm_allocated(svc: &str) -> u64 {
-    let prefix = format!("{svc}_");
-    fs::read_dir("/dev/shm")
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-        .filter_map(|e| e.metadata().ok())
-        .map(|m| m.blocks() * 512)
-        .sum()
+    shm_files(svc).iter().filter_map(|e| e.metadata().ok()).map(|m| m.blocks() * 512).sum()
+}
+
+/// Removes what iceoryx2 leaves of a finished pipeline (its 16-byte global management file).
+fn remove_shm(svc: &str) {
+    shm_files(svc).iter().for_each(|e| drop(fs::remove_file(e.path())));
 }
 
 /// `deploy/sizing.py size TOML --workers 1`: the bytes /dev/shm must hold for one worker.
@@ -418,6 +423,7 @@ fn issue_16_measured_shared_memory_fits_the_sizing_formula() {
     eprintln!("deploy: /dev/shm peak {peak} B; formula {tight} B for one-scene slots, {loose} B as deployed");
     fs::remove_dir_all(&data).unwrap();
     fs::remove_dir_all(&tight_toml).unwrap();
+    remove_shm(&svc);
 }
 
 /// `(instruction, arguments)` of a Containerfile, continuation lines joined.
@@ -577,6 +583,8 @@ fn issue_16_private_tmp_works_only_with_the_shared_iceoryx2_root() {
     assert!(Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
     let _ = wait(lonely_agg, "aggregator without the shared root");
     fs::remove_dir_all(&base).unwrap();
+    remove_shm(&a);
+    remove_shm(&b);
 }
 
 /// The system calls in group `group` of `systemd-analyze syscall-filter`, nested groups expanded.
@@ -660,4 +668,5 @@ fn issue_16_the_units_sandbox_admits_every_system_call_the_pipeline_makes() {
         assert!(refused.is_empty(), "{name} calls {refused:?}, outside SystemCallFilter=");
     }
     fs::remove_dir_all(&dir).unwrap();
+    remove_shm(&svc);
 }
