@@ -1,26 +1,79 @@
-//! Argument types shared by several subcommands: the cost model, the simulated pool and its
-//! scene range, the strategy. Command modules use these and never each other.
+//! Argument types shared by several subcommands: the configuration file, the cost model,
+//! the simulated pool and its scene range, the strategy. Command modules use these and never
+//! each other.
+//!
+//! A flag that has a `tessera.toml` key is an `Option`: given, it wins; not given, the
+//! configuration's value (itself the file's, the environment's or the embedded default)
+//! applies (docs/config.md).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, ValueEnum};
+use tessera_config::{CONFIG_ENV, Config, Layers, Resolved, SelectSection};
 use tessera_core::CostModel;
 use tessera_select::{
-    Criterion, Fine, Level, ReserveConfig, SceneRanking, Strategy, StrategyConfig, StrategyParams,
+    Criterion, Level, ReserveConfig, SceneRanking, Strategy, StrategyConfig, StrategyParams,
 };
 use tessera_sim::{SIM_MODEL_VERSION, SimConfig, Simulator};
 
-/// Reads a cost model file, or the paper's model.
-pub fn load_cost_model(path: Option<&PathBuf>) -> Result<CostModel> {
+/// The configuration a command runs with, and the file it came from.
+#[derive(Debug, Clone)]
+pub struct Settings {
+    /// The checked configuration and each key's origin.
+    pub resolved: Resolved,
+    /// The config file (`--config`, else `TESSERA_CONFIG`), if any: what a command that
+    /// starts other `tessera` processes hands them.
+    pub file: Option<PathBuf>,
+}
+
+impl Settings {
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.resolved.config
+    }
+}
+
+/// The configuration of a command: the embedded defaults, the file of `--config` (else of
+/// `TESSERA_CONFIG`), and the process's `TESSERA_<SECTION>__<KEY>` variables, checked with
+/// every problem reported at once. A file that cannot be read is the user's error (exit 1),
+/// like a bad value in it.
+pub fn load_config(flag: Option<&Path>) -> Result<Settings> {
+    let named = match flag {
+        Some(p) => Some(p.to_owned()),
+        None => std::env::var_os(CONFIG_ENV).filter(|v| !v.is_empty()).map(PathBuf::from),
+    };
+    let file = match &named {
+        Some(p) => {
+            // The message only (not the io::Error as a cause), so the exit code is the user's.
+            let text = tessera_config::read_file(&p).map_err(|e| anyhow::anyhow!("{e}"))?;
+            Some((p.display().to_string(), text))
+        }
+        None => None,
+    };
+    let mut env = Vec::new();
+    for (k, v) in std::env::vars_os() {
+        match (k.into_string(), v.into_string()) {
+            (Ok(k), Ok(v)) => env.push((k, v)),
+            (Ok(k), Err(_)) if k.starts_with("TESSERA_") => bail!("environment {k}: the value is not UTF-8"),
+            _ => {}
+        }
+    }
+    let resolved = tessera_config::load(&Layers { file, env })?;
+    Ok(Settings { resolved, file: named })
+}
+
+/// The cost model: the JSON file of `--cost-model` (replacing the whole `[cost]` section),
+/// else the configuration's `[cost]`.
+pub fn load_cost_model(path: Option<&PathBuf>, config: &Config) -> Result<CostModel> {
     let model = match path {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading cost model {}", p.display()))?;
             serde_json::from_str(&text).with_context(|| format!("cost model {}", p.display()))?
         }
-        None => CostModel::PAPER,
+        None => config.cost,
     };
     model.validate().context("invalid cost model")?;
     Ok(model)
@@ -96,14 +149,16 @@ fn load_sim_config(path: Option<&PathBuf>, informativeness: Option<f64>) -> Resu
 ///
 /// The strategy is named as in configuration files; each parameter flag is taken by the
 /// strategies that have that parameter ([`Strategy::set_params`]), which keep their own
-/// defaults for flags not given.
+/// defaults for flags not given. `--strategy`, `--min-actors` and `--seed` default to
+/// `[select]` of the configuration.
 #[derive(Debug, Args)]
 pub struct StrategyArgs {
-    /// Selection strategy.
-    #[arg(long, default_value = Fine::NAME, value_parser = strategy_parser())]
-    pub strategy: StrategyConfig,
+    /// Selection strategy [default: select.strategy of the configuration, "fine"].
+    #[arg(long, value_parser = strategy_parser())]
+    pub strategy: Option<StrategyConfig>,
     /// Sparsity regularizer M: minimum estimated actors per selected scene (fine, learnloss
-    /// at region level; default 5); 0 = unconstrained region-level selection.
+    /// at region level) [default: select.min_actors, 5]; 0 = unconstrained region-level
+    /// selection.
     #[arg(long)]
     pub min_actors: Option<u32>,
     /// Fraction of each scene's regions (random-regions; default 0.25).
@@ -122,9 +177,9 @@ pub struct StrategyArgs {
     /// LearnLoss at scene level (the paper's baseline; default) or region level.
     #[arg(long, value_enum)]
     pub level: Option<LevelName>,
-    /// Seed of every random choice.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// Seed of every random choice [default: select.seed, 0].
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Model version to select over (default: the only one in the dataset).
     #[arg(long)]
     pub model_version: Option<String>,
@@ -159,15 +214,22 @@ pub enum LevelName {
 }
 
 impl StrategyArgs {
-    /// The strategy configuration: the named strategy with the flags it takes.
-    pub fn config(&self) -> StrategyConfig {
+    /// The strategy configuration: the named strategy (the flag, else `select.strategy`)
+    /// with the flags it takes (`--min-actors`, else `select.min_actors`).
+    pub fn config(&self, defaults: &SelectSection) -> Result<StrategyConfig> {
+        let mut config = match &self.strategy {
+            Some(s) => s.clone(),
+            // Checked when the configuration was loaded.
+            None => StrategyConfig::by_name(&defaults.strategy)
+                .with_context(|| format!("select.strategy {:?} is not a strategy", defaults.strategy))?,
+        };
         let params = StrategyParams {
             criterion: self.criterion.map(|c| match c {
                 CriterionName::Prediction => Criterion::Prediction,
                 CriterionName::Detection => Criterion::Detection,
                 CriterionName::Mix => Criterion::Mix(self.mix_weight),
             }),
-            m: self.min_actors,
+            m: Some(self.min_actors.unwrap_or(defaults.min_actors)),
             ranking: self.ranking.map(|r| match r {
                 RankingName::Score => SceneRanking::Score,
                 RankingName::ChunkValue => SceneRanking::ChunkValue,
@@ -178,9 +240,13 @@ impl StrategyArgs {
                 LevelName::Region => Level::Region,
             }),
         };
-        let mut config = self.strategy.clone();
         config.set_params(&params);
-        config
+        Ok(config)
+    }
+
+    /// `--seed`, else `select.seed`.
+    pub fn seed(&self, defaults: &SelectSection) -> u64 {
+        self.seed.unwrap_or(defaults.seed)
     }
 }
 
@@ -190,9 +256,10 @@ pub struct ReserveArgs {
     /// Probability that an iteration's true cost stays within its budget: each batch is
     /// selected short of the budget by a reserve calibrated from the ledger's estimated and
     /// true costs, and regions where the model detects nothing are charged what the ledger
-    /// says they cost. Without history, a first batch spends half the budget.
-    #[arg(long, default_value_t = 0.9)]
-    pub reserve_quantile: f64,
+    /// says they cost. Without history, a first batch spends half the budget [default:
+    /// select.reserve_quantile of the configuration, 0.9].
+    #[arg(long)]
+    pub reserve_quantile: Option<f64>,
     /// No reserve: the estimate spends the whole budget and regions without detections are
     /// free, so the true cost may overshoot the budget.
     #[arg(long)]
@@ -200,12 +267,12 @@ pub struct ReserveArgs {
 }
 
 impl ReserveArgs {
-    /// The reserve configuration (validated by the selector).
-    pub fn config(&self) -> Result<ReserveConfig> {
+    /// The reserve configuration: off, `--reserve-quantile`, else `select.reserve_quantile`.
+    pub fn config(&self, defaults: &SelectSection) -> Result<ReserveConfig> {
         if self.no_reserve {
             return Ok(ReserveConfig::Off);
         }
-        let config = ReserveConfig::with_quantile(self.reserve_quantile);
+        let config = ReserveConfig::with_quantile(self.reserve_quantile.unwrap_or(defaults.reserve_quantile));
         config.validate().context("invalid --reserve-quantile")?;
         Ok(config)
     }

@@ -1,5 +1,6 @@
 //! Argument parsing and dispatch to the subcommands.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Result;
@@ -13,6 +14,12 @@ use crate::commands;
 #[derive(Debug, Parser)]
 #[command(name = "tessera", version, about, long_about = None)]
 struct Cli {
+    /// The configuration file, tessera.toml (before the command: `tessera --config FILE
+    /// aggregate ...`); default: the file named by TESSERA_CONFIG, else the embedded
+    /// defaults. The environment (TESSERA_<SECTION>__<KEY>) overrides it and the command's
+    /// flags override both; `tessera config default` prints every key.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -29,6 +36,7 @@ enum Command {
     Loop(commands::loop_cmd::LoopArgs),
     Demo(commands::demo::DemoArgs),
     Experiment(commands::experiment::ExperimentArgs),
+    Config(commands::config::ConfigArgs),
 }
 
 /// Parses the command line, runs it, and turns errors into a message and the exit code of
@@ -44,17 +52,21 @@ pub fn run() -> ExitCode {
     }
 }
 
+/// Runs the command; those with settings first load the configuration (and fail on any
+/// problem in it), the others never read it.
 fn dispatch(cli: Cli) -> Result<()> {
+    let settings = || crate::args::load_config(cli.config.as_deref());
     match cli.command {
         Command::Schema(args) => commands::schema::run(args),
         Command::Sim(args) => commands::sim::run(args),
-        Command::Worker(args) => commands::worker::run(args),
-        Command::Aggregate(args) => commands::aggregate::run(args),
-        Command::Select(args) => commands::select::run(args),
+        Command::Worker(args) => commands::worker::run(args, settings()?.config()),
+        Command::Aggregate(args) => commands::aggregate::run(args, settings()?.config()),
+        Command::Select(args) => commands::select::run(args, settings()?.config()),
         Command::Oracle(args) => commands::labels::run_oracle(args),
-        Command::Labels(args) => commands::labels::run(args),
-        Command::Loop(args) => commands::loop_cmd::run(args),
-        Command::Demo(args) => commands::demo::run(args),
+        Command::Labels(args) => commands::labels::run(args, settings()?.config()),
+        Command::Loop(args) => commands::loop_cmd::run(args, settings()?.config()),
+        Command::Demo(args) => commands::demo::run(args, &settings()?),
         Command::Experiment(args) => commands::experiment::run(args),
+        Command::Config(args) => commands::config::run(args, cli.config.as_deref()),
     }
 }

@@ -6,8 +6,8 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Args;
 use tessera_aggregate::{AggregateConfig, DatasetConfig, StopReason};
+use tessera_config::Config;
 use tessera_core::geometry::GridShape;
-use tessera_transport::TransportConfig;
 
 use crate::args::load_cost_model;
 
@@ -28,32 +28,36 @@ use crate::args::load_cost_model;
 /// and re-send those scenes: they are committed once.
 #[derive(Debug, Args)]
 pub struct AggregateArgs {
-    /// Dataset directory (scenes/, regions/, detections/, _tessera/).
+    /// Dataset directory (scenes/, regions/, detections/, _tessera/) [default:
+    /// aggregate.out of the configuration; one of the two is required].
     #[arg(long)]
-    out: PathBuf,
-    /// Region grid HxW (rows along y, columns along x); 1x1 is whole scenes.
-    #[arg(long, default_value = "20x20")]
-    grid: GridShape,
-    /// Pipeline name (iceoryx2 prefix and service name).
-    #[arg(long, default_value = "tessera")]
-    service: String,
+    out: Option<PathBuf>,
+    /// Region grid HxW (rows along y, columns along x); 1x1 is whole scenes [default:
+    /// grid.rows x grid.cols, 20x20].
+    #[arg(long)]
+    grid: Option<GridShape>,
+    /// Pipeline name (iceoryx2 prefix and service name) [default: transport.service,
+    /// "tessera"]; the other transport limits are `[transport]` of the configuration.
+    #[arg(long)]
+    service: Option<String>,
     /// Stop once this many scenes are committed in the dataset (counting earlier runs).
     #[arg(long)]
     expect: Option<u64>,
     /// Stop after this many seconds without a scene.
     #[arg(long)]
     idle_exit: Option<f64>,
-    /// Commit a partition's file after this many scenes.
-    #[arg(long, default_value_t = 2048)]
-    roll_scenes: usize,
-    /// Commit a partition's file after this many seconds.
-    #[arg(long, default_value_t = 30.0)]
-    roll_secs: f64,
+    /// Commit a partition's file after this many scenes [default: aggregate.roll_scenes, 2048].
+    #[arg(long)]
+    roll_scenes: Option<usize>,
+    /// Commit a partition's file after this many seconds [default: aggregate.roll_secs, 30].
+    #[arg(long)]
+    roll_secs: Option<f64>,
     /// Most scenes held uncommitted over all partitions (bounds memory); beyond it the
-    /// oldest partitions are committed early.
-    #[arg(long, default_value_t = 8192)]
-    max_pending: usize,
-    /// Cost model (JSON, unknown fields refused); default: 1 per actor.
+    /// oldest partitions are committed early [default: aggregate.max_pending, 8192].
+    #[arg(long)]
+    max_pending: Option<usize>,
+    /// Cost model (JSON, unknown fields refused; replaces `[cost]` of the configuration,
+    /// whose default is 1 per actor).
     #[arg(long)]
     cost_model: Option<PathBuf>,
     /// Repair the dataset instead of aggregating: forget every commit one of whose files is
@@ -90,22 +94,37 @@ fn repair(out: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// Runs `tessera aggregate`.
-pub fn run(args: AggregateArgs) -> Result<()> {
+/// Runs `tessera aggregate` with the configuration `cfg`: each flag not given takes its
+/// key's value (`[transport]`, `[aggregate]`, `[grid]`, `[cost]`).
+pub fn run(args: AggregateArgs, cfg: &Config) -> Result<()> {
+    let out = match (&args.out, cfg.aggregate.out.as_str()) {
+        (Some(out), _) => out.clone(),
+        (None, "") => {
+            anyhow::bail!("no dataset directory: give --out, or set aggregate.out in the configuration")
+        }
+        (None, out) => PathBuf::from(out),
+    };
     if args.repair {
-        return repair(&args.out);
+        return repair(&out);
     }
-    let transport = TransportConfig::for_service(&args.service);
-    transport.validate().context("invalid --service")?;
-    let mut dataset = DatasetConfig::new(&args.out);
-    dataset.roll_scenes = args.roll_scenes.max(1);
-    dataset.roll_age = seconds("--roll-secs", args.roll_secs)?;
-    dataset.max_pending_scenes = args.max_pending.max(1);
+    let mut transport = cfg.transport.clone();
+    if let Some(service) = &args.service {
+        transport.service = service.clone();
+        transport.validate().context("invalid --service")?;
+    }
+    let mut dataset = DatasetConfig::new(&out);
+    dataset.roll_scenes = args.roll_scenes.unwrap_or(cfg.aggregate.roll_scenes).max(1);
+    dataset.roll_age = seconds("--roll-secs", args.roll_secs.unwrap_or(cfg.aggregate.roll_secs))?;
+    dataset.max_pending_scenes = args.max_pending.unwrap_or(cfg.aggregate.max_pending).max(1);
+    let grid = match args.grid {
+        Some(grid) => grid,
+        None => cfg.grid_shape().context("grid in the configuration")?,
+    };
     let config = AggregateConfig {
         transport,
         dataset,
-        grid: args.grid,
-        cost: load_cost_model(args.cost_model.as_ref())?,
+        grid,
+        cost: load_cost_model(args.cost_model.as_ref(), cfg)?,
         expect: args.expect,
         idle_exit: args.idle_exit.map(|s| seconds("--idle-exit", s)).transpose()?,
     };
@@ -124,7 +143,7 @@ pub fn run(args: AggregateArgs) -> Result<()> {
             if s.waiting_for_space { " | the disk is full: waiting for space" } else { "" }
         );
     })
-    .with_context(|| format!("aggregating into {}", args.out.display()))?;
+    .with_context(|| format!("aggregating into {}", out.display()))?;
     let r = &report.recovery;
     if r.rolled_forward + r.removed_in_progress > 0 || r.torn_record {
         eprintln!(
@@ -144,7 +163,7 @@ pub fn run(args: AggregateArgs) -> Result<()> {
     eprintln!(
         "aggregate: stopped ({why}); {} scenes committed in {}, {} accepted this run, {} rejected, {} duplicates, {} conflicts",
         s.committed,
-        args.out.display(),
+        out.display(),
         s.accepted,
         s.rejected,
         s.duplicates,

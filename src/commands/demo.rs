@@ -22,7 +22,7 @@ use tessera_select::{
 };
 use tessera_sim::{SimConfig, Simulator, label_rows};
 
-use crate::args::{ReserveArgs, overshoot_note};
+use crate::args::{ReserveArgs, Settings, overshoot_note};
 
 /// Run the whole loop on a simulated pool and compare strategies (simulated data, not real).
 ///
@@ -116,8 +116,10 @@ pub struct StrategyResult {
 
 const WATCHDOG: Duration = Duration::from_secs(900);
 
-/// Runs `tessera demo`.
-pub fn run(args: DemoArgs) -> Result<()> {
+/// Runs `tessera demo` with the configuration `settings`: its aggregator and workers get the
+/// same file (and inherit the environment), its selections use `[cost]` and the reserve of
+/// `[select]`.
+pub fn run(args: DemoArgs, settings: &Settings) -> Result<()> {
     prepare_out(&args.out)?;
     let started = Instant::now();
     let config = SimConfig { informativeness: args.informativeness, ..SimConfig::default() };
@@ -139,7 +141,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     truth.cover(0..args.scenes); // scenes without actors are known, and empty
 
     let dataset = args.out.join("dataset");
-    aggregate(&args, &dataset)?;
+    aggregate(&args, &dataset, settings.file.as_deref())?;
     let pool = Pool::load(
         &dataset,
         None,
@@ -149,10 +151,12 @@ pub fn run(args: DemoArgs) -> Result<()> {
     .context("reading the scored pool")?;
 
     let mut results = Vec::new();
-    let reserve = args.reserve.config()?;
+    let cfg = settings.config();
+    let reserve = args.reserve.config(&cfg.select)?;
     for strategy in strategies(&args.strategies, args.min_actors)? {
         let name = strategy.name();
-        let r = run_strategy(&args, strategy, reserve, &dataset, &pool, &truth, &moving)?;
+        let spending = Spending { reserve, cost_model: cfg.cost };
+        let r = run_strategy(&args, strategy, spending, &dataset, &pool, &truth, &moving)?;
         eprintln!(
             "demo: {name}: {} actors in {} scenes for {:.0} cost units; {} of {} iterations overshot (by {:.0} in all)",
             r.actors, r.scenes, r.cost, r.iterations_over, args.iterations, r.overshoot
@@ -185,11 +189,18 @@ fn prepare_out(out: &Path) -> Result<()> {
 }
 
 /// Starts the aggregator and the simulated workers as processes and waits for every scene.
-fn aggregate(args: &DemoArgs, dataset: &Path) -> Result<()> {
+fn aggregate(args: &DemoArgs, dataset: &Path, config_file: Option<&Path>) -> Result<()> {
     let exe = std::env::current_exe().context("locating the tessera binary")?;
+    let tessera = || {
+        let mut c = Command::new(&exe);
+        if let Some(f) = config_file {
+            c.env(tessera_config::CONFIG_ENV, f);
+        }
+        c
+    };
     let service = format!("demo{}", std::process::id());
     eprintln!("demo: aggregator + {} simulated workers over iceoryx2 (service {service})", args.workers);
-    let mut agg = Command::new(&exe)
+    let mut agg = tessera()
         .args(["aggregate", "--out", dataset.to_str().context("--out must be UTF-8")?, "--service", &service])
         .args(["--expect", &args.scenes.to_string(), "--idle-exit", "120", "--roll-scenes", "512"])
         .spawn()
@@ -203,7 +214,7 @@ fn aggregate(args: &DemoArgs, dataset: &Path) -> Result<()> {
         if n == 0 {
             continue;
         }
-        let child = Command::new(&exe)
+        let child = tessera()
             .args(["worker", "sim", "--service", &service, "--worker-id", &w.to_string()])
             .args([
                 "--first",
@@ -264,12 +275,19 @@ fn strategies(names: &[String], m: u32) -> Result<Vec<StrategyConfig>> {
         .collect()
 }
 
+/// How every strategy's selections spend: the reserve and the cost model.
+#[derive(Debug, Clone, Copy)]
+struct Spending {
+    reserve: ReserveConfig,
+    cost_model: CostModel,
+}
+
 /// The strategy's iterations (select → oracle → true cost → ledger, topped up to the
 /// budget), then what its ledger holds.
 fn run_strategy(
     args: &DemoArgs,
     strategy: StrategyConfig,
-    reserve: ReserveConfig,
+    spending: Spending,
     dataset: &Path,
     pool: &Pool,
     truth: &GroundTruth,
@@ -287,8 +305,8 @@ fn run_strategy(
         strategy,
         budget: args.budget,
         seed: args.seed,
-        cost_model: CostModel::PAPER,
-        reserve,
+        cost_model: spending.cost_model,
+        reserve: spending.reserve,
     };
     let mut iterations = Vec::new();
     for iteration in 1..=args.iterations {

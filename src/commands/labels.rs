@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use tessera_config::Config;
 use tessera_labels::{
     EMPTY_REGIONS_KEY, GroundTruth, IngestOptions, LedgerDir, Recorded, Request, empty_regions_value,
     from_answer, oracle_answer, read_returned,
@@ -59,7 +60,8 @@ enum LabelsCommand {
         /// The scored dataset the batch was selected from (for the scenes' extents).
         #[arg(long)]
         data: PathBuf,
-        /// Cost model (JSON); default: 1 per actor.
+        /// Cost model (JSON; replaces `[cost]` of the configuration, whose default is 1 per
+        /// actor).
         #[arg(long)]
         cost_model: Option<PathBuf>,
         /// Every requested region the file lists no label for was inspected and holds no
@@ -111,8 +113,8 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
     Ok(())
 }
 
-/// Runs `tessera labels ...`.
-pub fn run(args: LabelsArgs) -> Result<()> {
+/// Runs `tessera labels ...` with the configuration `cfg` (`[cost]`).
+pub fn run(args: LabelsArgs, cfg: &Config) -> Result<()> {
     match args.command {
         LabelsCommand::Ingest { batch, labels, ledger, data, cost_model, unlisted_empty, region_margin } => {
             if !(region_margin.is_finite() && region_margin >= 0.0) {
@@ -124,7 +126,7 @@ pub fn run(args: LabelsArgs) -> Result<()> {
             for field in &returned.ignored_fields {
                 eprintln!("labels: ignored unknown field {field:?} in {}", labels.display());
             }
-            let cost_model = load_cost_model(cost_model.as_ref())?;
+            let cost_model = load_cost_model(cost_model.as_ref(), cfg)?;
             let (dir, cleaned) = LedgerDir::open(&ledger)?;
             if cleaned > 0 {
                 eprintln!("labels: removed {cleaned} leftovers of an interrupted ingest");

@@ -6,6 +6,7 @@ use std::process::Command;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use tessera_active::{LoopContext, label_initial_set, run_iteration};
+use tessera_config::Config;
 use tessera_labels::{GroundTruth, LedgerDir, build_manifest};
 use tessera_select::{Needs, Pool, no_progress};
 
@@ -45,7 +46,7 @@ pub struct LoopArgs {
     /// Anchor grid of the manifest's anchor-resolution masks.
     #[arg(long, default_value = "200x200")]
     anchors: tessera_core::geometry::GridShape,
-    /// Cost model (JSON); default: 1 per actor.
+    /// Cost model (JSON; replaces `[cost]` of the configuration, whose default is 1 per actor).
     #[arg(long)]
     cost_model: Option<PathBuf>,
     #[command(flatten)]
@@ -54,11 +55,12 @@ pub struct LoopArgs {
     reserve: ReserveArgs,
 }
 
-/// Runs `tessera loop`.
-pub fn run(args: LoopArgs) -> Result<()> {
-    let cost_model = load_cost_model(args.cost_model.as_ref())?;
-    let strategy = args.strategy.config();
-    let reserve = args.reserve.config()?;
+/// Runs `tessera loop` with the configuration `cfg` (`[select]`, `[cost]`).
+pub fn run(args: LoopArgs, cfg: &Config) -> Result<()> {
+    let cost_model = load_cost_model(args.cost_model.as_ref(), cfg)?;
+    let strategy = args.strategy.config(&cfg.select)?;
+    let seed = args.strategy.seed(&cfg.select);
+    let reserve = args.reserve.config(&cfg.select)?;
     let mut over = 0u32;
     let needs = Needs { scores: None, embeddings: false };
     let (ledger, _) = LedgerDir::open(args.out.join("ledger"))?;
@@ -78,7 +80,7 @@ pub fn run(args: LoopArgs) -> Result<()> {
             batches: args.out.join("batches"),
             strategy: strategy.clone(),
             budget: args.budget,
-            seed: args.strategy.seed,
+            seed,
             cost_model,
             reserve,
         };

@@ -1,6 +1,7 @@
 //! One module per subcommand: argument structs and the call into the library crates.
 
 pub mod aggregate;
+pub mod config;
 pub mod demo;
 pub mod experiment;
 pub mod labels;

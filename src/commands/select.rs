@@ -7,6 +7,7 @@ use std::sync::Mutex;
 use anyhow::{Context, Result};
 use clap::Args;
 use tessera_active::IterationSpent;
+use tessera_config::Config;
 use tessera_core::Budget;
 use tessera_select::{ProgressEvent, SelectConfig};
 
@@ -36,7 +37,8 @@ pub struct SelectArgs {
     /// Batch id (default: derived from strategy, parameters, iteration, seed, model).
     #[arg(long)]
     batch_id: Option<String>,
-    /// Cost model (JSON, unknown fields refused); default: 1 per actor.
+    /// Cost model (JSON, unknown fields refused; replaces `[cost]` of the configuration,
+    /// whose default is 1 per actor).
     #[arg(long)]
     cost_model: Option<PathBuf>,
     /// Top up this iteration: spend what the true costs of the labels already returned (in
@@ -51,7 +53,7 @@ pub struct SelectArgs {
 }
 
 impl SelectArgs {
-    fn config(&self) -> Result<SelectConfig> {
+    fn config(&self, cfg: &Config) -> Result<SelectConfig> {
         // A batch of nothing is never what was asked for (an unset or misspelt budget).
         if self.budget <= 0.0 {
             anyhow::bail!("--budget must be greater than 0, got {}", self.budget);
@@ -62,19 +64,19 @@ impl SelectArgs {
             out_dir: self.out.clone(),
             model_version: self.strategy.model_version.clone(),
             budget: Budget::new(self.budget).context("invalid --budget")?,
-            strategy: self.strategy.config(),
-            seed: self.strategy.seed,
+            strategy: self.strategy.config(&cfg.select)?,
+            seed: self.strategy.seed(&cfg.select),
             iteration: self.iteration,
             batch_id: self.batch_id.clone(),
-            cost_model: load_cost_model(self.cost_model.as_ref())?,
-            reserve: self.reserve.config()?,
+            cost_model: load_cost_model(self.cost_model.as_ref(), cfg)?,
+            reserve: self.reserve.config(&cfg.select)?,
         })
     }
 }
 
-/// Runs `tessera select`.
-pub fn run(args: SelectArgs) -> Result<()> {
-    let mut config = args.config()?;
+/// Runs `tessera select` with the configuration `cfg` (`[select]`, `[cost]`).
+pub fn run(args: SelectArgs, cfg: &Config) -> Result<()> {
+    let mut config = args.config(cfg)?;
     if args.top_up {
         let ledger = args.ledger.as_deref().context("--continue needs --ledger")?;
         let (dir, _) = tessera_labels::LedgerDir::open(ledger)?;

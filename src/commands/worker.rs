@@ -4,8 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
+use tessera_transport::ScenePublisher;
 use tessera_transport::replay::{ReplayEvent, replay_dir};
-use tessera_transport::{ScenePublisher, TransportConfig};
 
 use crate::args::{SceneRange, SimPool};
 use crate::progress::ProgressBar;
@@ -15,9 +15,10 @@ use crate::progress::ProgressBar;
 pub struct WorkerArgs {
     #[command(subcommand)]
     kind: WorkerKind,
-    /// Pipeline name (iceoryx2 prefix and service name).
-    #[arg(long, global = true, default_value = "tessera")]
-    service: String,
+    /// Pipeline name (iceoryx2 prefix and service name) [default: transport.service of the
+    /// configuration, "tessera"]; the other transport limits are `[transport]`.
+    #[arg(long, global = true)]
+    service: Option<String>,
     /// This worker's id (unique among the pipeline's workers).
     #[arg(long, global = true, default_value_t = 0)]
     worker_id: u32,
@@ -43,10 +44,15 @@ enum WorkerKind {
     },
 }
 
-/// Runs `tessera worker`.
-pub fn run(args: WorkerArgs) -> Result<()> {
-    let transport = TransportConfig::for_service(&args.service);
-    transport.validate().context("invalid --service")?;
+/// Runs `tessera worker` with the configuration `cfg` (`[transport]`).
+pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
+    // --- config wiring (h-config): `[transport]` of the configuration, `--service` over it.
+    let mut transport = cfg.transport.clone();
+    if let Some(service) = &args.service {
+        transport.service = service.clone();
+        transport.validate().context("invalid --service")?;
+    }
+    // --- end of config wiring.
     let publisher =
         ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
     match args.kind {

@@ -3,6 +3,7 @@
 
 mod aggregate_ops;
 mod batch_files;
+mod config;
 mod demo;
 mod edges;
 mod learned;

@@ -149,13 +149,23 @@ impl TransportConfig {
         Self { service: service.into(), ..Self::default() }
     }
 
-    /// Checks every field; each open calls it.
+    /// Checks every field; each open calls it. The first of [`Self::problems`].
     pub fn validate(&self) -> Result<(), TransportConfigError> {
+        match self.problems().into_iter().next() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Every problem of this config, in field order (empty when it is valid), so that a
+    /// config file's check can report them all at once.
+    pub fn problems(&self) -> Vec<TransportConfigError> {
+        let mut problems = Vec::new();
         let s = &self.service;
         let ok = (1..=48).contains(&s.len())
             && s.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
         if !ok {
-            return Err(TransportConfigError::Service(s.clone()));
+            problems.push(TransportConfigError::Service(s.clone()));
         }
         let counts = [
             ("max_publishers", self.max_publishers as u64),
@@ -165,13 +175,13 @@ impl TransportConfig {
             ("publish_timeout_ms", self.publish_timeout_ms),
             ("tick_ms", self.tick_ms),
         ];
-        if let Some((field, _)) = counts.iter().find(|(_, v)| *v == 0) {
-            return Err(TransportConfigError::Zero { field });
+        for (field, _) in counts.iter().filter(|(_, v)| *v == 0) {
+            problems.push(TransportConfigError::Zero { field });
         }
         if self.max_slice_len < tessera_message::SECTION_ALIGN {
-            return Err(TransportConfigError::SliceTooSmall { max_slice_len: self.max_slice_len });
+            problems.push(TransportConfigError::SliceTooSmall { max_slice_len: self.max_slice_len });
         }
-        Ok(())
+        problems
     }
 
     /// The iceoryx2 options this config stands for.
@@ -222,5 +232,19 @@ mod tests {
         assert_eq!(bad.validate(), Err(TransportConfigError::Zero { field: "subscriber_buffer" }));
         let bad = TransportConfig { max_slice_len: 8, ..Default::default() };
         assert_eq!(bad.validate(), Err(TransportConfigError::SliceTooSmall { max_slice_len: 8 }));
+    }
+
+    #[test]
+    fn problems_lists_every_bad_field() {
+        let bad =
+            TransportConfig { service: String::new(), tick_ms: 0, max_slice_len: 1, ..Default::default() };
+        assert_eq!(
+            bad.problems(),
+            vec![
+                TransportConfigError::Service(String::new()),
+                TransportConfigError::Zero { field: "tick_ms" },
+                TransportConfigError::SliceTooSmall { max_slice_len: 1 },
+            ]
+        );
     }
 }
