@@ -47,7 +47,7 @@ pub fn load_config(flag: Option<&Path>) -> Result<Settings> {
     let file = match &named {
         Some(p) => {
             // The message only (not the io::Error as a cause), so the exit code is the user's.
-            let text = tessera_config::read_file(&p).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let text = tessera_config::read_file(p).map_err(|e| anyhow::anyhow!("{e}"))?;
             Some((p.display().to_string(), text))
         }
         None => None,
