@@ -123,8 +123,19 @@ fn service(name: &str) -> String {
     format!("itc{}{name}", std::process::id())
 }
 
-/// Runs an aggregator and one simulated worker, both with `config` (a tessera.toml) and a
-/// simulator config with `anchors` × `anchors` anchor maps, until `scenes` are committed.
+/// Removes what iceoryx2 leaves in /dev/shm of a finished pipeline `svc` (its 16-byte
+/// global management file), once every process of it has exited.
+fn remove_shm(svc: &str) {
+    let prefix = format!("{svc}_");
+    for e in std::fs::read_dir("/dev/shm").into_iter().flatten().flatten() {
+        if e.file_name().to_string_lossy().starts_with(&prefix) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
+/// Runs an aggregator and one simulated worker, both with `config` (a tessera.toml; the
+/// worker with the simulator config `sim`), until `scenes` are committed.
 fn pipeline(config: &Path, sim: &Path, out: &Path, scenes: u64) -> (Output, Output) {
     let agg = clean()
         .args(["--config", s(config), "aggregate", "--out", s(out)])
@@ -235,6 +246,7 @@ fn issue_16_precedence_default_file_env_flag_through_aggregate_and_select() {
     );
     assert!(shown.contains(&format!("seed = 7  # {cfg}:")), "{shown}");
     assert!(shown.contains("min_actors = 5  # default"), "{shown}");
+    remove_shm(&service("prec"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -281,6 +293,7 @@ fn issue_16_the_environment_sets_the_workers_publish_timeout_over_the_file() {
     // The environment's 0.3 s applied, not the file's 200 s (the watchdog is 240 s).
     assert!(debug_secs(waited) < 100.0, "waited {waited}: {err}");
     assert!(debug_secs(waited) >= 0.3, "waited {waited}: {err}");
+    remove_shm(&service("tmo"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -321,5 +334,7 @@ fn issue_16_a_3x400x400_anchor_map_goes_through_end_to_end_with_a_raised_limit()
     let o = output(clean().args(["select", "--data", s(&data), "--budget", "1000000", "--out", s(&out)]));
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(summary(&out)["grid"], "2x2");
+    remove_shm(&service("lg0"));
+    remove_shm(&service("lg"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
