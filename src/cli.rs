@@ -1,9 +1,10 @@
 //! Argument parsing and dispatch to the subcommands.
 
 use std::process::ExitCode;
+use std::sync::OnceLock;
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::commands;
 
@@ -15,6 +16,27 @@ use crate::commands;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Log lines on stderr: `text` for people, `json` for a log collector (one JSON object
+    /// per line; the long-running commands' status and summary lines become events too).
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+}
+
+/// How log lines are written (`--log-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+static LOG_FORMAT: OnceLock<LogFormat> = OnceLock::new();
+
+/// Whether `--log-format json` was given: then a command reports through `tracing` events
+/// (with fields) what it would otherwise print as a line.
+pub fn json_logs() -> bool {
+    LOG_FORMAT.get() == Some(&LogFormat::Json)
 }
 
 #[derive(Debug, Subcommand)]
@@ -35,10 +57,16 @@ enum Command {
 /// their domain ([`crate::exit`]).
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
+    LOG_FORMAT.get_or_init(|| cli.log_format);
+    crate::logging(cli.log_format);
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("tessera: error: {}", crate::exit::message(&e));
+            if json_logs() {
+                tracing::error!(target: "tessera", "{}", crate::exit::message(&e));
+            } else {
+                eprintln!("tessera: error: {}", crate::exit::message(&e));
+            }
             crate::exit::code(crate::exit::domain(&e))
         }
     }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use tessera_aggregate::{AggregateConfig, DatasetConfig, StopReason};
+use tessera_aggregate::{AggregateConfig, DatasetConfig, Metrics, Status, StopReason};
 use tessera_core::geometry::GridShape;
 use tessera_transport::TransportConfig;
 
@@ -61,6 +61,72 @@ pub struct AggregateArgs {
     /// what was forgotten, and exit.
     #[arg(long)]
     repair: bool,
+    /// Serve /metrics (Prometheus text), /healthz and /readyz on HOST:PORT (port 0: a free
+    /// port, printed at start). See docs/metrics.md.
+    #[arg(long, value_name = "HOST:PORT")]
+    metrics_addr: Option<String>,
+}
+
+/// The aggregator's numbers on the endpoint.
+struct Probes(Metrics);
+
+impl tessera_observe::Probes for Probes {
+    fn metrics(&self) -> String {
+        self.0.render()
+    }
+    fn health(&self) -> Result<(), String> {
+        self.0.health()
+    }
+    fn ready(&self) -> Result<(), String> {
+        self.0.ready()
+    }
+}
+
+/// Binds `--metrics-addr` (before the dataset opens, so a taken port fails at once) and
+/// serves `metrics` on it.
+fn serve_metrics(addr: &str, metrics: &Metrics) -> Result<()> {
+    let endpoint = tessera_observe::Endpoint::bind(addr).context("--metrics-addr")?;
+    let at = endpoint.local_addr();
+    endpoint.serve(Probes(metrics.clone())).context("starting the metrics endpoint")?;
+    if crate::cli::json_logs() {
+        tracing::info!(target: "tessera::aggregate", addr = %at, "serving /metrics, /healthz and /readyz");
+    } else {
+        eprintln!("aggregate: serving /metrics, /healthz and /readyz on http://{at}");
+    }
+    Ok(())
+}
+
+/// The status line (an event with the same numbers under `--log-format json`).
+fn status_line(s: &Status) {
+    if crate::cli::json_logs() {
+        tracing::info!(
+            target: "tessera::aggregate",
+            committed = s.committed,
+            pending = s.pending,
+            scoring = s.scoring,
+            rate = s.rate,
+            rejected = s.rejected,
+            duplicates = s.duplicates,
+            conflicts = s.conflicts,
+            gaps = s.gaps,
+            waiting_for_space = s.waiting_for_space,
+            "status"
+        );
+        return;
+    }
+    eprintln!(
+        "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s (last {} s) | {} rejected, {} duplicates, {} conflicts, {} gaps{}",
+        s.committed,
+        s.pending,
+        s.scoring,
+        s.rate,
+        tessera_aggregate::RATE_WINDOW.as_secs(),
+        s.rejected,
+        s.duplicates,
+        s.conflicts,
+        s.gaps,
+        if s.waiting_for_space { " | the disk is full: waiting for space" } else { "" }
+    );
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {
@@ -109,23 +175,31 @@ pub fn run(args: AggregateArgs) -> Result<()> {
         expect: args.expect,
         idle_exit: args.idle_exit.map(|s| seconds("--idle-exit", s)).transpose()?,
     };
-    let report = tessera_aggregate::run(config, &mut |s| {
-        eprintln!(
-            "aggregate: {} committed, {} pending, {} scoring | {:.0} scenes/s (last {} s) | {} rejected, {} duplicates, {} conflicts, {} gaps{}",
-            s.committed,
-            s.pending,
-            s.scoring,
-            s.rate,
-            tessera_aggregate::RATE_WINDOW.as_secs(),
-            s.rejected,
-            s.duplicates,
-            s.conflicts,
-            s.gaps,
-            if s.waiting_for_space { " | the disk is full: waiting for space" } else { "" }
-        );
-    })
-    .with_context(|| format!("aggregating into {}", args.out.display()))?;
+    let metrics = Metrics::new();
+    if let Some(addr) = &args.metrics_addr {
+        serve_metrics(addr, &metrics)?;
+    }
+    let report = tessera_aggregate::run_observed(config, &metrics, &mut status_line)
+        .with_context(|| format!("aggregating into {}", args.out.display()))?;
     let r = &report.recovery;
+    let (why, s) = (stop_reason(report.reason), &report.status);
+    if crate::cli::json_logs() {
+        tracing::info!(
+            target: "tessera::aggregate",
+            reason = why,
+            committed = s.committed,
+            accepted = s.accepted,
+            rejected = s.rejected,
+            duplicates = s.duplicates,
+            conflicts = s.conflicts,
+            rolled_forward = r.rolled_forward,
+            removed_in_progress = r.removed_in_progress,
+            torn_record = r.torn_record,
+            out = %args.out.display(),
+            "stopped"
+        );
+        return Ok(());
+    }
     if r.rolled_forward + r.removed_in_progress > 0 || r.torn_record {
         eprintln!(
             "aggregate: recovery rolled {} files forward, removed {} in-progress files{}",
@@ -134,13 +208,6 @@ pub fn run(args: AggregateArgs) -> Result<()> {
             if r.torn_record { ", truncated a torn commit record" } else { "" }
         );
     }
-    let why = match report.reason {
-        StopReason::Expected => "expected scenes committed",
-        StopReason::Idle => "idle",
-        StopReason::Interrupted => "interrupted",
-        StopReason::Terminated => "terminated",
-    };
-    let s = &report.status;
     eprintln!(
         "aggregate: stopped ({why}); {} scenes committed in {}, {} accepted this run, {} rejected, {} duplicates, {} conflicts",
         s.committed,
@@ -151,4 +218,13 @@ pub fn run(args: AggregateArgs) -> Result<()> {
         s.conflicts
     );
     Ok(())
+}
+
+fn stop_reason(reason: StopReason) -> &'static str {
+    match reason {
+        StopReason::Expected => "expected scenes committed",
+        StopReason::Idle => "idle",
+        StopReason::Interrupted => "interrupted",
+        StopReason::Terminated => "terminated",
+    }
 }

@@ -21,7 +21,32 @@ pub struct WorkerArgs {
     /// This worker's id (unique among the pipeline's workers).
     #[arg(long, global = true, default_value_t = 0)]
     worker_id: u32,
+    // h-metrics: the endpoint (see `serve_metrics`).
+    /// Serve /metrics (Prometheus text), /healthz and /readyz on HOST:PORT while the worker
+    /// runs (port 0: a free port, printed at start). See docs/metrics.md.
+    #[arg(long, global = true, value_name = "HOST:PORT")]
+    metrics_addr: Option<String>,
 }
+
+// h-metrics: begin
+/// The worker's numbers, served on `--metrics-addr` when given (bound before the publisher
+/// opens, so a taken port fails at once). The loops feed it: `sent` per scene, and the
+/// acknowledging publisher `set_unacked` / `set_ack_lag`.
+fn serve_metrics(addr: Option<&str>, worker_id: u32) -> Result<tessera_observe::WorkerMetrics> {
+    let metrics = tessera_observe::WorkerMetrics::new(worker_id);
+    if let Some(addr) = addr {
+        let endpoint = tessera_observe::Endpoint::bind(addr).context("--metrics-addr")?;
+        let at = endpoint.local_addr();
+        endpoint.serve(metrics.clone()).context("starting the metrics endpoint")?;
+        if crate::cli::json_logs() {
+            tracing::info!(target: "tessera::worker", worker = worker_id, addr = %at, "serving /metrics, /healthz and /readyz");
+        } else {
+            eprintln!("worker {worker_id}: serving /metrics, /healthz and /readyz on http://{at}");
+        }
+    }
+    Ok(metrics)
+}
+// h-metrics: end
 
 #[derive(Debug, Subcommand)]
 enum WorkerKind {
@@ -47,8 +72,10 @@ enum WorkerKind {
 pub fn run(args: WorkerArgs) -> Result<()> {
     let transport = TransportConfig::for_service(&args.service);
     transport.validate().context("invalid --service")?;
+    let metrics = serve_metrics(args.metrics_addr.as_deref(), args.worker_id)?; // h-metrics
     let publisher =
         ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
+    metrics.set_ready(true); // h-metrics
     match args.kind {
         WorkerKind::Sim { range, pool } => {
             let scenes = range.range()?;
@@ -56,6 +83,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
             let model_version = &pool.model_version;
             let mut progress = ProgressBar::new("scenes", range.scenes);
             for (n, i) in scenes.clone().enumerate() {
+                let started = std::time::Instant::now(); // h-metrics
                 crate::publish::send_scene(
                     &publisher,
                     sim.config(),
@@ -64,6 +92,7 @@ pub fn run(args: WorkerArgs) -> Result<()> {
                     model_version,
                     i,
                 )?;
+                metrics.sent(started.elapsed()); // h-metrics
                 progress.update(n as u64 + 1);
             }
             progress.finish();

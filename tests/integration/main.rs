@@ -6,6 +6,7 @@ mod batch_files;
 mod demo;
 mod edges;
 mod learned;
+mod metrics;
 mod pipeline;
 mod readme;
 mod schema_cli;

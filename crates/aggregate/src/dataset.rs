@@ -206,6 +206,11 @@ pub struct Committed {
     pub scenes: u64,
     /// Bytes written.
     pub bytes: u64,
+    /// How long the commit took: encoding the last batch, staging and syncing the files,
+    /// appending the record, publishing the files.
+    pub duration: Duration,
+    /// Per worker with scenes in it, the highest sequence number of its scenes in it.
+    pub workers: Vec<(u32, u64)>,
 }
 
 /// A partition's scenes since its last commit: the files they are being encoded into, and
@@ -215,6 +220,8 @@ struct Pending {
     files: Option<OpenFiles>,
     keys: Vec<u64>,
     content: Vec<[u64; 2]>,
+    /// Per worker, the highest sequence number of its scenes here.
+    workers: BTreeMap<u32, u64>,
     model_version: String,
     since: Instant,
 }
@@ -415,12 +422,15 @@ impl Dataset {
             files: None,
             keys: Vec::new(),
             content: Vec::new(),
+            workers: BTreeMap::new(),
             model_version: scene.model_version.clone(),
             since: now,
         });
         p.builder.push(scene);
         p.keys.push(scene.scene_id());
         p.content.push([content.hash, content.worker as u64]);
+        let last = p.workers.entry(scene.header.worker_id).or_insert(scene.header.sequence);
+        *last = (*last).max(scene.header.sequence);
         if p.builder.scenes() >= self.config.batch_scenes.max(1) {
             self.flush(&partition)?;
         }
@@ -495,6 +505,7 @@ impl Dataset {
     /// Encodes what is gathered, stages the three files, appends the commit record (the
     /// commit point), then publishes the files.
     fn commit_partition(&mut self, partition: Partition) -> Result<Committed, DatasetError> {
+        let start = Instant::now();
         self.flush(&partition)?;
         let mut p = self.pending.remove(&partition).expect("partition is pending");
         let open = p.files.take().expect("a flushed partition has files");
@@ -507,6 +518,7 @@ impl Dataset {
             staged.push(s);
         }
         let scenes = p.keys.len() as u64;
+        let workers = std::mem::take(&mut p.workers).into_iter().collect();
         let commit = self.log.next_commit();
         let model = std::mem::take(&mut p.model_version);
         let record = CommitRecord::new(
@@ -522,7 +534,7 @@ impl Dataset {
             s.publish()?;
         }
         self.committed_scenes += scenes;
-        Ok(Committed { commit, scenes, bytes })
+        Ok(Committed { commit, scenes, bytes, duration: start.elapsed(), workers })
     }
 }
 

@@ -29,11 +29,15 @@
 //!   ([`DatasetError::MissingFile`] names file and commit); [`Dataset::repair`]
 //!   (`tessera aggregate --repair`) forgets such commits so that their scenes can be sent
 //!   again.
+//! * **Observability** ([`Metrics`], fed by [`run_observed`]): the counters behind the
+//!   status line, plus rejections by reason, commit durations and per-worker sequences, read
+//!   at scrape time; what `/healthz` and `/readyz` check is in [`health`] and [`readiness`].
 
 mod commit_log;
 mod content;
 mod dataset;
 mod keys;
+mod metrics;
 mod scored;
 mod service;
 mod status;
@@ -44,7 +48,10 @@ pub use commit_log::{CommitLog, CommitLogError, CommitRecord, FileRecord, Forgot
 pub use content::content_hash;
 pub use dataset::{Added, Committed, Dataset, DatasetConfig, DatasetError, LOCK_FILE, Recovery, Repaired};
 pub use keys::{Content, SceneKeys};
+pub use metrics::{
+    LOOP_STALL, Metrics, Phase, REJECT_REASONS, WRITER_STALL, WorkerProgress, health, readiness, reason,
+};
 pub use scored::{DetectionFields, Recycler, ScoredScene};
-pub use service::{AggregateConfig, AggregateError, Report, StopReason, run};
+pub use service::{AggregateConfig, AggregateError, Report, StopReason, run, run_observed};
 pub use status::{RATE_WINDOW, RecentRate, Status};
 pub use tables::{ScoreBatches, ScoreTablesBuilder};

@@ -35,6 +35,7 @@ use tessera_transport::{
 
 use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
 use crate::keys::SceneKeys;
+use crate::metrics::{Metrics, Phase, reason};
 use crate::scored::Recycler;
 use crate::status::{RATE_WINDOW, RecentRate, Status};
 use crate::writer::{CopyOf, Counters, Scored, writer};
@@ -133,7 +134,6 @@ struct Loop {
     grid: GridShape,
     cost: CostModel,
     status: Status,
-    refused_messages: u64,
     rate: RecentRate,
     last_scene: Instant,
     last_status: Instant,
@@ -189,6 +189,7 @@ impl Loop {
     /// Hashes a copy of an already accepted scene on rayon and hands it to the writer,
     /// which drops it as a duplicate or refuses it as a conflict.
     fn spawn_copy(&self, scene: ReceivedScene) {
+        self.counters.observe.copies.fetch_add(1, Ordering::Relaxed); // h-metrics
         self.counters.hashing.fetch_add(1, Ordering::Relaxed);
         let (tx, done, counters) = (self.tx.clone(), self.done.0.clone(), Arc::clone(&self.counters));
         rayon::spawn(move || {
@@ -217,7 +218,8 @@ impl Loop {
     }
 
     fn refresh(&mut self) {
-        self.counters.fill(&mut self.status, self.refused_messages);
+        self.counters.observe.receive_beat(self.counters.handled.load(Ordering::Acquire)); // h-metrics
+        self.counters.fill(&mut self.status);
         self.status.rate = self.rate.observe(Instant::now(), self.status.accepted);
     }
 
@@ -238,10 +240,20 @@ impl Loop {
 /// input, or SIGTERM/SIGINT; then finishes scoring what it holds, commits it, and returns.
 /// `on_status` is called on every tick (for a status line).
 pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Result<Report, AggregateError> {
+    run_observed(config, &Metrics::new(), on_status)
+}
+
+/// [`run`], reporting through `metrics` (for `/metrics`, `/healthz` and `/readyz`; see
+/// [`crate::metrics`] for what they check).
+pub fn run_observed(
+    config: AggregateConfig,
+    metrics: &Metrics,
+    on_status: &mut dyn FnMut(&Status),
+) -> Result<Report, AggregateError> {
     let (dataset, recovery) = Dataset::open(config.dataset.clone())?;
     let seen = dataset.keys();
     let committed_at_open = dataset.committed_scenes();
-    let counters = Arc::new(Counters::default());
+    let counters = Arc::clone(metrics.counters());
     counters.committed.store(committed_at_open, Ordering::Relaxed);
     counters.committed_at_open.store(committed_at_open, Ordering::Relaxed);
     counters.in_dataset.store(committed_at_open, Ordering::Relaxed);
@@ -269,13 +281,13 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
         grid: config.grid,
         cost: config.cost,
         status: Status::default(),
-        refused_messages: 0,
         rate: RecentRate::new(RATE_WINDOW),
         last_scene: now,
         last_status: now,
         stop: None,
     };
     let received = receive(&config, &mut l, &writer, on_status);
+    l.counters.observe.set_phase(Phase::Draining); // h-metrics
     if matches!(l.stop, Some(StopReason::Interrupted | StopReason::Terminated)) {
         // Asked to stop: a write waiting for disk space fails instead of holding shutdown
         // (what it held is reported as not committed).
@@ -283,11 +295,11 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
     }
     // Finish what is being scored, then close the channel: the writer commits everything.
     l.wait_for_scoring();
-    let Loop { tx, counters, mut status, refused_messages, stop, .. } = l;
+    let Loop { tx, counters, mut status, stop, .. } = l;
     drop(tx);
     let written = writer.join().map_err(|_| AggregateError::WriterPanicked)?;
     received?;
-    counters.fill(&mut status, refused_messages);
+    counters.fill(&mut status);
     written.map_err(|source| match status.uncommitted() {
         0 => AggregateError::Dataset(source),
         pending => AggregateError::Uncommitted { pending, source },
@@ -304,6 +316,7 @@ fn receive(
     on_status: &mut dyn FnMut(&Status),
 ) -> Result<(), AggregateError> {
     let mut subscriber = SceneSubscriber::open(&config.transport, "aggregator")?;
+    l.counters.observe.set_phase(Phase::Running); // h-metrics
     l.refresh();
     if config.expect.is_some_and(|n| l.status.committed >= n) {
         l.stop = Some(StopReason::Expected);
@@ -316,10 +329,10 @@ fn receive(
                     l.spawn(scene);
                 }
                 // Both are logged by the subscriber, once; here they are counted.
-                SceneEvent::Rejected(_) => l.refused_messages += 1,
+                SceneEvent::Rejected(e) => l.counters.observe.reject(reason(&e.kind)),
                 SceneEvent::Sequence(e) => {
-                    if matches!(e, tessera_transport::SequenceEvent::Gap { .. }) {
-                        l.status.gaps += 1;
+                    if let tessera_transport::SequenceEvent::Gap { expected, got, .. } = e {
+                        l.counters.observe.gap(expected, got);
                     }
                 }
                 SceneEvent::Tick => {}

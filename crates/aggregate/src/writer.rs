@@ -120,6 +120,9 @@ pub struct Counters {
     pub pending: AtomicU64,
     /// Committed + pending, as one value (the two above change in two steps).
     pub in_dataset: AtomicU64,
+    // h-metrics: what only the endpoint reads (see `crate::metrics`).
+    /// Rejections by reason, gaps, commit durations, per-worker sequences, phase, heartbeats.
+    pub observe: crate::metrics::Observed,
 }
 
 impl Counters {
@@ -129,7 +132,7 @@ impl Counters {
     /// minus refused by the scorer, minus dropped by the dataset, minus committed — so that
     /// scenes in the writer's queue, in open files and in a commit under way (waiting for
     /// disk space, say) are all in it, wherever they are.
-    pub fn fill(&self, status: &mut Status, refused_messages: u64) {
+    pub fn fill(&self, status: &mut Status) {
         let refused = self.refused.load(Ordering::Acquire);
         let dropped = self.dropped.load(Ordering::Acquire);
         status.committed = self.committed.load(Ordering::Acquire);
@@ -137,7 +140,8 @@ impl Counters {
         status.scoring = self.scoring.load(Ordering::Acquire);
         status.accepted = self.admitted.load(Ordering::Acquire).saturating_sub(refused + dropped);
         status.pending = status.accepted.saturating_sub(committed_now + status.scoring);
-        status.rejected = refused_messages + refused;
+        status.rejected = self.observe.rejected_messages() + refused;
+        status.gaps = self.observe.gaps.load(Ordering::Relaxed);
         status.duplicates = self.duplicates.load(Ordering::Relaxed);
         status.conflicts = self.conflicts.load(Ordering::Relaxed);
         status.waiting_for_space = tessera_store::space::waiting_for_space();
@@ -208,6 +212,7 @@ fn write_loop(
                 let added = dataset.add_scored(&scene, now)?;
                 if added == Added::Accepted {
                     counters.accepted.fetch_add(1, Ordering::Relaxed);
+                    counters.observe.accepted(scene.header.worker_id, scene.header.sequence); // h-metrics
                 } else {
                     counters.dropped.fetch_add(1, Ordering::Release);
                     let h = &scene.header;
@@ -237,7 +242,8 @@ fn write_loop(
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
-        dataset.commit_due(now)?;
+        let commits = dataset.commit_due(now)?;
+        counters.observe.committed(&commits); // h-metrics
         publish(dataset, counters);
         if handled {
             counters.handled.fetch_add(1, Ordering::Release);
@@ -247,7 +253,8 @@ fn write_loop(
     for copy in std::mem::take(&mut copies.0).into_values().flatten() {
         copy.resolve(None, counters);
     }
-    dataset.commit_all()?;
+    let commits = dataset.commit_all()?;
+    counters.observe.committed(&commits); // h-metrics
     publish(dataset, counters);
     Ok(())
 }
