@@ -433,3 +433,55 @@ fn issue_16_a_waiting_worker_serves_its_metrics_and_finishes_when_an_aggregator_
         "{log:?}"
     );
 }
+
+/// Scenes 0..n of worker 5, valid.
+const PUBLISH_N: &str = r#"
+import sys
+sys.path.insert(0, sys.argv[1])
+from tessera_worker import synthetic
+from tessera_worker.config import TransportConfig
+from tessera_worker.publisher import ScenePublisher
+svc, n, worker, seed = sys.argv[2], int(sys.argv[3]), 5, 5
+pub = ScenePublisher(TransportConfig(service=svc), worker)
+for i in range(n):
+    loaned = pub.loan(synthetic.meta(seed, worker, i), synthetic.dims("small", i))
+    synthetic.fill(loaned, seed, synthetic.scene_id(worker, i))
+    loaned.finish().send()
+"#;
+
+/// A full disk makes the aggregator unready (and says why) but not unhealthy: the first
+/// regions file of the partition is `/dev/full`, where every write fails with `ENOSPC`, so
+/// the first commit waits for space. SIGTERM then gives up waiting: the exit names the
+/// scenes not committed.
+#[test]
+fn issue_16_a_full_disk_is_unready_but_healthy() {
+    assert!(Path::new("/dev/full").exists(), "this test needs /dev/full (Linux)");
+    let dir = temp_dir("metrics-full");
+    let (out, svc) = (dir.join("dataset"), service("full"));
+    let mut agg = aggregator(&out, &svc, &[]);
+    let base = agg.endpoint();
+    scrape_until(&base, "the aggregator becomes ready", |s| s.code("/readyz") == 200);
+    // After the dataset opened (which removes in-progress leftovers).
+    let partition = out.join("regions/model=synthetic-v1/date=2023-11-14");
+    std::fs::create_dir_all(&partition).unwrap();
+    std::os::unix::fs::symlink("/dev/full", partition.join(".inprogress-c00000000.parquet.tmp")).unwrap();
+    let publisher =
+        Running::spawn(python().args(["-c", PUBLISH_N]).arg(repo_root().join("python")).arg(&svc).arg("5"));
+    let (status, log) = publisher.wait();
+    assert!(status.success(), "publisher: {}", log.join("\n"));
+    let s =
+        scrape_until(&base, "the writer waits for space", |s| s.get("tessera_waiting_for_space", &[]) == 1.0);
+    assert_eq!(
+        s.status["/readyz"],
+        (503, "not ready: the disk is full: the writer waits for space\n".into())
+    );
+    assert_eq!(s.status["/healthz"], (200, "ok\n".into()));
+    assert_eq!(s.get("tessera_ready", &[]), 0.0);
+    assert!(s.get("tessera_disk_full_waits_total", &[]) >= 1.0);
+    assert_eq!(s.get("tessera_scenes_accepted_total", &[]), 5.0);
+    assert_eq!(s.get("tessera_scenes_committed_total", &[]), 0.0);
+    assert_eq!(s.get("tessera_scenes_pending", &[]), 5.0, "the commit under way holds them");
+    let (status, log) = agg.terminate();
+    assert!(!status.success(), "{}", log.join("\n"));
+    assert!(log.iter().any(|l| l.contains("5 accepted scenes were not committed")), "{}", log.join("\n"));
+}

@@ -230,7 +230,10 @@ impl Observed {
     }
 }
 
-/// `/healthz` from the phase and how long ago the receive loop last ran.
+/// `/healthz` from the phase and how long ago the receive loop last ran: unhealthy only when
+/// the receive loop has not run for [`LOOP_STALL`] while receiving (it runs on every message
+/// and transport tick); opening and draining are healthy, and so is a full disk (a restart
+/// frees no space: it is unready instead).
 pub fn health(phase: Phase, receive_idle: Duration) -> Result<(), String> {
     if phase == Phase::Running && receive_idle >= LOOP_STALL {
         return Err(format!(
@@ -242,7 +245,9 @@ pub fn health(phase: Phase, receive_idle: Duration) -> Result<(), String> {
 }
 
 /// `/readyz` from the phase, whether a write waits for disk space, the messages queued for
-/// the writer and how long its handled count has stood still.
+/// the writer and how long its handled count has stood still: ready while running (the
+/// dataset open, the subscriber connected, not draining), no write waiting for space, and
+/// the writer not stalled for [`WRITER_STALL`] with messages queued.
 pub fn readiness(
     phase: Phase,
     waiting_for_space: bool,
@@ -297,14 +302,14 @@ impl Metrics {
         c.sent.load(Ordering::Acquire).saturating_sub(c.handled.load(Ordering::Acquire))
     }
 
-    /// `Ok`, or why `/healthz` answers 503 (see the [module docs](self)).
+    /// `Ok`, or why `/healthz` answers 503 (see [`crate::health`]).
     pub fn health(&self) -> Result<(), String> {
         let o = &self.counters.observe;
         let idle = locked(&o.beats).receive.elapsed();
         health(o.phase(), idle)
     }
 
-    /// `Ok`, or why `/readyz` answers 503 (see the [module docs](self)).
+    /// `Ok`, or why `/readyz` answers 503 (see [`crate::readiness`]).
     pub fn ready(&self) -> Result<(), String> {
         let c = &self.counters;
         let still = c.observe.writer_still(c.handled.load(Ordering::Acquire), Instant::now());

@@ -244,7 +244,7 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
 }
 
 /// [`run`], reporting through `metrics` (for `/metrics`, `/healthz` and `/readyz`; see
-/// [`crate::metrics`] for what they check).
+/// [`crate::health`] and [`crate::readiness`] for what the probes check).
 pub fn run_observed(
     config: AggregateConfig,
     metrics: &Metrics,
