@@ -17,7 +17,7 @@ struct Cli {
     #[command(subcommand)]
     command: Command,
     /// Log lines on stderr: `text` for people, `json` for a log collector (one JSON object
-    /// per line; the long-running commands' status and summary lines become events too).
+    /// per line; the aggregator's status and summary lines become events too).
     #[arg(long, global = true, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
 }

@@ -284,6 +284,7 @@ fn issue_16_aggregator_metrics_move_with_the_traffic_by_exact_amounts() {
     assert_eq!(s.get("tessera_bytes_written_total", &[]), committed_bytes(&out) as f64);
     assert!(committed_bytes(&out) > 0);
     assert_eq!(s.get("tessera_last_committed_sequence", &[("worker", "3")]), 9.0);
+    assert_eq!(s.get("tessera_oldest_pending_seconds", &[]), 0.0, "nothing pending");
 
     writeln!(go, "go").unwrap();
     drop(go);
@@ -307,6 +308,7 @@ fn issue_16_aggregator_metrics_move_with_the_traffic_by_exact_amounts() {
     assert_eq!(s.get("tessera_scenes_committed_total", &[]), 10.0);
     assert_eq!(s.get("tessera_dataset_scenes", &[]), 10.0);
     assert_eq!(s.get("tessera_scenes_pending", &[]), 1.0);
+    assert!(s.get("tessera_oldest_pending_seconds", &[]) > 0.0, "scene 12 waits");
     assert_eq!(s.get("tessera_scenes_scoring", &[]), 0.0);
     assert_eq!(s.get("tessera_writer_backlog", &[]), 0.0);
     assert_eq!(s.get("tessera_last_accepted_sequence", &[("worker", "3")]), 18.0);

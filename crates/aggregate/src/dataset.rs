@@ -379,6 +379,12 @@ impl Dataset {
         self.pending.values().map(|p| p.keys.len() as u64).sum()
     }
 
+    /// When the oldest partition with uncommitted scenes got its first one (`None`: nothing
+    /// pending): how long accepted scenes have waited for their commit, at most.
+    pub fn oldest_pending(&self) -> Option<Instant> {
+        self.pending.values().map(|p| p.since).min()
+    }
+
     /// Whether (scene, model version) is committed or pending.
     pub fn contains(&self, scene_id: u64, model_version: &str) -> bool {
         self.seen.contains(scene_id, model_version)

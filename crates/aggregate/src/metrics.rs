@@ -127,6 +127,7 @@ pub struct Observed {
     workers: Mutex<BTreeMap<u32, WorkerProgress>>,
     phase: AtomicU8,
     beats: Mutex<Beats>,
+    oldest_pending: Mutex<Option<Instant>>,
 }
 
 impl Default for Observed {
@@ -143,6 +144,7 @@ impl Default for Observed {
             workers: Mutex::default(),
             phase: AtomicU8::new(Phase::Starting as u8),
             beats: Mutex::new(Beats { receive: now, handled: 0, handled_at: now }),
+            oldest_pending: Mutex::new(None),
         }
     }
 }
@@ -191,6 +193,17 @@ impl Observed {
                 *w = Some(w.map_or(sequence, |s| s.max(sequence)));
             }
         }
+    }
+
+    /// The writer's oldest pending partition started at `since` (`None`: nothing pending).
+    pub fn set_oldest_pending(&self, since: Option<Instant>) {
+        *locked(&self.oldest_pending) = since;
+    }
+
+    /// How long the oldest uncommitted scene has waited for its commit, at most (zero when
+    /// nothing is pending).
+    pub fn oldest_pending_age(&self) -> Duration {
+        locked(&self.oldest_pending).map_or(Duration::ZERO, |t| t.elapsed())
     }
 
     /// Per worker, its progress.

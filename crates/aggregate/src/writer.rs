@@ -264,4 +264,5 @@ fn publish(dataset: &Dataset, counters: &Counters) {
     counters.committed.store(committed, Ordering::Release);
     counters.pending.store(pending, Ordering::Release);
     counters.in_dataset.store(committed + pending, Ordering::Release);
+    counters.observe.set_oldest_pending(dataset.oldest_pending()); // h-metrics
 }

@@ -128,6 +128,13 @@ impl Collector for Collect {
             "Scenes accepted and scored, not committed: queued for the writer, in open files or in a commit under way",
             s.pending,
         )?;
+        let age = ConstGauge::new(o.oldest_pending_age().as_secs_f64());
+        age.encode(e.encode_descriptor(
+            "tessera_oldest_pending_seconds",
+            "Age of the oldest partition with uncommitted scenes: how long accepted scenes have waited for their commit, at most (0: none pending)",
+            None,
+            age.metric_type(),
+        )?)?;
         gauge(&mut e, "tessera_scenes_scoring", "Scenes accepted and being scored", s.scoring)?;
         gauge(&mut e, "tessera_writer_backlog", "Messages queued for the writer thread", self.queued)?;
         gauge(
