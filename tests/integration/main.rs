@@ -8,6 +8,7 @@ mod demo;
 mod deploy;
 mod edges;
 mod learned;
+mod metrics;
 mod pipeline;
 mod readme;
 mod schema_cli;
