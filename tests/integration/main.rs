@@ -2,6 +2,7 @@
 //! Regression tests are named after the issue they pin (`issue_N_...`).
 
 mod aggregate_ops;
+mod analytics;
 mod batch_files;
 mod config;
 mod demo;
