@@ -10,6 +10,8 @@ The manifest (``manifest.parquet``, written by ``tessera-labels``; spec
   ``anchor_mask[r, c] = region_mask[anchor_row_cell[r], anchor_col_cell[c]]``.
 * ``track_ids``: the actors returned for the scene (their labels are in the ledger's
   ``_labels/batch-<batch_id>.parquet`` files listed in ``batch_ids``).
+* ``scene_key`` (version 2; null or absent when unknown): where the scene's sensor data is —
+  the URI its inference worker sent.
 
 Using the masks (paper eq. 6: losses only inside labeled regions, reduced by **sum**)::
 
@@ -46,6 +48,7 @@ class SceneMasks:
     track_ids: np.ndarray  # uint64, ascending
     batch_ids: list[str]
     last_iteration: int
+    scene_key: str | None = None  # where the scene's sensor data is (manifest version 2)
 
 
 def expand_anchor_mask(region_mask: np.ndarray, anchor_row_cell: np.ndarray, anchor_col_cell: np.ndarray) -> np.ndarray:
@@ -87,5 +90,6 @@ def read_manifest(path: str) -> dict[int, SceneMasks]:
             track_ids=np.asarray(row["track_ids"], dtype=np.uint64),
             batch_ids=list(row["batch_ids"]),
             last_iteration=int(row["last_iteration"]),
+            scene_key=row.get("scene_key"),  # absent in version-1 manifests
         )
     return out

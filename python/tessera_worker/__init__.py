@@ -9,6 +9,7 @@ must match the Rust processes.
 
 from .config import TransportConfig
 from .layout import (
+    MAX_SCENE_KEY_LEN,
     HEADER_SIZE,
     HEADER_TYPE_NAME,
     MAGIC,
@@ -17,7 +18,9 @@ from .layout import (
     Layout,
     PredictionHeader,
     SceneDims,
+    SceneKeyError,
     SceneMeta,
+    __version__,
     detection_dtype,
 )
 from .publisher import (
@@ -32,7 +35,8 @@ from .publisher import (
 )
 
 __all__ = [
-    "HEADER_SIZE", "HEADER_TYPE_NAME", "MAGIC", "SCHEMA_VERSION", "STANDARD",
+    "HEADER_SIZE", "HEADER_TYPE_NAME", "MAGIC", "MAX_SCENE_KEY_LEN", "SCHEMA_VERSION", "STANDARD",
+    "SceneKeyError", "__version__",
     "FilledScene", "Layout", "LoanedScene", "NoSubscriberError", "PredictionHeader", "SceneDims",
     "SceneMeta", "SceneTooLargeError", "ScenePublisher", "SendReport", "SendTimeoutError",
     "TransportConfig", "TransportError", "detection_dtype",

@@ -4,6 +4,10 @@ Mirrors ``crates/message``: the 192-byte ``repr(C)`` header as a ``ctypes.Struct
 iceoryx2 user header, type name ``tessera::PredictionHeader``), the 64-byte-aligned payload
 sections, and the detection record as a numpy structured dtype. ``python/tests`` checks
 every offset, size and name against the spec file.
+
+``__version__`` is the package's version and its major number is the message schema version
+(``SCHEMA_VERSION``): ``tessera-worker 2.x`` writes version-2 messages. ``pyproject.toml``
+reads the version from here, so this literal is the one place it is written.
 """
 
 from __future__ import annotations
@@ -14,8 +18,11 @@ from typing import Tuple
 
 import numpy as np
 
+__version__ = "2.0.0"
+
 MAGIC = 0x41525354  # b"TSRA" read as a little-endian u32
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = int(__version__.split(".")[0])
+MAX_SCENE_KEY_LEN = 4096
 FLAG_DET_EMBEDDINGS = 1
 HEADER_SIZE = 192
 HEADER_TYPE_NAME = "tessera::PredictionHeader"
@@ -51,7 +58,7 @@ class PredictionHeader(ctypes.Structure):
         ("num_detections", _u32),
         ("det_embedding_dim", _u16),
         ("scene_embedding_dim", _u16),
-        ("reserved0", _u32),
+        ("scene_key_len", _u32),
         ("anchors_offset", _u64),
         ("anchors_len", _u64),
         ("detections_offset", _u64),
@@ -61,7 +68,7 @@ class PredictionHeader(ctypes.Structure):
         ("scene_embedding_offset", _u64),
         ("scene_embedding_len", _u64),
         ("payload_len", _u64),
-        ("reserved1", _u64),
+        ("scene_key_offset", _u64),
     ]
 
     @staticmethod
@@ -137,9 +144,12 @@ class Layout:
     det_embeddings: Section
     scene_embedding: Section
     payload_len: int
+    scene_key: Section = Section(0, 0)
 
     @staticmethod
-    def of(d: SceneDims) -> "Layout":
+    def of(d: SceneDims, scene_key_len: int = 0) -> "Layout":
+        """The layout of a scene of ``d`` whose scene key is ``scene_key_len`` bytes (the
+        last section)."""
         end = 0
         placed = []
         for n in (
@@ -147,6 +157,7 @@ class Layout:
             d.num_detections * d.detection_record_size,
             4 * d.num_detections * d.det_embedding_dim,
             4 * d.scene_embedding_dim,
+            scene_key_len,
         ):
             if n == 0:
                 placed.append(Section(0, 0))
@@ -154,7 +165,34 @@ class Layout:
             off = -(-end // SECTION_ALIGN) * SECTION_ALIGN
             placed.append(Section(off, n))
             end = off + n
-        return Layout(*placed, payload_len=end)
+        return Layout(*placed[:4], payload_len=end, scene_key=placed[4])
+
+
+class SceneKeyError(ValueError):
+    """A scene key longer than ``MAX_SCENE_KEY_LEN`` bytes of UTF-8, or containing NUL
+    (``tessera_message::SceneKeyError``)."""
+
+
+def scene_key_bytes(key: str) -> bytes:
+    """The scene key as the message carries it (UTF-8), validated; ``""`` is no key."""
+    if not isinstance(key, str):
+        raise SceneKeyError(f"scene key must be a str, not {type(key).__name__}")
+    b = key.encode("utf-8")
+    if len(b) > MAX_SCENE_KEY_LEN:
+        raise SceneKeyError(f"scene key of {len(b)} bytes is longer than the limit of {MAX_SCENE_KEY_LEN} bytes")
+    nul = b.find(0)
+    if nul >= 0:
+        raise SceneKeyError(f"scene key contains a NUL byte at byte {nul}")
+    return b
+
+
+def write_scene_key(payload: np.ndarray, lay: Layout, meta: "SceneMeta") -> None:
+    """Writes ``meta.scene_key`` into its section of ``payload`` (a uint8 view of at least
+    ``lay.payload_len`` bytes) — after anything that zeroes the payload."""
+    b = scene_key_bytes(meta.scene_key)
+    if len(b) != lay.scene_key.len:
+        raise SceneKeyError(f"layout has room for {lay.scene_key.len} key bytes, the key has {len(b)}")
+    payload[lay.scene_key.offset : lay.scene_key.end] = np.frombuffer(b, dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -167,14 +205,17 @@ class SceneMeta:
     timestamp_us: int
     model_version: str
     extent: Tuple[float, float, float, float]  # x_min, x_max, y_min, y_max (m)
+    scene_key: str = ""  # a URI back to the scene's sensor data; "" = none
 
 
 def fill_header(h: PredictionHeader, meta: SceneMeta, dims: SceneDims, worker_id: int) -> Layout:
-    """Writes every header field except ``sequence`` (the publisher sets it when sending)."""
+    """Writes every header field except ``sequence`` (the publisher sets it when sending).
+    The returned layout includes the scene key's section; the caller writes the key there
+    with ``write_scene_key``."""
     mv = meta.model_version.encode("utf-8")
     if not 1 <= len(mv) <= MODEL_VERSION_LEN or b"\0" in mv:
         raise ValueError(f"model version {meta.model_version!r} must be 1 to 32 bytes of UTF-8 without NUL")
-    lay = Layout.of(dims)
+    lay = Layout.of(dims, len(scene_key_bytes(meta.scene_key)))
     ctypes.memset(ctypes.addressof(h), 0, HEADER_SIZE)
     h.magic, h.schema_version = MAGIC, SCHEMA_VERSION
     h.flags = FLAG_DET_EMBEDDINGS if dims.det_embedding_dim > 0 else 0
@@ -190,5 +231,6 @@ def fill_header(h: PredictionHeader, meta: SceneMeta, dims: SceneDims, worker_id
     h.detections_offset, h.detections_len = lay.detections.offset, lay.detections.len
     h.det_embeddings_offset, h.det_embeddings_len = lay.det_embeddings.offset, lay.det_embeddings.len
     h.scene_embedding_offset, h.scene_embedding_len = lay.scene_embedding.offset, lay.scene_embedding.len
+    h.scene_key_offset, h.scene_key_len = lay.scene_key.offset, lay.scene_key.len
     h.payload_len = lay.payload_len
     return lay

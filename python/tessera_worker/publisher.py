@@ -36,6 +36,7 @@ import numpy as np
 from . import config as _cfg
 from .config import TransportConfig
 from .layout import HEADER_SIZE, Layout, PredictionHeader, SceneDims, SceneMeta, detection_dtype, fill_header
+from .layout import write_scene_key
 
 
 class TransportError(RuntimeError):
@@ -174,7 +175,10 @@ class ScenePublisher:
                 f"more than max_slice_len = {self._max_slice_len}"
             )
         sample = self._publisher.loan_slice_uninit(layout.payload_len)
-        return LoanedScene(self, sample, header, layout, dims)
+        scene = LoanedScene(self, sample, header, layout, dims)
+        raw = (ctypes.c_uint8 * layout.payload_len).from_address(scene._ptr)
+        write_scene_key(np.frombuffer(raw, dtype=np.uint8), layout, meta)  # after the zeroing
+        return scene
 
 
 def _views(ptr: int, layout: Layout, dims: SceneDims):

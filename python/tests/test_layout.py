@@ -89,7 +89,7 @@ class LayoutFollowsTheRules(unittest.TestCase):
         meta = layout.SceneMeta(9, 2, 1_700_000_000_000_000, "pnp-v1", (-50.0, 50.0, -40.0, 40.0))
         dims = layout.SceneDims(3, 20, 30, 6, 4, 8, 16)
         lay = layout.fill_header(h, meta, dims, worker_id=7)
-        self.assertEqual((h.magic, h.schema_version, h.flags, h.worker_id), (layout.MAGIC, 1, 1, 7))
+        self.assertEqual((h.magic, h.schema_version, h.flags, h.worker_id), (layout.MAGIC, 2, 1, 7))
         self.assertEqual(bytes(h.model_version).rstrip(b"\0"), b"pnp-v1")
         self.assertEqual(h.payload_len, lay.payload_len)
         self.assertEqual(h.det_embeddings_len, 4 * 4 * 8)

@@ -26,9 +26,10 @@ pub struct OracleArgs {
     /// Ground-truth labels of the pool (a directory of `labels` Parquet files, e.g. `tessera sim`'s OUT/labels).
     #[arg(long)]
     truth: PathBuf,
-    /// The scored dataset the batch was selected from (for the scenes' extents).
-    #[arg(long)]
-    data: PathBuf,
+    /// The scored dataset(s) the batch was selected from (for the scenes' extents): every
+    /// `--data` the selection was given.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     /// Where to write the returned labels (Parquet, the `labels` table).
     #[arg(long)]
     out: PathBuf,
@@ -56,9 +57,10 @@ enum LabelsCommand {
         /// The ledger directory.
         #[arg(long)]
         ledger: PathBuf,
-        /// The scored dataset the batch was selected from (for the scenes' extents).
-        #[arg(long)]
-        data: PathBuf,
+        /// The scored dataset(s) the batch was selected from (for the scenes' extents): every
+        /// `--data` the selection was given.
+        #[arg(long, required = true)]
+        data: Vec<PathBuf>,
         /// Cost model (JSON); default: 1 per actor.
         #[arg(long)]
         cost_model: Option<PathBuf>,
@@ -74,12 +76,14 @@ enum LabelsCommand {
     },
 }
 
-/// The request of a batch file, with scene extents from the dataset it was selected from.
-fn request(batch: &Path, data: &Path) -> Result<Request> {
+/// The request of a batch file, with scene extents from the datasets it was selected from.
+fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
     let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
-    let pool = Pool::load(data, Some(&batch.model_version), needs, &no_progress)
-        .with_context(|| format!("reading the dataset {}", data.display()))?;
+    let pool = Pool::load_datasets(data, Some(&batch.model_version), needs, &no_progress).with_context(|| {
+        let names: Vec<String> = data.iter().map(|d| d.display().to_string()).collect();
+        format!("reading the dataset {}", names.join(", "))
+    })?;
     Ok(Request::from_batch(&batch, |id| pool.extent_of(id))?)
 }
 

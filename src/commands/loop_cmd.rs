@@ -102,7 +102,8 @@ pub fn run(args: LoopArgs) -> Result<()> {
         }
         let state = ledger.read()?;
         let extent = |scene: u64| pool.scene_index(scene).map(|s| pool.extent(s));
-        let rows = build_manifest(&state, extent, args.anchors.rows(), args.anchors.cols())?;
+        let mut rows = build_manifest(&state, extent, args.anchors.rows(), args.anchors.cols())?;
+        tessera_labels::set_scene_keys(&mut rows, |id| pool.scene_index(id).map(|s| pool.scene_key(s)));
         let path = args.out.join("manifest").join(format!("iteration-{iteration}.parquet"));
         std::fs::create_dir_all(path.parent().expect("has a parent"))?;
         tessera_store::tables::write_manifest(&path, &rows)?;

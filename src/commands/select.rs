@@ -19,9 +19,10 @@ use crate::progress::ProgressBar;
 /// prints the summary.
 #[derive(Debug, Args)]
 pub struct SelectArgs {
-    /// Dataset directory written by `tessera aggregate`.
-    #[arg(long)]
-    data: PathBuf,
+    /// Dataset directory written by `tessera aggregate`; repeat it to select over the
+    /// datasets of several aggregators (one per host) as one pool.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     /// Budget in cost units (paper: actors).
     #[arg(long, allow_negative_numbers = true)]
     budget: f64,
@@ -57,7 +58,8 @@ impl SelectArgs {
             anyhow::bail!("--budget must be greater than 0, got {}", self.budget);
         }
         Ok(SelectConfig {
-            data_dir: self.data.clone(),
+            data_dir: self.data[0].clone(),
+            more_data_dirs: self.data[1..].to_vec(),
             ledger_dir: self.ledger.clone(),
             out_dir: self.out.clone(),
             model_version: self.strategy.model_version.clone(),
@@ -134,7 +136,10 @@ pub fn run(args: SelectArgs) -> Result<()> {
         }
     };
     let outcome = tessera_select::run(&config, &progress)
-        .with_context(|| format!("selecting from {}", args.data.display()))?;
+        .with_context(|| {
+            let names: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
+            format!("selecting from {}", names.join(", "))
+        })?;
     if let Some(done) = bar.lock().unwrap_or_else(|e| e.into_inner()).take() {
         done.finish();
     }

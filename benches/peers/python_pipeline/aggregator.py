@@ -74,7 +74,7 @@ REPO = Path(__file__).resolve().parents[3]
 SCHEMAS = REPO / "schemas"
 MSG_HEADER = 192
 MAGIC = 0x41525354
-SCHEMA_VERSION = 1
+SCHEMA_VERSIONS = (1, 2)  # version 2 adds the scene key; this peer takes keyless messages
 FLAG_DET_EMBEDDINGS = 1
 CLASSES = 3
 DET_FIXED_WORDS = 9  # 36-byte fixed part of a detection record, in 4-byte words
@@ -254,11 +254,11 @@ class Scorer:
 
         if int(h["magic"]) != MAGIC:
             raise refuse(f"bad magic 0x{int(h['magic']):08x}")
-        if int(h["schema_version"]) != SCHEMA_VERSION:
+        if int(h["schema_version"]) not in SCHEMA_VERSIONS:
             raise refuse(f"unsupported schema version {int(h['schema_version'])}")
         flags = int(h["flags"])
-        if flags & ~FLAG_DET_EMBEDDINGS or int(h["reserved0"]) or int(h["reserved1"]):
-            raise refuse("undefined flags or non-zero reserved fields")
+        if flags & ~FLAG_DET_EMBEDDINGS or int(h["scene_key_len"]) or int(h["scene_key_offset"]):
+            raise refuse("undefined flags, or a scene key (this peer does not carry keys)")
         raw = bytes(h["model_version"])
         model_b = raw.rstrip(b"\0")
         if not model_b or b"\0" in model_b:
@@ -507,6 +507,8 @@ def build_tables(scenes, rows, cols):
                 pa.array(emb_off), pa.array(np.concatenate([s.embedding for s in scenes])),
                 type=sch.field("embedding").type,
             ),
+            pa.nulls(m, pa.string()),  # scene_key: the peer takes keyless messages only
+            pa.array(np.zeros(m, np.uint64)),  # content_hash 0: not recorded (no XXH3 here)
         ],
         schema=sch,
     )

@@ -91,6 +91,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
         let part = spent.batches as u64;
         let config = SelectConfig {
             data_dir: ctx.dataset.to_owned(),
+            more_data_dirs: Vec::new(),
             ledger_dir: Some(ctx.ledger.path().to_owned()),
             out_dir: ctx.batches.clone(),
             model_version: Some(ctx.pool.model_version().to_owned()),

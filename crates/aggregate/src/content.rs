@@ -1,7 +1,8 @@
 //! A scene's content hash: what makes two copies of one (scene, model version) the same.
 //!
 //! Two copies are the same when the model said the same things about the same scene: the
-//! header's identity, geometry and dimensions, and every byte of the four sections. Left out
+//! header's identity, geometry and dimensions, every byte of the four sections and the scene
+//! key (when there is one: another key for the same scene is a conflict). Left out
 //! are what legitimately differs between identical re-sends — the worker id and sequence
 //! number (a restarted or second worker) — and the layout (section offsets, `payload_len`,
 //! padding), which is the encoder's choice, not the model's.
@@ -41,6 +42,11 @@ pub fn content_hash(view: &SceneView<'_>) -> u64 {
         x.write(f32_bytes(section));
     }
     x.write(view.detections.as_bytes());
+    // The scene key (schema version 2) only when there is one, so that a keyless message
+    // keeps the hash it had in version 1 (commit logs written before stay valid).
+    if !view.scene_key.is_empty() {
+        x.write(view.scene_key.as_bytes());
+    }
     x.finish() | 1
 }
 
@@ -99,6 +105,36 @@ mod tests {
         assert_eq!(hash(&message(9, 41, 0.25)), base, "another worker, another sequence: same content");
         assert_ne!(hash(&message(1, 0, 0.375)), base, "another anchor value: other content");
         assert_eq!(base & 1, 1, "never 0");
+    }
+
+    /// A keyless message hashes as in schema version 1 (the pin above); a key is content.
+    #[test]
+    fn a_scene_key_is_content() {
+        let keyed = |key: &str| {
+            let m = message(1, 0, 0.25);
+            let meta = SceneMeta {
+                worker_id: 1,
+                sequence: 0,
+                scene_id: SceneId(77),
+                log_id: LogId(5),
+                timestamp_us: 1_700_000_000_000_000,
+                model_version: "pin-v1".into(),
+                extent: Extent::default(),
+            };
+            let key = tessera_message::SceneKey::new(key).unwrap();
+            let dims = decode(&m.header, m.payload()).unwrap().dims;
+            OwnedMessage::encode_with_key(&meta, dims, &key, |enc| {
+                let view = decode(&m.header, m.payload()).unwrap();
+                enc.anchors_mut().copy_from_slice(view.anchors);
+                enc.scene_embedding_mut().copy_from_slice(view.scene_embedding);
+                Ok::<_, tessera_message::EncodeError>(())
+            })
+            .unwrap()
+        };
+        assert_eq!(hash(&keyed("")), PINNED);
+        let a = hash(&keyed("s3://fleet/a#frame=1"));
+        assert_ne!(a, PINNED);
+        assert_ne!(hash(&keyed("s3://fleet/a#frame=2")), a);
     }
 
     const PINNED: u64 = 0x9b01_ea5f_e2b2_7ea7;

@@ -35,6 +35,8 @@ pub struct ScoredScene {
     pub header: PredictionHeader,
     /// Model version of the predictions.
     pub model_version: String,
+    /// The scene key (`""`: the message carried none).
+    pub scene_key: String,
     /// Detection fields, in message order.
     pub detections: Vec<DetectionFields>,
     /// Scene embedding.
@@ -53,6 +55,7 @@ impl ScoredScene {
         Self {
             header,
             model_version: String::new(),
+            scene_key: String::new(),
             detections: Vec::new(),
             embedding: Vec::new(),
             scores: SceneScores::empty(),
@@ -68,13 +71,15 @@ impl ScoredScene {
         Ok(())
     }
 
-    /// Copies the header, model version, detection fields and embedding of `view` and
+    /// Copies the header, model version, scene key, detection fields and embedding of `view` and
     /// hashes its content (the scores are left as they are).
     pub fn capture(&mut self, view: &SceneView<'_>) {
         self.content_hash = crate::content::content_hash(view);
         self.header = *view.header;
         self.model_version.clear();
         self.model_version.push_str(view.model_version);
+        self.scene_key.clear();
+        self.scene_key.push_str(view.scene_key);
         self.detections.clear();
         self.detections.extend(view.detections.iter().map(|d| {
             let b = d.bbox();

@@ -52,6 +52,8 @@ pub struct ScoreTablesBuilder {
     s_ndet: UInt32Builder,
     s_totals: [Float64Builder; 4],
     s_embedding: ListBuilder<Float32Builder>,
+    s_key: StringBuilder,
+    s_hash: UInt64Builder,
     // regions
     r_scene: UInt64Builder,
     r_model: StringBuilder,
@@ -91,6 +93,7 @@ struct Capacity {
     detections: usize,
     cell_values: usize,
     model_bytes: usize,
+    key_bytes: usize,
 }
 
 fn list_of<T: arrow_array::builder::ArrayBuilder>(values: T, item: DataType, rows: usize) -> ListBuilder<T> {
@@ -127,6 +130,8 @@ impl ScoreTablesBuilder {
             s_ndet: UInt32Builder::with_capacity(s),
             s_totals: std::array::from_fn(|_| Float64Builder::with_capacity(s)),
             s_embedding: list_of(Float32Builder::with_capacity(c.embedding_values), DataType::Float32, s),
+            s_key: StringBuilder::with_capacity(s, c.key_bytes),
+            s_hash: UInt64Builder::with_capacity(s),
             r_scene: UInt64Builder::with_capacity(r),
             r_model: strings(r),
             r_cell: u16s(r),
@@ -157,6 +162,7 @@ impl ScoreTablesBuilder {
             detections: self.d_scene.len(),
             cell_values: self.d_cells.values_ref().len(),
             model_bytes: self.s_model.values_slice().len().div_ceil(rows),
+            key_bytes: self.s_key.values_slice().len(),
         }
     }
 
@@ -199,6 +205,9 @@ impl ScoreTablesBuilder {
         }
         self.s_embedding.values().append_slice(&scene.embedding);
         self.s_embedding.append(true);
+        // No key is null, not "": `WHERE scene_key IS NULL` finds the scenes without one.
+        self.s_key.append_option((!scene.scene_key.is_empty()).then_some(scene.scene_key.as_str()));
+        self.s_hash.append_value(scene.content_hash);
 
         // Regions: column by column (`append_slice` / `append_value_n`), not row by row.
         let n = scores.grid.len();
@@ -257,7 +266,7 @@ impl ScoreTablesBuilder {
         scenes.extend(self.s_anchor.iter_mut().map(arr));
         scenes.push(arr(&mut self.s_ndet));
         scenes.extend(self.s_totals.iter_mut().map(arr));
-        scenes.push(arr(&mut self.s_embedding));
+        scenes.extend([arr(&mut self.s_embedding), arr(&mut self.s_key), arr(&mut self.s_hash)]);
 
         let mut regions: Vec<ArrayRef> = vec![arr(&mut self.r_scene), arr(&mut self.r_model)];
         regions.extend(self.r_cell.iter_mut().map(arr));

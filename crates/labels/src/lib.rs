@@ -51,6 +51,6 @@ pub use ground_truth::{GroundTruth, GroundTruthError};
 pub use ingest::{IngestError, Location, Returned, from_answer, read_returned};
 pub use initial::{InitialConfig, InitialError, InitialMode, InitialScene, InitialSet, initial_set};
 pub use ledger::{IterationSpend, LedgerDir, LedgerError, LedgerState, Recorded, ledger_entries, now_us};
-pub use manifest::{ManifestError, ManifestRow, build_manifest};
+pub use manifest::{ManifestError, ManifestRow, build_manifest, set_scene_keys};
 pub use oracle::{Answer, OracleError, oracle_answer};
 pub use request::{BOUNDS_TOLERANCE_M, Request, RequestError, RequestedRegion, SceneRequest};

@@ -52,8 +52,17 @@ impl ErrorDomain for ManifestError {
     }
 }
 
-/// The manifest of everything in the ledger: one row per scene, ascending by id. Extents
-/// come from `extent_of`; the anchor map is `anchor_rows × anchor_cols` over the extent.
+/// Sets each row's scene key from `key_of` (`""` or `None`: no key), e.g.
+/// `|id| pool.scene_index(id).map(|s| pool.scene_key(s))`.
+pub fn set_scene_keys<'k>(rows: &mut [ManifestRow], key_of: impl Fn(u64) -> Option<&'k str>) {
+    for r in rows {
+        r.scene_key = key_of(r.scene_id).filter(|k| !k.is_empty()).map(str::to_owned);
+    }
+}
+
+/// The manifest of everything in the ledger: one row per scene, ascending by id, without
+/// scene keys ([`set_scene_keys`] adds them). Extents come from `extent_of`; the anchor map
+/// is `anchor_rows × anchor_cols` over the extent.
 pub fn build_manifest(
     state: &LedgerState,
     extent_of: impl Fn(u64) -> Option<Extent>,
@@ -84,6 +93,7 @@ pub fn build_manifest(
                     anchor_col_cell: cc,
                     track_ids: Vec::new(),
                     batch_ids: Vec::new(),
+                    scene_key: None,
                 })
             }
         };

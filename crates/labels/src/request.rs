@@ -31,6 +31,9 @@ pub struct SceneRequest {
     pub scene_id: u64,
     /// Drive log.
     pub log_id: u64,
+    /// The scene key from the batch (where the annotator finds the scene's sensor data;
+    /// `None`: the scene has none).
+    pub scene_key: Option<String>,
     /// The grid over the scene's extent.
     pub grid: Grid,
     /// Requested regions, ascending by index (never empty).
@@ -85,6 +88,20 @@ pub enum RequestError {
         region_col: u16,
         /// Grid.
         shape: GridShape,
+    },
+    /// Two rows of one scene carry different scene keys.
+    #[error("batch {batch_id}: row {row}: scene {scene_id} has scene key {found:?}, an earlier row {first:?}")]
+    KeyMismatch {
+        /// Batch.
+        batch_id: String,
+        /// Row.
+        row: usize,
+        /// Scene.
+        scene_id: u64,
+        /// The first row's key.
+        first: Option<String>,
+        /// This row's key.
+        found: Option<String>,
     },
     /// A region is requested twice.
     #[error("batch {batch_id}: row {row}: scene {scene_id} {region} is requested twice")]
@@ -158,11 +175,25 @@ impl Request {
                         scene_id: r.scene_id,
                     })?;
                     let grid = Grid::new(extent, batch.grid);
-                    let s =
-                        SceneRequest { scene_id: r.scene_id, log_id: r.log_id, grid, regions: Vec::new() };
+                    let s = SceneRequest {
+                        scene_id: r.scene_id,
+                        log_id: r.log_id,
+                        scene_key: r.scene_key.clone(),
+                        grid,
+                        regions: Vec::new(),
+                    };
                     scenes.entry(r.scene_id).or_insert(s)
                 }
             };
+            if scene.scene_key != r.scene_key {
+                return Err(RequestError::KeyMismatch {
+                    batch_id: id(),
+                    row,
+                    scene_id: r.scene_id,
+                    first: scene.scene_key.clone(),
+                    found: r.scene_key.clone(),
+                });
+            }
             let outside = || RequestError::OutsideGrid {
                 batch_id: id(),
                 row,

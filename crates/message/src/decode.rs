@@ -12,8 +12,10 @@ use tessera_core::{ActorClass, BoxError, Extent, ExtentError, MixtureError, Prob
 use tessera_core::{Domain, ErrorDomain, UnknownCode};
 
 use crate::header::{
-    FLAG_DET_EMBEDDINGS, MAGIC, PredictionHeader, SCHEMA_VERSION, TIMESTAMP_US_MAX, TIMESTAMP_US_MIN,
+    FLAG_DET_EMBEDDINGS, MAGIC, OLDEST_READABLE_VERSION, PredictionHeader, SCHEMA_VERSION, TIMESTAMP_US_MAX,
+    TIMESTAMP_US_MIN,
 };
+use crate::key::{SceneKeyError, scene_key_from_bytes};
 use crate::layout::{DETECTION_FIXED_SIZE, SECTION_ALIGN, SceneDims, Section};
 
 /// A refused message: which scene (as the header claims) and why.
@@ -46,7 +48,9 @@ pub enum DecodeErrorKind {
         found: u32,
     },
     /// A layout version this build does not read.
-    #[error("unsupported schema version {found} (this build reads version {SCHEMA_VERSION})")]
+    #[error(
+        "unsupported schema version {found} (this build reads versions {OLDEST_READABLE_VERSION} to {SCHEMA_VERSION})"
+    )]
     UnsupportedVersion {
         /// The version found.
         found: u16,
@@ -57,12 +61,16 @@ pub enum DecodeErrorKind {
         /// The flags field.
         flags: u16,
     },
-    /// A reserved field is not zero.
+    /// A reserved field is not zero (in version 1, `reserved0` and `reserved1`, which
+    /// version 2 uses for the scene key).
     #[error("reserved field {field} is not zero")]
     ReservedNotZero {
         /// The field.
         field: &'static str,
     },
+    /// The scene key is longer than the limit, not UTF-8, or contains NUL.
+    #[error("scene_key: {0}")]
+    SceneKey(#[from] SceneKeyError),
     /// `timestamp_us` lies outside [`TIMESTAMP_US_MIN`] ..= [`TIMESTAMP_US_MAX`] (before
     /// 1970 or after 2262-04-11 UTC).
     #[error(
@@ -190,6 +198,9 @@ pub struct SceneView<'a> {
     pub det_embeddings: &'a [f32],
     /// The scene embedding (checked; empty when absent).
     pub scene_embedding: &'a [f32],
+    /// The scene key (checked; `""` when the message carries none — every version-1
+    /// message).
+    pub scene_key: &'a str,
 }
 
 impl SceneView<'_> {
@@ -354,17 +365,21 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
     if h.magic != MAGIC {
         return Err(K::BadMagic { found: h.magic });
     }
-    if h.schema_version != SCHEMA_VERSION {
+    if !(OLDEST_READABLE_VERSION..=SCHEMA_VERSION).contains(&h.schema_version) {
         return Err(K::UnsupportedVersion { found: h.schema_version });
     }
     if h.flags & !FLAG_DET_EMBEDDINGS != 0 {
         return Err(K::UnknownFlags { flags: h.flags });
     }
-    if h.reserved0 != 0 {
-        return Err(K::ReservedNotZero { field: "reserved0" });
-    }
-    if h.reserved1 != 0 {
-        return Err(K::ReservedNotZero { field: "reserved1" });
+    if h.schema_version == 1 {
+        if h.scene_key_len != 0 {
+            return Err(K::ReservedNotZero { field: "reserved0" });
+        }
+        if h.scene_key_offset != 0 {
+            return Err(K::ReservedNotZero { field: "reserved1" });
+        }
+    } else if h.scene_key_len as usize > crate::key::MAX_SCENE_KEY_LEN {
+        return Err(K::SceneKey(SceneKeyError::TooLong { len: h.scene_key_len as usize }));
     }
     let model_version = model_version(h).ok_or(K::ModelVersion)?;
     if !(TIMESTAMP_US_MIN..=TIMESTAMP_US_MAX).contains(&h.timestamp_us) {
@@ -424,8 +439,10 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
             h.scene_embedding_len,
             4 * dims.scene_embedding_dim as u64,
         ),
+        // Its length is the header's own (checked against the limit above).
+        ("scene_key", h.scene_key_offset, h.scene_key_len as u64, h.scene_key_len as u64),
     ];
-    let mut placed = [Section::default(); 4];
+    let mut placed = [Section::default(); 5];
     let mut end = 0u64;
     for (i, (section, offset, len, expected)) in sections.into_iter().enumerate() {
         if len != expected {
@@ -469,6 +486,7 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
             return Err(K::Embedding { section, index, value });
         }
     }
+    let scene_key = scene_key_from_bytes(bytes(placed[4]))?;
     Ok(SceneView {
         header: h,
         extent,
@@ -478,6 +496,7 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
         detections,
         det_embeddings,
         scene_embedding,
+        scene_key,
     })
 }
 

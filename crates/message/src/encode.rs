@@ -4,6 +4,7 @@
 use tessera_core::{ActorClass, Extent, LogId, RotatedBox, SceneId};
 
 use crate::header::{FLAG_DET_EMBEDDINGS, MAGIC, MODEL_VERSION_LEN, PredictionHeader, SCHEMA_VERSION};
+use crate::key::SceneKey;
 use crate::layout::{DETECTION_FIXED_SIZE, Layout, SceneDims};
 
 /// Who published a scene, what it is, and where.
@@ -94,13 +95,18 @@ pub struct SceneEncoder<'a> {
     dims: SceneDims,
 }
 
-/// The header fields an encoder fills from metadata and dimensions.
+/// The header fields an encoder fills from metadata and dimensions (no scene key).
 pub fn header_for(meta: &SceneMeta, dims: &SceneDims) -> Result<PredictionHeader, EncodeError> {
+    header_with_key(meta, dims, &SceneKey::none())
+}
+
+/// The header fields an encoder fills from metadata, dimensions and the scene key.
+pub fn header_with_key(meta: &SceneMeta, dims: &SceneDims, key: &SceneKey) -> Result<PredictionHeader, EncodeError> {
     let mv = meta.model_version.as_bytes();
     if mv.is_empty() || mv.len() > MODEL_VERSION_LEN || mv.contains(&0) {
         return Err(EncodeError::ModelVersion(meta.model_version.clone()));
     }
-    let layout = Layout::of(dims);
+    let layout = Layout::with_key(dims, key.len());
     let e = meta.extent.rect();
     let mut h = PredictionHeader::zeroed();
     h.magic = MAGIC;
@@ -127,6 +133,8 @@ pub fn header_for(meta: &SceneMeta, dims: &SceneDims) -> Result<PredictionHeader
         (layout.det_embeddings.offset as u64, layout.det_embeddings.len as u64);
     (h.scene_embedding_offset, h.scene_embedding_len) =
         (layout.scene_embedding.offset as u64, layout.scene_embedding.len as u64);
+    h.scene_key_len = layout.scene_key.len as u32; // <= MAX_SCENE_KEY_LEN
+    h.scene_key_offset = layout.scene_key.offset as u64;
     h.payload_len = layout.payload_len as u64;
     Ok(h)
 }
@@ -140,18 +148,32 @@ fn f32s_mut(bytes: &mut [u8]) -> &mut [f32] {
 }
 
 impl<'a> SceneEncoder<'a> {
-    /// Starts a message in `buf`, which must hold at least `Layout::of(&dims).payload_len`
-    /// bytes and be 4-byte aligned. The sections' previous contents are left as they are:
-    /// the caller overwrites every section.
+    /// Starts a message without a scene key in `buf`, which must hold at least
+    /// `Layout::of(&dims).payload_len` bytes and be 4-byte aligned. The sections' previous
+    /// contents are left as they are: the caller overwrites every section.
     pub fn new(buf: &'a mut [u8], meta: &SceneMeta, dims: SceneDims) -> Result<Self, EncodeError> {
-        let header = header_for(meta, &dims)?;
-        let layout = Layout::of(&dims);
+        Self::with_key(buf, meta, dims, &SceneKey::none())
+    }
+
+    /// Starts a message carrying `key` in `buf`, which must hold at least
+    /// `Layout::with_key(&dims, key.len()).payload_len` bytes and be 4-byte aligned. The key
+    /// is written here; the caller overwrites every other section.
+    pub fn with_key(
+        buf: &'a mut [u8],
+        meta: &SceneMeta,
+        dims: SceneDims,
+        key: &SceneKey,
+    ) -> Result<Self, EncodeError> {
+        let header = header_with_key(meta, &dims, key)?;
+        let layout = Layout::with_key(&dims, key.len());
         if buf.len() < layout.payload_len {
             return Err(EncodeError::BufferTooSmall { need: layout.payload_len, have: buf.len() });
         }
         if !(buf.as_ptr() as usize).is_multiple_of(4) {
             return Err(EncodeError::Misaligned);
         }
+        let s = layout.scene_key;
+        buf[s.offset..s.end()].copy_from_slice(key.as_str().as_bytes());
         Ok(Self { buf, header, layout, dims })
     }
 
@@ -260,14 +282,25 @@ impl OwnedMessage {
         unsafe { std::slice::from_raw_parts_mut(self.words.as_mut_ptr() as *mut u8, self.len) }
     }
 
-    /// Encodes a whole message: `fill` writes the sections through the encoder.
+    /// Encodes a whole message without a scene key: `fill` writes the sections through the
+    /// encoder.
     pub fn encode(
         meta: &SceneMeta,
         dims: SceneDims,
         fill: impl FnOnce(&mut SceneEncoder<'_>) -> Result<(), EncodeError>,
     ) -> Result<Self, EncodeError> {
-        let mut msg = Self::zeroed(Layout::of(&dims).payload_len);
-        let mut enc = SceneEncoder::new(msg.payload_mut(), meta, dims)?;
+        Self::encode_with_key(meta, dims, &SceneKey::none(), fill)
+    }
+
+    /// Encodes a whole message carrying `key`.
+    pub fn encode_with_key<E: From<EncodeError>>(
+        meta: &SceneMeta,
+        dims: SceneDims,
+        key: &SceneKey,
+        fill: impl FnOnce(&mut SceneEncoder<'_>) -> Result<(), E>,
+    ) -> Result<Self, E> {
+        let mut msg = Self::zeroed(Layout::with_key(&dims, key.len()).payload_len);
+        let mut enc = SceneEncoder::with_key(msg.payload_mut(), meta, dims, key)?;
         fill(&mut enc)?;
         msg.header = enc.finish();
         Ok(msg)

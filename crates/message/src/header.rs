@@ -4,8 +4,13 @@ use std::mem::{align_of, size_of};
 
 /// `"TSRA"` read as a little-endian `u32`.
 pub const MAGIC: u32 = u32::from_le_bytes(*b"TSRA");
-/// The layout version this crate writes and reads.
-pub const SCHEMA_VERSION: u16 = 1;
+/// The layout version this crate writes: 2, which carries the scene key.
+pub const SCHEMA_VERSION: u16 = 2;
+/// The oldest layout version this crate still reads: 1, identical to version 2 except that
+/// its `scene_key_len` and `scene_key_offset` were the reserved fields `reserved0` and
+/// `reserved1`, which had to be 0. A version-1 message therefore decodes as a version-2
+/// message without a scene key.
+pub const OLDEST_READABLE_VERSION: u16 = 1;
 /// Flags bit 0: per-detection embeddings are present.
 pub const FLAG_DET_EMBEDDINGS: u16 = 1;
 /// Bytes of the model-version field.
@@ -73,8 +78,8 @@ pub struct PredictionHeader {
     pub det_embedding_dim: u16,
     /// Scene embedding length.
     pub scene_embedding_dim: u16,
-    /// Zero.
-    pub reserved0: u32,
+    /// Bytes of the scene key (version 2; 0 = no key). `reserved0`, always 0, in version 1.
+    pub scene_key_len: u32,
     /// Byte offset of the anchors.
     pub anchors_offset: u64,
     /// Byte length of the anchors.
@@ -93,8 +98,9 @@ pub struct PredictionHeader {
     pub scene_embedding_len: u64,
     /// Bytes of payload in use.
     pub payload_len: u64,
-    /// Zero.
-    pub reserved1: u64,
+    /// Byte offset of the scene key in the payload (version 2; 0 when there is none).
+    /// `reserved1`, always 0, in version 1.
+    pub scene_key_offset: u64,
 }
 
 /// Bytes of the header.
@@ -158,7 +164,7 @@ pub const HEADER_FIELDS: &[(&str, usize)] = {
         ("num_detections", offset_of!(H, num_detections)),
         ("det_embedding_dim", offset_of!(H, det_embedding_dim)),
         ("scene_embedding_dim", offset_of!(H, scene_embedding_dim)),
-        ("reserved0", offset_of!(H, reserved0)),
+        ("scene_key_len", offset_of!(H, scene_key_len)),
         ("anchors_offset", offset_of!(H, anchors_offset)),
         ("anchors_len", offset_of!(H, anchors_len)),
         ("detections_offset", offset_of!(H, detections_offset)),
@@ -168,6 +174,6 @@ pub const HEADER_FIELDS: &[(&str, usize)] = {
         ("scene_embedding_offset", offset_of!(H, scene_embedding_offset)),
         ("scene_embedding_len", offset_of!(H, scene_embedding_len)),
         ("payload_len", offset_of!(H, payload_len)),
-        ("reserved1", offset_of!(H, reserved1)),
+        ("scene_key_offset", offset_of!(H, scene_key_offset)),
     ]
 };

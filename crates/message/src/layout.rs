@@ -76,6 +76,8 @@ pub struct Layout {
     pub det_embeddings: Section,
     /// The scene embedding.
     pub scene_embedding: Section,
+    /// The scene key's UTF-8 bytes (schema version 2).
+    pub scene_key: Section,
     /// Bytes in use: the end of the last present section.
     pub payload_len: usize,
 }
@@ -85,8 +87,14 @@ fn align_up(n: usize) -> usize {
 }
 
 impl Layout {
-    /// The layout of a scene of these dimensions.
+    /// The layout of a scene of these dimensions without a scene key.
     pub fn of(d: &SceneDims) -> Layout {
+        Self::with_key(d, 0)
+    }
+
+    /// The layout of a scene of these dimensions whose scene key is `key_len` bytes long:
+    /// the key is the last section.
+    pub fn with_key(d: &SceneDims, key_len: usize) -> Layout {
         let mut end = 0usize;
         let mut place = |len: usize| {
             if len == 0 {
@@ -100,6 +108,7 @@ impl Layout {
         let detections = place(d.num_detections as usize * d.detection_record_size());
         let det_embeddings = place(4 * d.num_detections as usize * d.det_embedding_dim as usize);
         let scene_embedding = place(4 * d.scene_embedding_dim as usize);
-        Layout { anchors, detections, det_embeddings, scene_embedding, payload_len: end }
+        let scene_key = place(key_len);
+        Layout { anchors, detections, det_embeddings, scene_embedding, scene_key, payload_len: end }
     }
 }

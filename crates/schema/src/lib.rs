@@ -78,9 +78,14 @@ impl Table {
         Self::ALL.into_iter().find(|t| t.name() == name)
     }
 
-    /// The schema version the Rust side writes.
+    /// The schema version the Rust side writes. `scenes`, `batches` and `manifest` are at 2
+    /// (the scene key; `scenes` also the content hash): their readers read version-1 files,
+    /// whose rows have no key.
     pub fn version(self) -> u32 {
-        1
+        match self {
+            Table::Scenes | Table::Batches | Table::Manifest => 2,
+            _ => 1,
+        }
     }
 
     /// The embedded text of `schemas/tables/<name>.json`.

@@ -73,6 +73,8 @@ pub fn fields(table: Table) -> Vec<Field> {
                 req("predicted_loss", Float64),
                 req("est_cost", Float64),
                 req("embedding", list_type(Float32)),
+                opt("scene_key", Utf8),
+                req("content_hash", UInt64),
             ],
         ]),
         Table::Regions => cat(vec![
@@ -141,7 +143,7 @@ pub fn fields(table: Table) -> Vec<Field> {
             grid(),
             region(),
             ["x_min", "x_max", "y_min", "y_max"].iter().map(|n| req(n, Float32)).collect(),
-            vec![req("est_cost", Float64), req("score", Float64)],
+            vec![req("est_cost", Float64), req("score", Float64), opt("scene_key", Utf8)],
         ]),
         Table::Manifest => cat(vec![
             vec![req("scene_id", UInt64), req("last_iteration", UInt32)],
@@ -159,6 +161,7 @@ pub fn fields(table: Table) -> Vec<Field> {
                 req("anchor_col_cell", list_type(UInt16)),
                 req("track_ids", list_type(UInt64)),
                 req("batch_ids", list_type(Utf8)),
+                opt("scene_key", Utf8),
             ],
         ]),
     }

@@ -192,6 +192,7 @@ fn child(job: &Job) {
     for it in 0..job.iters {
         let cfg = SelectConfig {
             data_dir: dir.clone(),
+            more_data_dirs: Vec::new(),
             ledger_dir: None,
             out_dir: out.clone(),
             model_version: None,

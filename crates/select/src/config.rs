@@ -213,6 +213,10 @@ impl Strategy for StrategyConfig {
 pub struct SelectConfig {
     /// Dataset directory with `scenes/`, `regions/`, `detections/` hive partitions.
     pub data_dir: PathBuf,
+    /// Further datasets selected over together with `data_dir` (one per aggregator host;
+    /// `tessera select --data A --data B`): see [`Pool::load_datasets`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub more_data_dirs: Vec<PathBuf>,
     /// Ledger directory (`*.parquet` of the `ledger` table); absent or `None` = nothing labeled.
     #[serde(default)]
     pub ledger_dir: Option<PathBuf>,
@@ -245,6 +249,11 @@ pub struct SelectConfig {
 }
 
 impl SelectConfig {
+    /// Every dataset directory: `data_dir`, then `more_data_dirs`.
+    pub fn data_dirs(&self) -> Vec<PathBuf> {
+        std::iter::once(&self.data_dir).chain(&self.more_data_dirs).cloned().collect()
+    }
+
     /// Checks the strategy parameters, the cost model, the reserve and the batch id.
     pub fn validate(&self) -> Result<(), SelectConfigError> {
         self.strategy.validate()?;

@@ -193,6 +193,66 @@ pub enum ReadError {
         /// Length expected (that of the first scene read; at least 1).
         expected: usize,
     },
+    /// The same dataset directory is given twice.
+    #[error("dataset directory {dir} is given twice (as {first} and {second})")]
+    SameDataset {
+        /// The directory, canonical.
+        dir: PathBuf,
+        /// As given first.
+        first: PathBuf,
+        /// As given again.
+        second: PathBuf,
+    },
+    /// One (scene, model version) is in two datasets with different content (different
+    /// content hashes): which copy to label is not Tessera's to guess.
+    #[error(
+        "scene {scene_id} of model {model_version} is in two datasets with different content: \
+         {first} (row {first_row}, content hash {first_hash:#018x}) and {second} (row {second_row}, \
+         content hash {second_hash:#018x}); remove one copy or select the datasets separately"
+    )]
+    ConflictingScene {
+        /// The scene.
+        scene_id: u64,
+        /// The model version.
+        model_version: String,
+        /// The scenes file of the first copy.
+        first: PathBuf,
+        /// Its row.
+        first_row: u64,
+        /// Its content hash.
+        first_hash: u64,
+        /// The scenes file of the second copy.
+        second: PathBuf,
+        /// Its row.
+        second_row: u64,
+        /// Its content hash.
+        second_hash: u64,
+    },
+    /// One (scene, model version) is in two datasets and one copy has no content hash (a
+    /// version-1 scenes table, or a hash of 0: not recorded), so identical copies cannot be
+    /// told from different ones.
+    #[error(
+        "scene {scene_id} of model {model_version} is in two datasets, {first} (row {first_row}) and \
+         {second} (row {second_row}), and {without} records no content hash for it (a version-1 scenes \
+         table, without content_hash), so whether the copies are identical cannot be checked; \
+         re-aggregate it or select the datasets separately"
+    )]
+    UnverifiableDuplicate {
+        /// The scene.
+        scene_id: u64,
+        /// The model version.
+        model_version: String,
+        /// The scenes file of the first copy.
+        first: PathBuf,
+        /// Its row.
+        first_row: u64,
+        /// The scenes file of the second copy.
+        second: PathBuf,
+        /// Its row.
+        second_row: u64,
+        /// The file without content hashes.
+        without: PathBuf,
+    },
 }
 
 impl ErrorDomain for ReadError {

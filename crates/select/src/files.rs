@@ -102,6 +102,18 @@ pub(crate) fn open(
     files: &[PathBuf],
     columns: &[&'static str],
 ) -> Result<Vec<OpenFile>, ReadError> {
+    open_with_optional(table, files, columns, &[])
+}
+
+/// [`open`], also projecting each of `optional` that a file has (columns added in a later
+/// version of the table; a file of an earlier version lacks them). Their types are checked
+/// like the others'.
+pub(crate) fn open_with_optional(
+    table: Table,
+    files: &[PathBuf],
+    columns: &[&'static str],
+    optional: &[&'static str],
+) -> Result<Vec<OpenFile>, ReadError> {
     let schema = table.schema();
     files
         .par_iter()
@@ -109,13 +121,16 @@ pub(crate) fn open(
             let file = File::open(path).map_err(io("opening", path))?;
             let meta = ArrowReaderMetadata::load(&file, Default::default())
                 .map_err(|source| TableReadError::Parquet { path: path.clone(), source })?;
-            let mut roots = Vec::with_capacity(columns.len());
-            for &column in columns {
+            let mut roots = Vec::with_capacity(columns.len() + optional.len());
+            let wanted = columns.iter().map(|c| (c, true)).chain(optional.iter().map(|c| (c, false)));
+            for (&column, required) in wanted {
                 let expected = schema.field_with_name(column).expect("column of the table").data_type();
-                let (i, field) = meta
-                    .schema()
-                    .column_with_name(column)
-                    .ok_or_else(|| ReadError::MissingColumn { path: path.clone(), column })?;
+                let Some((i, field)) = meta.schema().column_with_name(column) else {
+                    if required {
+                        return Err(ReadError::MissingColumn { path: path.clone(), column });
+                    }
+                    continue;
+                };
                 if !same_type(field.data_type(), expected) {
                     return Err(ReadError::WrongType {
                         path: path.clone(),

@@ -26,7 +26,8 @@ use crate::reserve::ReserveConfig;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BatchInputs {
-    /// Fingerprint of the committed score-table files of the model version.
+    /// Fingerprint of the committed score-table files of the model version (one per dataset,
+    /// joined by `+`).
     pub data: String,
     /// Fingerprint of the ledger's files (`"none"` without a ledger).
     pub ledger: String,
@@ -61,17 +62,22 @@ fn fingerprint(root: &Path, files: &[std::path::PathBuf]) -> Result<String, Tabl
 
 impl BatchInputs {
     /// The inputs of `config` over `model_version` (as resolved from the dataset).
+    /// With several datasets, `data` is their fingerprints joined by `+` in the order given.
     pub fn of(config: &SelectConfig, model_version: &str) -> Result<Self, TableReadError> {
-        let mut files = Vec::new();
-        for table in [Table::Scenes, Table::Regions, Table::Detections] {
-            let dir = config.data_dir.join(layout::table_dir(table));
-            for (v, path) in layout::partitions(&dir, layout::MODEL_KEY)? {
-                if v == model_version {
-                    files.extend(layout::parquet_files_recursive(&path)?);
+        let mut prints = Vec::new();
+        for data_dir in config.data_dirs() {
+            let mut files = Vec::new();
+            for table in [Table::Scenes, Table::Regions, Table::Detections] {
+                let dir = data_dir.join(layout::table_dir(table));
+                for (v, path) in layout::partitions(&dir, layout::MODEL_KEY)? {
+                    if v == model_version {
+                        files.extend(layout::parquet_files_recursive(&path)?);
+                    }
                 }
             }
+            prints.push(fingerprint(&data_dir, &files)?);
         }
-        let data = fingerprint(&config.data_dir, &files)?;
+        let data = prints.join("+");
         let ledger = match &config.ledger_dir {
             Some(dir) => fingerprint(dir, &layout::parquet_files(dir)?)?,
             None => "none".into(),

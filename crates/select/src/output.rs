@@ -37,6 +37,7 @@ pub fn batch_of(pool: &Pool, sel: &Selection, batch_id: &str, iteration: u32, st
                 p.est_cost,
                 p.score,
             )
+            .with_scene_key(pool.scene_key(s))
         })
         .collect();
     Batch {
@@ -141,6 +142,10 @@ pub struct Summary {
     pub exclusion: Exclusion,
     /// Everything the batch was determined by (an identical rerun compares them).
     pub inputs: BatchInputs,
+    /// The dataset directories the batch was selected from, as given (`--data`, in order);
+    /// empty in summaries written before several datasets could be combined.
+    #[serde(default)]
+    pub datasets: Vec<std::path::PathBuf>,
 }
 
 impl Summary {
@@ -211,6 +216,7 @@ impl Summary {
             },
             exclusion,
             inputs,
+            datasets: pool.datasets().to_vec(),
         }
     }
 }
@@ -265,6 +271,10 @@ impl fmt::Display for Summary {
             "  total score     {:.4}   candidates skipped (over budget) {}",
             self.total_score, self.skipped
         )?;
+        if self.datasets.len() > 1 {
+            let names: Vec<String> = self.datasets.iter().map(|d| d.display().to_string()).collect();
+            writeln!(f, "  datasets        {}", names.join(", "))?;
+        }
         write!(
             f,
             "  pool            {} scenes ({} eligible), {} regions, {} detections; ledger excluded {} regions, {} scenes dropped out",

@@ -38,6 +38,39 @@ pub struct Scenes {
     pub timestamp: Vec<i64>,
     /// BEV extent `[x_min, x_max, y_min, y_max]` (m).
     pub extent: Vec<[f32; 4]>,
+    /// Scene keys (`""`: none), in scene order.
+    pub key: SceneKeys,
+}
+
+/// The scenes' keys, packed: one string buffer and each key's end.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SceneKeys {
+    bytes: String,
+    end: Vec<usize>,
+}
+
+impl SceneKeys {
+    /// Appends the next scene's key (`""`: none).
+    pub fn push(&mut self, key: &str) {
+        self.bytes.push_str(key);
+        self.end.push(self.bytes.len());
+    }
+
+    /// The key of scene `s` (`""`: none).
+    pub fn get(&self, s: usize) -> &str {
+        let start = if s == 0 { 0 } else { self.end[s - 1] };
+        &self.bytes[start..self.end[s]]
+    }
+
+    /// Keys held.
+    pub fn len(&self) -> usize {
+        self.end.len()
+    }
+
+    /// Whether no key is held.
+    pub fn is_empty(&self) -> bool {
+        self.end.is_empty()
+    }
 }
 
 /// Detections grouped by scene (CSR).
@@ -129,6 +162,7 @@ impl Labeled {
 #[derive(Debug, Clone)]
 pub struct Pool {
     pub(crate) model_version: String,
+    pub(crate) datasets: Vec<std::path::PathBuf>,
     pub(crate) grid: GridShape,
     pub(crate) scenes: Scenes,
     pub(crate) index: HashMap<u64, u32>,
@@ -143,6 +177,17 @@ impl Pool {
     /// The model version the scores come from.
     pub fn model_version(&self) -> &str {
         &self.model_version
+    }
+
+    /// The dataset directories the pool was read from, in the order given (empty for a
+    /// pool built in memory).
+    pub fn datasets(&self) -> &[std::path::PathBuf] {
+        &self.datasets
+    }
+
+    /// The scene key of scene `s` (`""`: none).
+    pub fn scene_key(&self, s: usize) -> &str {
+        self.scenes.key.get(s)
     }
 
     /// The grid shape (uniform over the pool).
@@ -296,6 +341,7 @@ impl PoolBuilder {
         let hw = self.grid.len();
         let mut pool = Pool {
             model_version: self.model_version,
+            datasets: Vec::new(),
             grid: self.grid,
             scenes: Scenes::default(),
             index: HashMap::new(),
@@ -316,6 +362,7 @@ impl PoolBuilder {
             pool.scenes.log.push(s.log);
             pool.scenes.timestamp.push(s.timestamp);
             pool.scenes.extent.push([r.x_min as f32, r.x_max as f32, r.y_min as f32, r.y_max as f32]);
+            pool.scenes.key.push(""); // pools built in memory carry no keys
             match (&mut pool.scores, s.scores) {
                 (Some(all), Some(v)) => {
                     assert_eq!(v.len(), hw, "scene {}: {} scores for {hw} regions", s.id, v.len());

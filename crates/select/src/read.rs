@@ -1,4 +1,7 @@
-//! Loading a [`Pool`] from the aggregator's committed Parquet: `DIR/<table>/model=<v>/date=<d>/`.
+//! Loading a [`Pool`] from the aggregator's committed Parquet: `DIR/<table>/model=<v>/date=<d>/`,
+//! from one dataset or several (one per aggregator host, [`Pool::load_datasets`]): their files
+//! are read as one table each, and a scene present in two datasets is read once, from the
+//! first dataset given, when both copies carry the same content hash.
 //!
 //! Three passes, each parallel over (file, row group) and each reading only the columns the
 //! strategy needs:
@@ -30,7 +33,7 @@ use tessera_store::layout;
 
 use crate::error::ReadError;
 use crate::files::{self, BatchOrigin, OpenFile, Progress, column, finite, no_nulls};
-use crate::pool::{Detections, Embeddings, Labeled, Needs, Pool, Scenes};
+use crate::pool::{Detections, Embeddings, Labeled, Needs, Pool, SceneKeys, Scenes};
 
 /// The model versions present in `data_dir/scenes/model=<v>` partitions, sorted.
 pub fn model_versions(data_dir: &Path) -> Result<Vec<String>, ReadError> {
@@ -40,18 +43,53 @@ pub fn model_versions(data_dir: &Path) -> Result<Vec<String>, ReadError> {
         .collect())
 }
 
-fn table_files(data_dir: &Path, table: Table, model: &str) -> Result<Vec<PathBuf>, ReadError> {
-    let dir = data_dir.join(layout::table_dir(table));
-    let mut out = Vec::new();
-    for (v, path) in layout::partitions(&dir, layout::MODEL_KEY)? {
-        if v == model {
-            out.extend(layout::parquet_files_recursive(&path)?);
+/// The model versions present in any of the datasets, sorted, each once.
+pub fn model_versions_of(data_dirs: &[PathBuf]) -> Result<Vec<String>, ReadError> {
+    let mut all = Vec::new();
+    for dir in data_dirs {
+        all.extend(model_versions(dir)?);
+    }
+    all.sort();
+    all.dedup();
+    Ok(all)
+}
+
+/// The committed files of `table` for `model` in every dataset, in dataset order, and the
+/// dataset index of each. A dataset without any is an error naming it.
+fn table_files(data_dirs: &[PathBuf], table: Table, model: &str) -> Result<(Vec<PathBuf>, Vec<u16>), ReadError> {
+    let (mut out, mut dataset) = (Vec::new(), Vec::new());
+    for (di, data_dir) in data_dirs.iter().enumerate() {
+        let dir = data_dir.join(layout::table_dir(table));
+        let before = out.len();
+        for (v, path) in layout::partitions(&dir, layout::MODEL_KEY)? {
+            if v == model {
+                out.extend(layout::parquet_files_recursive(&path)?);
+            }
+        }
+        if out.len() == before {
+            return Err(ReadError::NoFiles { table: table.name(), dir: dir.join(format!("model={model}")) });
+        }
+        dataset.resize(out.len(), di as u16);
+    }
+    Ok((out, dataset))
+}
+
+/// Every dataset exists, and none is given twice.
+fn check_datasets(data_dirs: &[PathBuf]) -> Result<(), ReadError> {
+    if data_dirs.is_empty() {
+        return Err(ReadError::MissingDataDir { dir: PathBuf::new() });
+    }
+    let mut seen: HashMap<PathBuf, &PathBuf> = HashMap::new();
+    for dir in data_dirs {
+        if !dir.is_dir() {
+            return Err(ReadError::MissingDataDir { dir: dir.clone() });
+        }
+        let canonical = dir.canonicalize().unwrap_or_else(|_| dir.clone());
+        if let Some(earlier) = seen.insert(canonical.clone(), dir) {
+            return Err(ReadError::SameDataset { dir: canonical, first: earlier.clone(), second: dir.clone() });
         }
     }
-    if out.is_empty() {
-        return Err(ReadError::NoFiles { table: table.name(), dir: dir.join(format!("model={model}")) });
-    }
-    Ok(out)
+    Ok(())
 }
 
 fn invalid(origin: &BatchOrigin<'_>, column: &'static str, i: usize, detail: String) -> ReadError {
@@ -72,6 +110,20 @@ fn non_negative(values: &[f32], origin: &BatchOrigin<'_>, column: &'static str) 
     }
 }
 
+/// Which dataset's copy of each scene the pool holds, and which dataset each file of a table
+/// belongs to: a row of a scene is read only from the dataset whose copy was kept.
+struct Owners<'a> {
+    scene: &'a [u16],
+    file: &'a [u16],
+}
+
+impl Owners<'_> {
+    #[inline]
+    fn keeps(&self, scene: u32, file: usize) -> bool {
+        self.scene[scene as usize] == self.file[file]
+    }
+}
+
 impl Pool {
     /// Loads the pool of one model version (`None`: the only one present) with what `needs`
     /// asks for. The ledger is applied afterwards with [`Pool::exclude`].
@@ -81,27 +133,40 @@ impl Pool {
         needs: Needs,
         progress: Progress<'_>,
     ) -> Result<Pool, ReadError> {
-        if !data_dir.is_dir() {
-            return Err(ReadError::MissingDataDir { dir: data_dir.to_owned() });
-        }
-        let available = model_versions(data_dir)?;
+        Self::load_datasets(&[data_dir.to_owned()], model_version, needs, progress)
+    }
+
+    /// Loads the pool of one model version from several datasets — one per aggregator, each
+    /// holding the model version — as one pool. A (scene, model version) in two datasets is
+    /// read once when both copies have the same content hash, and refused
+    /// ([`ReadError::ConflictingScene`]) when they differ, naming both files; a copy without a
+    /// recorded hash (a version-1 scenes table) makes that undecidable and is refused too
+    /// ([`ReadError::UnverifiableDuplicate`]). The copy of the earliest dataset given is kept.
+    pub fn load_datasets(
+        data_dirs: &[PathBuf],
+        model_version: Option<&str>,
+        needs: Needs,
+        progress: Progress<'_>,
+    ) -> Result<Pool, ReadError> {
+        check_datasets(data_dirs)?;
+        let available = model_versions_of(data_dirs)?;
         let model = match model_version {
             Some(m) if available.iter().any(|v| v == m) => m.to_owned(),
             Some(m) => return Err(ReadError::UnknownModel { requested: m.into(), available }),
             None if available.len() == 1 => available[0].clone(),
             None if available.is_empty() => {
-                return Err(ReadError::NoFiles { table: "scenes", dir: data_dir.join("scenes") });
+                return Err(ReadError::NoFiles { table: "scenes", dir: data_dirs[0].join("scenes") });
             }
             None => return Err(ReadError::AmbiguousModel { available }),
         };
-        let (mut pool, origins) = read_scenes(data_dir, &model, needs.embeddings, progress)?;
-        pool.dets = read_detections(data_dir, &pool, progress)?;
+        let (mut pool, owner) = read_scenes(data_dirs, &model, needs.embeddings, progress)?;
+        pool.dets = read_detections(data_dirs, &pool, &owner, progress)?;
         if let Some(criterion) = needs.scores {
-            pool.scores = Some(read_regions(data_dir, &pool, criterion, progress)?);
+            pool.scores = Some(read_regions(data_dirs, &pool, &owner, criterion, progress)?);
             pool.criterion = Some(criterion);
         }
-        drop(origins);
         pool.labeled = Labeled::new(pool.len(), pool.hw(), pool.dets.class.len());
+        pool.datasets = data_dirs.to_vec();
         Ok(pool)
     }
 }
@@ -113,6 +178,9 @@ struct SceneChunk {
     ts: Vec<i64>,
     extent: Vec<[f32; 4]>,
     origin: Vec<(u32, u64)>,
+    key: SceneKeys,
+    /// Content hash per scene (0: the file has none, a version-1 table).
+    hash: Vec<u64>,
     grid: Option<(GridShape, usize)>,
     emb: Vec<f32>,
     emb_dim: Option<usize>,
@@ -120,23 +188,26 @@ struct SceneChunk {
 
 const EXTENT: [&str; 4] = ["extent_x_min", "extent_x_max", "extent_y_min", "extent_y_max"];
 
+/// Columns added in version 2 of the scenes table, read when a file has them.
+const SCENES_V2: [&str; 2] = ["scene_key", "content_hash"];
+
 fn read_scenes(
-    data_dir: &Path,
+    data_dirs: &[PathBuf],
     model: &str,
     embeddings: bool,
     progress: Progress<'_>,
-) -> Result<(Pool, Vec<(u32, u64)>), ReadError> {
-    let paths = table_files(data_dir, Table::Scenes, model)?;
+) -> Result<(Pool, Vec<u16>), ReadError> {
+    let (paths, dataset) = table_files(data_dirs, Table::Scenes, model)?;
     let mut cols = vec!["scene_id", "model_version", "log_id", "timestamp", "grid_rows", "grid_cols"];
     cols.extend(EXTENT);
     if embeddings {
         cols.push("embedding");
     }
-    let files = files::open(Table::Scenes, &paths, &cols)?;
+    let files = files::open_with_optional(Table::Scenes, &paths, &cols, &SCENES_V2)?;
     let chunks = files::scan("scenes", &files, progress, SceneChunk::default, |acc, o, b| {
         scene_batch(acc, o, b, model, embeddings)
     })?;
-    merge_scenes(model, &files, chunks)
+    merge_scenes(model, &files, &dataset, chunks)
 }
 
 fn scene_batch(
@@ -162,6 +233,19 @@ fn scene_batch(
         ext.push(a.values());
     }
     let [x0, x1, y0, y1] = [ext[0], ext[1], ext[2], ext[3]];
+    let key = match b.column_by_name("scene_key") {
+        None => None,
+        Some(a) => Some(a.as_any().downcast_ref::<StringArray>().ok_or_else(|| ReadError::WrongType {
+            path: o.path.to_owned(),
+            column: "scene_key",
+            found: a.data_type().to_string(),
+            expected: "Utf8".into(),
+        })?),
+    };
+    let hash = match b.column_by_name("content_hash") {
+        None => None,
+        Some(_) => Some(column::<UInt64Type>(b, o, "content_hash")?),
+    };
     for i in 0..b.num_rows() {
         if mv.value(i) != model {
             let detail =
@@ -190,6 +274,8 @@ fn scene_batch(
         acc.ts.push(ts.value(i));
         acc.extent.push(e);
         acc.origin.push((o.file as u32, o.first_row + i as u64));
+        acc.key.push(key.filter(|k| k.is_valid(i)).map_or("", |k| k.value(i)));
+        acc.hash.push(hash.map_or(0, |h| h.value(i)));
     }
     if embeddings {
         let list = b.column_by_name("embedding").and_then(|a| a.as_any().downcast_ref::<ListArray>());
@@ -235,8 +321,9 @@ fn scene_batch(
 fn merge_scenes(
     model: &str,
     files: &[OpenFile],
+    dataset: &[u16],
     chunks: Vec<SceneChunk>,
-) -> Result<(Pool, Vec<(u32, u64)>), ReadError> {
+) -> Result<(Pool, Vec<u16>), ReadError> {
     let mut grid: Option<(GridShape, usize)> = None;
     let mut dim: Option<(usize, usize)> = None; // (dim, chunk)
     for (ci, c) in chunks.iter().enumerate() {
@@ -280,31 +367,61 @@ fn merge_scenes(
     keyed.sort_unstable();
     let mut scenes = Scenes::default();
     let mut index = HashMap::with_capacity(n);
-    let mut origins = Vec::with_capacity(n);
+    let mut owner = Vec::with_capacity(n);
     let mut emb = dim.map(|(d, _)| Embeddings { dim: d, data: Vec::with_capacity(n * d) });
     for (k, &(id, ci, i)) in keyed.iter().enumerate() {
         let c = &chunks[ci as usize];
         let i = i as usize;
+        let (f, row) = c.origin[i];
         if k > 0 && keyed[k - 1].0 == id {
-            let (f, row) = c.origin[i];
-            return Err(ReadError::DuplicateScene {
-                path: files[f as usize].path.clone(),
-                row,
-                scene_id: id,
-            });
+            let (_, pc, pi) = keyed[k - 1];
+            let prev = &chunks[pc as usize];
+            let (pf, prow) = prev.origin[pi as usize];
+            if dataset[pf as usize] == dataset[f as usize] {
+                return Err(ReadError::DuplicateScene { path: files[f as usize].path.clone(), row, scene_id: id });
+            }
+            let (first_hash, second_hash) = (prev.hash[pi as usize], c.hash[i]);
+            let (first, second) = (files[pf as usize].path.clone(), files[f as usize].path.clone());
+            if first_hash == 0 || second_hash == 0 {
+                let without = if first_hash == 0 { first.clone() } else { second.clone() };
+                return Err(ReadError::UnverifiableDuplicate {
+                    scene_id: id,
+                    model_version: model.to_owned(),
+                    first,
+                    first_row: prow,
+                    second,
+                    second_row: row,
+                    without,
+                });
+            }
+            if first_hash != second_hash {
+                return Err(ReadError::ConflictingScene {
+                    scene_id: id,
+                    model_version: model.to_owned(),
+                    first,
+                    first_row: prow,
+                    first_hash,
+                    second,
+                    second_row: row,
+                    second_hash,
+                });
+            }
+            continue; // the same content: the first dataset's copy stands
         }
-        index.insert(id, k as u32);
+        index.insert(id, scenes.id.len() as u32);
+        owner.push(dataset[f as usize]);
         scenes.id.push(id);
         scenes.log.push(c.log[i]);
         scenes.timestamp.push(c.ts[i]);
         scenes.extent.push(c.extent[i]);
-        origins.push(c.origin[i]);
+        scenes.key.push(c.key.get(i));
         if let Some(e) = &mut emb {
             e.data.extend_from_slice(&c.emb[i * e.dim..(i + 1) * e.dim]);
         }
     }
     let pool = Pool {
         model_version: model.to_owned(),
+        datasets: Vec::new(),
         grid,
         scenes,
         index,
@@ -314,7 +431,7 @@ fn merge_scenes(
         embeddings: emb,
         labeled: Labeled::default(),
     };
-    Ok((pool, origins))
+    Ok((pool, owner))
 }
 
 /// Run-length cached scene lookup: rows of one scene are usually consecutive.
@@ -352,8 +469,14 @@ struct DetChunk {
     cells: Vec<u32>,
 }
 
-fn read_detections(data_dir: &Path, pool: &Pool, progress: Progress<'_>) -> Result<Detections, ReadError> {
-    let paths = table_files(data_dir, Table::Detections, &pool.model_version)?;
+fn read_detections(
+    data_dirs: &[PathBuf],
+    pool: &Pool,
+    owner: &[u16],
+    progress: Progress<'_>,
+) -> Result<Detections, ReadError> {
+    let (paths, dataset) = table_files(data_dirs, Table::Detections, &pool.model_version)?;
+    let owners = Owners { scene: owner, file: &dataset };
     let files = files::open(Table::Detections, &paths, &["scene_id", "class", "cells"])?;
     let hw = pool.hw() as u32;
     let chunks = files::scan("detections", &files, progress, DetChunk::default, |acc, o, b| {
@@ -373,7 +496,11 @@ fn read_detections(data_dir: &Path, pool: &Pool, progress: Progress<'_>) -> Resu
         let offsets = list.value_offsets();
         let mut lookup = SceneLookup::new(&pool.index);
         for i in 0..b.num_rows() {
-            acc.scene.push(lookup.get(id.value(i), o, i)?);
+            let s = lookup.get(id.value(i), o, i)?;
+            if !owners.keeps(s, o.file) {
+                continue; // another dataset's copy of the scene is read
+            }
+            acc.scene.push(s);
             let c = ActorClass::from_code(class.value(i) as u32)
                 .map_err(|e| invalid(o, "class", i, e.to_string()))?;
             acc.class.push(c);
@@ -454,12 +581,14 @@ fn score_columns(c: Criterion) -> Vec<&'static str> {
 }
 
 fn read_regions(
-    data_dir: &Path,
+    data_dirs: &[PathBuf],
     pool: &Pool,
+    owner: &[u16],
     criterion: Criterion,
     progress: Progress<'_>,
 ) -> Result<Vec<f32>, ReadError> {
-    let paths = table_files(data_dir, Table::Regions, &pool.model_version)?;
+    let (paths, dataset) = table_files(data_dirs, Table::Regions, &pool.model_version)?;
+    let owners = Owners { scene: owner, file: &dataset };
     let score_cols = score_columns(criterion);
     let mut cols = vec!["scene_id", "region_row", "region_col"];
     cols.extend(&score_cols);
@@ -490,8 +619,14 @@ fn read_regions(
                 score_arrays.push(a.values());
             }
             let mut lookup = SceneLookup::new(&pool.index);
+            let mut kept = 0u64;
             for i in 0..b.num_rows() {
-                let s = lookup.get(id.value(i), o, i)? as usize;
+                let s = lookup.get(id.value(i), o, i)?;
+                if !owners.keeps(s, o.file) {
+                    continue; // another dataset's copy of the scene is read
+                }
+                kept += 1;
+                let s = s as usize;
                 let (r, c) = (row.value(i), col.value(i));
                 if r >= h || c >= w {
                     let detail = format!("region ({r}, {c}) is outside the {h}x{w} grid");
@@ -505,7 +640,7 @@ fn read_regions(
                 slots[s * hw + r as usize * w as usize + c as usize]
                     .store(v.to_bits() ^ UNSET, Ordering::Relaxed);
             }
-            written.fetch_add(b.num_rows() as u64, Ordering::Relaxed);
+            written.fetch_add(kept, Ordering::Relaxed);
             Ok(())
         },
     )?;
@@ -518,14 +653,14 @@ fn read_regions(
         });
     }
     if written.into_inner() != (pool.len() * hw) as u64 {
-        return Err(find_duplicate_region(&files, pool));
+        return Err(find_duplicate_region(&files, pool, &owners));
     }
     Ok(raw.into_iter().map(|b| f32::from_bits(b ^ UNSET)).collect())
 }
 
 /// The slow path of an incomplete regions table: reads the keys again, in file order, and
 /// names the first duplicate.
-fn find_duplicate_region(files: &[OpenFile], pool: &Pool) -> ReadError {
+fn find_duplicate_region(files: &[OpenFile], pool: &Pool, owners: &Owners<'_>) -> ReadError {
     let hw = pool.hw();
     let w = pool.grid.cols() as usize;
     let seen = std::sync::Mutex::new(vec![false; pool.len() * hw]);
@@ -541,7 +676,11 @@ fn find_duplicate_region(files: &[OpenFile], pool: &Pool) -> ReadError {
             let col = column::<UInt16Type>(b, o, "region_col")?;
             let mut seen = seen.lock().unwrap_or_else(|e| e.into_inner());
             for i in 0..b.num_rows() {
-                let s = pool.index[&id.value(i)] as usize;
+                let s = pool.index[&id.value(i)];
+                if !owners.keeps(s, o.file) {
+                    continue;
+                }
+                let s = s as usize;
                 let pos = s * hw + row.value(i) as usize * w + col.value(i) as usize;
                 if std::mem::replace(&mut seen[pos], true) {
                     let mut f = found.lock().unwrap_or_else(|e| e.into_inner());

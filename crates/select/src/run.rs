@@ -41,7 +41,7 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
 
 fn load(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion, Ledger), SelectError> {
     let needs = config.strategy.needs();
-    let mut pool = Pool::load(&config.data_dir, config.model_version.as_deref(), needs, progress)?;
+    let mut pool = Pool::load_datasets(&config.data_dirs(), config.model_version.as_deref(), needs, progress)?;
     let ledger = match &config.ledger_dir {
         Some(dir) => Ledger::read(dir)?,
         None => Ledger::empty(),
@@ -108,7 +108,7 @@ fn resolved_model(config: &SelectConfig) -> Result<Option<String>, SelectError> 
     if let Some(v) = &config.model_version {
         return Ok(Some(v.clone()));
     }
-    let versions = crate::read::model_versions(&config.data_dir)?;
+    let versions = crate::read::model_versions_of(&config.data_dirs())?;
     Ok((versions.len() == 1).then(|| versions[0].clone()))
 }
 

@@ -111,7 +111,8 @@ pub fn label_rows(scene: &SimScene) -> impl Iterator<Item = LabelRow> + '_ {
     })
 }
 
-/// Encodes one simulated scene as an owned prediction message.
+/// Encodes one simulated scene as an owned prediction message carrying its scene key
+/// ([`SimScene::scene_key`]).
 pub fn encode_scene(
     sim: &Simulator,
     scene: &SimScene,
@@ -122,8 +123,9 @@ pub fn encode_scene(
     let config = sim.config();
     let dims = scene.message_dims(config)?;
     let meta = scene.message_meta(config, worker_id, sequence, model_version);
-    let mut out = OwnedMessage::zeroed(tessera_message::Layout::of(&dims).payload_len);
-    let mut enc = SceneEncoder::new(out.payload_mut(), &meta, dims)?;
+    let key = scene.scene_key(sim.seed());
+    let mut out = OwnedMessage::zeroed(tessera_message::Layout::with_key(&dims, key.len()).payload_len);
+    let mut enc = SceneEncoder::with_key(out.payload_mut(), &meta, dims, &key)?;
     scene.write_message(&mut enc)?;
     out.header = enc.finish();
     Ok(out)

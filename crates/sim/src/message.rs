@@ -1,7 +1,7 @@
 //! The simulated model outputs as Tessera prediction messages (`schemas/prediction-message.json`):
 //! what a simulated inference worker publishes.
 
-use tessera_message::{Detection, EncodeError, SceneDims, SceneEncoder, SceneMeta};
+use tessera_message::{Detection, EncodeError, SceneDims, SceneEncoder, SceneKey, SceneMeta};
 
 use crate::{AnchorMapError, SimConfig, SimScene};
 
@@ -88,6 +88,14 @@ impl SimScene {
             model_version: model_version.to_owned(),
             extent: config.extent,
         }
+    }
+
+    /// The scene key a simulated scene carries: `sim://seed-<seed>/log-<log>/scene-<id>`, the
+    /// simulator's own address of the scene (no sensor data exists; the seed and id
+    /// regenerate it).
+    pub fn scene_key(&self, seed: u64) -> SceneKey {
+        SceneKey::new(format!("sim://seed-{seed}/log-{}/scene-{}", self.log_id.0, self.scene_id.0))
+            .expect("a simulated scene key is short ASCII")
     }
 
     /// Writes every section of the message in place: the anchor map is rendered straight

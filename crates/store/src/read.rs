@@ -199,6 +199,15 @@ impl<'a> Columns<'a> {
         self.string_of(column, false)
     }
 
+    /// A UTF-8 column that may hold nulls, or `None` when the file has no such column (a
+    /// column added in a later version of the table).
+    pub fn string_if_present(&self, column: &'static str) -> Result<Option<&'a StringArray>, TableReadError> {
+        match self.batch.column_by_name(column) {
+            None => Ok(None),
+            Some(_) => self.string_of(column, false).map(Some),
+        }
+    }
+
     fn string_of(&self, column: &'static str, required: bool) -> Result<&'a StringArray, TableReadError> {
         let c = self.array(column, required)?;
         c.as_string_opt::<i32>().ok_or_else(|| self.wrong(column, c, "utf8"))

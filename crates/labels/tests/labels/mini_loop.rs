@@ -95,6 +95,7 @@ fn two_iterations_spend_their_budget_and_never_relabel() {
     for it in 1..=2u32 {
         let config = SelectConfig {
             data_dir: data.clone(),
+            more_data_dirs: Vec::new(),
             ledger_dir: Some(ledger_dir.clone()),
             out_dir: out.clone(),
             model_version: None,

@@ -24,6 +24,7 @@ fn write(dir: &Path, model: &str, date: &str, grid: GridShape, scenes: &[SceneRo
 fn config(data: &Path, out: &Path, strategy: StrategyConfig, budget: f64) -> SelectConfig {
     SelectConfig {
         data_dir: data.to_owned(),
+        more_data_dirs: Vec::new(),
         ledger_dir: Some(data.join("ledger")),
         out_dir: out.to_owned(),
         model_version: None,

@@ -16,7 +16,7 @@ use arrow_array::types::{
     Float32Type, Float64Type, TimestampMicrosecondType, UInt16Type, UInt32Type, UInt64Type,
 };
 use arrow_array::{
-    ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, TimestampMicrosecondArray, UInt16Array,
+    Array, ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, TimestampMicrosecondArray, UInt16Array,
     UInt32Array, UInt64Array,
 };
 use serde::Serialize;
@@ -55,6 +55,9 @@ pub struct BatchRow {
     pub est_cost: f64,
     /// The strategy's score of the region.
     pub score: f64,
+    /// The scene key: where the scene's sensor data is (`None`: the scene has none, or the
+    /// batch was written before version 2 of the table).
+    pub scene_key: Option<String>,
 }
 
 impl BatchRow {
@@ -73,7 +76,14 @@ impl BatchRow {
             y_max: bounds.y_max as f32,
             est_cost,
             score,
+            scene_key: None,
         }
+    }
+
+    /// The row with the scene's key (`""`: none).
+    pub fn with_scene_key(mut self, key: &str) -> Self {
+        self.scene_key = (!key.is_empty()).then(|| key.to_owned());
+        self
     }
 
     /// The row's region.
@@ -157,6 +167,7 @@ struct JsonRow<'a> {
     y_max: f32,
     est_cost: f64,
     score: f64,
+    scene_key: Option<&'a str>,
 }
 
 impl Batch {
@@ -185,6 +196,7 @@ impl Batch {
             col(|r| r.y_max),
             Arc::new(Float64Array::from_iter_values(self.rows.iter().map(|r| r.est_cost))),
             Arc::new(Float64Array::from_iter_values(self.rows.iter().map(|r| r.score))),
+            Arc::new(StringArray::from_iter(self.rows.iter().map(|r| r.scene_key.as_deref()))),
         ];
         RecordBatch::try_new(Table::Batches.schema(), columns)
             .map_err(|source| StoreError::Arrow { table: "batches", source })
@@ -211,6 +223,7 @@ impl Batch {
                 y_max: r.y_max,
                 est_cost: r.est_cost,
                 score: r.score,
+                scene_key: r.scene_key.as_deref(),
             };
             serde_json::to_writer(&mut *out, &row)?;
             out.write_all(b"\n")?;
@@ -274,8 +287,9 @@ pub fn read_committed_batch(path: &Path) -> Result<Batch, TableReadError> {
     read_batch(path)
 }
 
-/// Reads a `batches` Parquet file. Every row must agree on the per-batch fields (batch id,
-/// iteration, strategy, model version, grid), and the file must have a row.
+/// Reads a `batches` Parquet file of version 1 or 2 (version 1 has no `scene_key`: its rows
+/// read as keyless). Every row must agree on the per-batch fields (batch id, iteration,
+/// strategy, model version, grid), and the file must have a row.
 pub fn read_batch(path: &Path) -> Result<Batch, TableReadError> {
     let mut header: Option<Batch> = None;
     let rows = read_rows(path, |c, out| {
@@ -299,6 +313,8 @@ pub fn read_batch(path: &Path) -> Result<Batch, TableReadError> {
             c.prim::<Float32Type>("y_max")?,
         ];
         let (est, score) = (c.prim::<Float64Type>("est_cost")?, c.prim::<Float64Type>("score")?);
+        // Version 2; a version-1 batch has no keys.
+        let key = c.string_if_present("scene_key")?;
         for i in 0..c.len() {
             let h = match &header {
                 Some(h) => h,
@@ -338,6 +354,7 @@ pub fn read_batch(path: &Path) -> Result<Batch, TableReadError> {
                 y_max: bounds[3].value(i),
                 est_cost: est.value(i),
                 score: score.value(i),
+                scene_key: key.filter(|k| k.is_valid(i)).map(|k| k.value(i).to_owned()),
             });
         }
         Ok(())

@@ -15,6 +15,7 @@
 //!   and the border rule is decided once, here, by the core.
 //! * `track_ids`: the distinct actors returned for the scene; the labels themselves are in
 //!   the ledger's `_labels/batch-<batch_id>.parquet` files of `batch_ids`.
+//! * `scene_key` (version 2): where the scene's sensor data is, from the scenes table.
 //!
 //! A trainer multiplies its per-anchor detection and background losses by `anchor_mask`,
 //! and keeps only the labels of `track_ids`, then **sums** (not averages) over the scene.
@@ -53,6 +54,8 @@ pub struct ManifestRow {
     pub track_ids: Vec<u64>,
     /// Batches that labeled it, ascending.
     pub batch_ids: Vec<String>,
+    /// The scene key: where the trainer finds the scene's sensor data (`None`: none known).
+    pub scene_key: Option<String>,
 }
 
 impl ManifestRow {
@@ -117,6 +120,7 @@ pub fn manifest_batch(rows: &[ManifestRow]) -> Result<RecordBatch, StoreError> {
         Arc::new(acol.finish()),
         Arc::new(tracks.finish()),
         Arc::new(batches.finish()),
+        Arc::new(arrow_array::StringArray::from_iter(rows.iter().map(|r| r.scene_key.as_deref()))),
     ];
     RecordBatch::try_new(Table::Manifest.schema(), columns)
         .map_err(|source| StoreError::Arrow { table: "manifest", source })
