@@ -41,8 +41,12 @@ fn host_dataset(out: &Path, name: &str, seed: u64, first: u64, n: u64, config: &
 }
 
 fn select(data: &[&Path], out: &Path, id: &str) -> Output {
+    select_with(data, out, id, &[])
+}
+
+fn select_with(data: &[&Path], out: &Path, id: &str, more: &[&str]) -> Output {
     let mut cmd = tessera();
-    cmd.arg("select");
+    cmd.arg("select").args(more);
     for d in data {
         cmd.args(["--data", s(d)]);
     }
@@ -99,7 +103,8 @@ fn issue_16_3_select_combines_the_datasets_of_two_aggregators() {
     };
     ok(&ingest(&[&a, &b]), "labels ingest --data A --data B");
     // The ledger then excludes what was labeled from the combined pool.
-    ok(&select(&[&a, &b], &out, "next"), "select after ingest");
+    let ledger = dir.join("ledger");
+    ok(&select_with(&[&a, &b], &out, "next", &["--ledger", s(&ledger)]), "select after ingest");
     assert!(summary(&out, "next")["exclusion"]["regions"].as_u64().unwrap() > 0);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -62,11 +62,13 @@ fn batches_of(path: &Path) -> Vec<RecordBatch> {
     reader.build().unwrap().map(Result::unwrap).collect()
 }
 
-/// `(scene_id, scene_key)` of every row of the Parquet files under `dir` (`None`: null; the
-/// column must exist).
-fn keys_under(dir: &Path) -> Vec<(u64, Option<String>)> {
+/// `(scene_id, scene_key)` of every row of the Parquet file `path`, or of the files under the
+/// directory `path` (`None`: null; the column must exist).
+fn keys_under(path: &Path) -> Vec<(u64, Option<String>)> {
     let mut out = Vec::new();
-    for f in parquet_files_under(dir) {
+    let files = if path.is_dir() { parquet_files_under(path) } else { vec![path.to_owned()] };
+    assert!(!files.is_empty(), "no Parquet files at {}", path.display());
+    for f in files {
         for b in batches_of(&f) {
             let ids = b.column_by_name("scene_id").unwrap().as_primitive::<UInt64Type>();
             let keys = b.column_by_name("scene_key").unwrap_or_else(|| panic!("{}: no scene_key", f.display()));

@@ -116,6 +116,9 @@ pub fn scenes_batch(model: &str, grid: GridShape, scenes: &[SceneRows]) -> Resul
         sum(|s| s.regions.iter().map(|r| r.loss as f64).sum()),
         sum(|s| s.detections.len() as f64),
         list_f32(scenes.iter().map(|s| s.embedding.clone())),
+        arc(StringArray::from(vec![None::<&str>; n])),
+        // A stand-in content hash: distinct per scene, never 0 (0 means "not recorded").
+        arc(UInt64Array::from_iter_values(scenes.iter().map(|s| s.scene_id.wrapping_mul(2) | 1))),
     ];
     RecordBatch::try_new(Table::Scenes.schema(), columns)
         .map_err(|source| StoreError::Arrow { table: "scenes", source })

@@ -1,0 +1,43 @@
+"""Tessera's Python inference worker: publishes per-scene P&P predictions to the aggregator
+over iceoryx2 shared memory (``iceoryx2==0.10.0`` + numpy, no build step).
+
+The model writes its outputs straight into a loaned shared-memory sample through numpy
+views; see ``publisher`` for the typestate (``loan`` -> ``finish`` -> ``send``) and the
+bounded wait, ``layout`` for the message layout, ``config`` for the service options that
+must match the Rust processes.
+"""
+
+from .config import TransportConfig
+from .layout import (
+    MAX_SCENE_KEY_LEN,
+    HEADER_SIZE,
+    HEADER_TYPE_NAME,
+    MAGIC,
+    SCHEMA_VERSION,
+    STANDARD,
+    Layout,
+    PredictionHeader,
+    SceneDims,
+    SceneKeyError,
+    SceneMeta,
+    __version__,
+    detection_dtype,
+)
+from .publisher import (
+    FilledScene,
+    LoanedScene,
+    NoSubscriberError,
+    SceneTooLargeError,
+    ScenePublisher,
+    SendReport,
+    SendTimeoutError,
+    TransportError,
+)
+
+__all__ = [
+    "HEADER_SIZE", "HEADER_TYPE_NAME", "MAGIC", "MAX_SCENE_KEY_LEN", "SCHEMA_VERSION", "STANDARD",
+    "SceneKeyError", "__version__",
+    "FilledScene", "Layout", "LoanedScene", "NoSubscriberError", "PredictionHeader", "SceneDims",
+    "SceneMeta", "SceneTooLargeError", "ScenePublisher", "SendReport", "SendTimeoutError",
+    "TransportConfig", "TransportError", "detection_dtype",
+]
