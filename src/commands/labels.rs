@@ -80,10 +80,11 @@ enum LabelsCommand {
 fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
     let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
-    let pool = Pool::load_datasets(data, Some(&batch.model_version), needs, &no_progress).with_context(|| {
-        let names: Vec<String> = data.iter().map(|d| d.display().to_string()).collect();
-        format!("reading the dataset {}", names.join(", "))
-    })?;
+    let pool =
+        Pool::load_datasets(data, Some(&batch.model_version), needs, &no_progress).with_context(|| {
+            let names: Vec<String> = data.iter().map(|d| d.display().to_string()).collect();
+            format!("reading the dataset {}", names.join(", "))
+        })?;
     Ok(Request::from_batch(&batch, |id| pool.extent_of(id))?)
 }
 

@@ -135,11 +135,10 @@ pub fn run(args: SelectArgs) -> Result<()> {
             _ => {}
         }
     };
-    let outcome = tessera_select::run(&config, &progress)
-        .with_context(|| {
-            let names: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
-            format!("selecting from {}", names.join(", "))
-        })?;
+    let outcome = tessera_select::run(&config, &progress).with_context(|| {
+        let names: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
+        format!("selecting from {}", names.join(", "))
+    })?;
     if let Some(done) = bar.lock().unwrap_or_else(|e| e.into_inner()).take() {
         done.finish();
     }

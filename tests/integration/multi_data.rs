@@ -73,7 +73,11 @@ fn issue_16_3_select_combines_the_datasets_of_two_aggregators() {
     let sum = summary(&out, "both");
     assert_eq!(sum["pool"]["scenes"], 35, "the overlap is read once: {sum}");
     assert_eq!(sum["datasets"], serde_json::json!([a, b]), "the batch records its datasets");
-    assert_eq!(sum["inputs"]["data"].as_str().unwrap().matches('+').count(), 1, "one fingerprint per dataset");
+    assert_eq!(
+        sum["inputs"]["data"].as_str().unwrap().matches('+').count(),
+        1,
+        "one fingerprint per dataset"
+    );
     // Each dataset alone: its own scenes.
     ok(&select(&[&a], &out, "a-only"), "select --data A");
     assert_eq!(summary(&out, "a-only")["pool"]["scenes"], 20);

@@ -71,7 +71,8 @@ fn keys_under(path: &Path) -> Vec<(u64, Option<String>)> {
     for f in files {
         for b in batches_of(&f) {
             let ids = b.column_by_name("scene_id").unwrap().as_primitive::<UInt64Type>();
-            let keys = b.column_by_name("scene_key").unwrap_or_else(|| panic!("{}: no scene_key", f.display()));
+            let keys =
+                b.column_by_name("scene_key").unwrap_or_else(|| panic!("{}: no scene_key", f.display()));
             let keys = keys.as_string::<i32>();
             for i in 0..b.num_rows() {
                 out.push((ids.value(i), keys.is_valid(i).then(|| keys.value(i).to_owned())));

@@ -90,7 +90,9 @@ pub enum RequestError {
         shape: GridShape,
     },
     /// Two rows of one scene carry different scene keys.
-    #[error("batch {batch_id}: row {row}: scene {scene_id} has scene key {found:?}, an earlier row {first:?}")]
+    #[error(
+        "batch {batch_id}: row {row}: scene {scene_id} has scene key {found:?}, an earlier row {first:?}"
+    )]
     KeyMismatch {
         /// Batch.
         batch_id: String,

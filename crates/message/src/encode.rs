@@ -101,7 +101,11 @@ pub fn header_for(meta: &SceneMeta, dims: &SceneDims) -> Result<PredictionHeader
 }
 
 /// The header fields an encoder fills from metadata, dimensions and the scene key.
-pub fn header_with_key(meta: &SceneMeta, dims: &SceneDims, key: &SceneKey) -> Result<PredictionHeader, EncodeError> {
+pub fn header_with_key(
+    meta: &SceneMeta,
+    dims: &SceneDims,
+    key: &SceneKey,
+) -> Result<PredictionHeader, EncodeError> {
     let mv = meta.model_version.as_bytes();
     if mv.is_empty() || mv.len() > MODEL_VERSION_LEN || mv.contains(&0) {
         return Err(EncodeError::ModelVersion(meta.model_version.clone()));

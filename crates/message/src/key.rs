@@ -57,7 +57,8 @@ pub fn scene_key_from_bytes(bytes: &[u8]) -> Result<&str, SceneKeyError> {
     if bytes.len() > MAX_SCENE_KEY_LEN {
         return Err(SceneKeyError::TooLong { len: bytes.len() });
     }
-    let s = std::str::from_utf8(bytes).map_err(|e| SceneKeyError::NotUtf8 { valid_up_to: e.valid_up_to() })?;
+    let s =
+        std::str::from_utf8(bytes).map_err(|e| SceneKeyError::NotUtf8 { valid_up_to: e.valid_up_to() })?;
     check(s)?;
     Ok(s)
 }

@@ -206,53 +206,51 @@ pub enum ReadError {
     /// One (scene, model version) is in two datasets with different content (different
     /// content hashes): which copy to label is not Tessera's to guess.
     #[error(
-        "scene {scene_id} of model {model_version} is in two datasets with different content: \
-         {first} (row {first_row}, content hash {first_hash:#018x}) and {second} (row {second_row}, \
-         content hash {second_hash:#018x}); remove one copy or select the datasets separately"
+        "scene {} of model {} is in two datasets with different content: {} (row {}, content hash \
+         {:#018x}) and {} (row {}, content hash {:#018x}); remove one copy or select the datasets separately",
+        .0.scene_id, .0.model_version, .0.first.display(), .0.first_row, .0.first_hash,
+        .0.second.display(), .0.second_row, .0.second_hash
     )]
-    ConflictingScene {
-        /// The scene.
-        scene_id: u64,
-        /// The model version.
-        model_version: String,
-        /// The scenes file of the first copy.
-        first: PathBuf,
-        /// Its row.
-        first_row: u64,
-        /// Its content hash.
-        first_hash: u64,
-        /// The scenes file of the second copy.
-        second: PathBuf,
-        /// Its row.
-        second_row: u64,
-        /// Its content hash.
-        second_hash: u64,
-    },
+    ConflictingScene(Box<Copies>),
     /// One (scene, model version) is in two datasets and one copy has no content hash (a
     /// version-1 scenes table, or a hash of 0: not recorded), so identical copies cannot be
     /// told from different ones.
     #[error(
-        "scene {scene_id} of model {model_version} is in two datasets, {first} (row {first_row}) and \
-         {second} (row {second_row}), and {without} records no content hash for it (a version-1 scenes \
-         table, without content_hash), so whether the copies are identical cannot be checked; \
-         re-aggregate it or select the datasets separately"
+        "scene {} of model {} is in two datasets, {} (row {}) and {} (row {}), and {} records no \
+         content hash for it (a version-1 scenes table, without content_hash), so whether the copies \
+         are identical cannot be checked; re-aggregate it or select the datasets separately",
+        .0.scene_id, .0.model_version, .0.first.display(), .0.first_row, .0.second.display(),
+        .0.second_row, .0.without_hash().display()
     )]
-    UnverifiableDuplicate {
-        /// The scene.
-        scene_id: u64,
-        /// The model version.
-        model_version: String,
-        /// The scenes file of the first copy.
-        first: PathBuf,
-        /// Its row.
-        first_row: u64,
-        /// The scenes file of the second copy.
-        second: PathBuf,
-        /// Its row.
-        second_row: u64,
-        /// The file without content hashes.
-        without: PathBuf,
-    },
+    UnverifiableDuplicate(Box<Copies>),
+}
+
+/// The two copies of one (scene, model version) found in two datasets.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Copies {
+    /// The scene.
+    pub scene_id: u64,
+    /// The model version.
+    pub model_version: String,
+    /// The scenes file of the first copy (the earlier dataset given).
+    pub first: PathBuf,
+    /// Its row.
+    pub first_row: u64,
+    /// Its content hash (0: not recorded).
+    pub first_hash: u64,
+    /// The scenes file of the second copy.
+    pub second: PathBuf,
+    /// Its row.
+    pub second_row: u64,
+    /// Its content hash (0: not recorded).
+    pub second_hash: u64,
+}
+
+impl Copies {
+    /// The file of a copy without a content hash (the first such).
+    pub fn without_hash(&self) -> &std::path::Path {
+        if self.first_hash == 0 { &self.first } else { &self.second }
+    }
 }
 
 impl ErrorDomain for ReadError {

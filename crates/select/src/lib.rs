@@ -56,7 +56,9 @@ mod strategies;
 pub mod testing;
 
 pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy};
-pub use error::{ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError};
+pub use error::{
+    Copies, ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError,
+};
 pub use files::{Progress, ProgressEvent, no_progress};
 pub use inputs::BatchInputs;
 pub use ledger::{Exclusion, Ledger};

@@ -31,7 +31,7 @@ use tessera_schema::Table;
 use crate::config::Criterion;
 use tessera_store::layout;
 
-use crate::error::ReadError;
+use crate::error::{Copies, ReadError};
 use crate::files::{self, BatchOrigin, OpenFile, Progress, column, finite, no_nulls};
 use crate::pool::{Detections, Embeddings, Labeled, Needs, Pool, SceneKeys, Scenes};
 
@@ -56,7 +56,11 @@ pub fn model_versions_of(data_dirs: &[PathBuf]) -> Result<Vec<String>, ReadError
 
 /// The committed files of `table` for `model` in every dataset, in dataset order, and the
 /// dataset index of each. A dataset without any is an error naming it.
-fn table_files(data_dirs: &[PathBuf], table: Table, model: &str) -> Result<(Vec<PathBuf>, Vec<u16>), ReadError> {
+fn table_files(
+    data_dirs: &[PathBuf],
+    table: Table,
+    model: &str,
+) -> Result<(Vec<PathBuf>, Vec<u16>), ReadError> {
     let (mut out, mut dataset) = (Vec::new(), Vec::new());
     for (di, data_dir) in data_dirs.iter().enumerate() {
         let dir = data_dir.join(layout::table_dir(table));
@@ -86,7 +90,11 @@ fn check_datasets(data_dirs: &[PathBuf]) -> Result<(), ReadError> {
         }
         let canonical = dir.canonicalize().unwrap_or_else(|_| dir.clone());
         if let Some(earlier) = seen.insert(canonical.clone(), dir) {
-            return Err(ReadError::SameDataset { dir: canonical, first: earlier.clone(), second: dir.clone() });
+            return Err(ReadError::SameDataset {
+                dir: canonical,
+                first: earlier.clone(),
+                second: dir.clone(),
+            });
         }
     }
     Ok(())
@@ -378,33 +386,27 @@ fn merge_scenes(
             let prev = &chunks[pc as usize];
             let (pf, prow) = prev.origin[pi as usize];
             if dataset[pf as usize] == dataset[f as usize] {
-                return Err(ReadError::DuplicateScene { path: files[f as usize].path.clone(), row, scene_id: id });
-            }
-            let (first_hash, second_hash) = (prev.hash[pi as usize], c.hash[i]);
-            let (first, second) = (files[pf as usize].path.clone(), files[f as usize].path.clone());
-            if first_hash == 0 || second_hash == 0 {
-                let without = if first_hash == 0 { first.clone() } else { second.clone() };
-                return Err(ReadError::UnverifiableDuplicate {
+                return Err(ReadError::DuplicateScene {
+                    path: files[f as usize].path.clone(),
+                    row,
                     scene_id: id,
-                    model_version: model.to_owned(),
-                    first,
-                    first_row: prow,
-                    second,
-                    second_row: row,
-                    without,
                 });
             }
-            if first_hash != second_hash {
-                return Err(ReadError::ConflictingScene {
-                    scene_id: id,
-                    model_version: model.to_owned(),
-                    first,
-                    first_row: prow,
-                    first_hash,
-                    second,
-                    second_row: row,
-                    second_hash,
-                });
+            let copies = Box::new(Copies {
+                scene_id: id,
+                model_version: model.to_owned(),
+                first: files[pf as usize].path.clone(),
+                first_row: prow,
+                first_hash: prev.hash[pi as usize],
+                second: files[f as usize].path.clone(),
+                second_row: row,
+                second_hash: c.hash[i],
+            });
+            if copies.first_hash == 0 || copies.second_hash == 0 {
+                return Err(ReadError::UnverifiableDuplicate(copies));
+            }
+            if copies.first_hash != copies.second_hash {
+                return Err(ReadError::ConflictingScene(copies));
             }
             continue; // the same content: the first dataset's copy stands
         }

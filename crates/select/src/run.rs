@@ -41,7 +41,8 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
 
 fn load(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion, Ledger), SelectError> {
     let needs = config.strategy.needs();
-    let mut pool = Pool::load_datasets(&config.data_dirs(), config.model_version.as_deref(), needs, progress)?;
+    let mut pool =
+        Pool::load_datasets(&config.data_dirs(), config.model_version.as_deref(), needs, progress)?;
     let ledger = match &config.ledger_dir {
         Some(dir) => Ledger::read(dir)?,
         None => Ledger::empty(),
