@@ -247,3 +247,51 @@ impl Request {
         self.scenes.iter().map(|s| s.regions.len()).sum()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use tessera_core::Rect;
+    use tessera_store::tables::BatchRow;
+
+    use super::*;
+
+    fn batch(keys: [Option<&str>; 3]) -> Batch {
+        let grid = Grid::new(Extent::default(), GridShape::new(2, 2).unwrap());
+        let rows = [(1, 0, 0), (1, 1, 1), (2, 0, 1)]
+            .into_iter()
+            .zip(keys)
+            .map(|((scene, row, col), key)| {
+                let region = RegionId { row, col };
+                let b: Rect = grid.bounds(region).unwrap();
+                BatchRow::new((scene, 9, 0), region, b, 1.0, 0.5).with_scene_key(key.unwrap_or(""))
+            })
+            .collect();
+        Batch {
+            batch_id: "b".into(),
+            iteration: 1,
+            strategy: "fine".into(),
+            model_version: "m".into(),
+            grid: grid.shape(),
+            rows,
+        }
+    }
+
+    #[test]
+    fn each_scene_request_carries_its_key() {
+        let r = Request::from_batch(&batch([Some("s3://a#1"), Some("s3://a#1"), None]), |_| {
+            Some(Extent::default())
+        })
+        .unwrap();
+        assert_eq!(r.scene(1).unwrap().scene_key.as_deref(), Some("s3://a#1"));
+        assert_eq!(r.scene(2).unwrap().scene_key, None);
+    }
+
+    #[test]
+    fn two_keys_for_one_scene_are_refused() {
+        let e = Request::from_batch(&batch([Some("s3://a#1"), Some("s3://a#2"), None]), |_| {
+            Some(Extent::default())
+        })
+        .unwrap_err();
+        assert!(matches!(e, RequestError::KeyMismatch { row: 1, scene_id: 1, .. }), "{e}");
+    }
+}

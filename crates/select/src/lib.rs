@@ -63,8 +63,8 @@ pub use files::{Progress, ProgressEvent, no_progress};
 pub use inputs::BatchInputs;
 pub use ledger::{Exclusion, Ledger};
 pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch};
-pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneSpec, Scenes};
-pub use read::model_versions;
+pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneKeys, SceneSpec, Scenes};
+pub use read::{model_versions, model_versions_of};
 pub use reserve::{
     Basis, Calibration, INITIAL, ReserveConfig, ReservePlan, normal_cdf, normal_quantile, selection_budget,
 };

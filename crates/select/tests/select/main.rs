@@ -1,6 +1,7 @@
 //! Tests of the selector crate.
 
 mod common;
+mod datasets;
 mod exhaustive;
 mod parquet;
 mod properties;
