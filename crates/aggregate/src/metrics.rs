@@ -40,7 +40,7 @@ pub const WRITER_STALL: Duration = Duration::from_secs(30);
 /// Every reason a message is rejected for (the `reason` label of
 /// `tessera_messages_rejected_total`): one per [`DecodeErrorKind`], and `score` for the
 /// scorer's refusals (an invalid anchor probability).
-pub const REJECT_REASONS: [&str; 16] = [
+pub const REJECT_REASONS: [&str; 17] = [
     "bad_magic",
     "unsupported_version",
     "unknown_flags",
@@ -56,6 +56,7 @@ pub const REJECT_REASONS: [&str; 16] = [
     "detection",
     "embedding",
     "anchor",
+    "scene_key",
     "score",
 ];
 
@@ -77,6 +78,7 @@ pub fn reason(kind: &DecodeErrorKind) -> &'static str {
         DecodeErrorKind::Detection { .. } => "detection",
         DecodeErrorKind::Embedding { .. } => "embedding",
         DecodeErrorKind::Anchor(_) => "anchor",
+        DecodeErrorKind::SceneKey(_) => "scene_key",
     }
 }
 

@@ -31,6 +31,9 @@ pub struct SceneRequest {
     pub scene_id: u64,
     /// Drive log.
     pub log_id: u64,
+    /// The scene key from the batch (where the annotator finds the scene's sensor data;
+    /// `None`: the scene has none).
+    pub scene_key: Option<String>,
     /// The grid over the scene's extent.
     pub grid: Grid,
     /// Requested regions, ascending by index (never empty).
@@ -85,6 +88,22 @@ pub enum RequestError {
         region_col: u16,
         /// Grid.
         shape: GridShape,
+    },
+    /// Two rows of one scene carry different scene keys.
+    #[error(
+        "batch {batch_id}: row {row}: scene {scene_id} has scene key {found:?}, an earlier row {first:?}"
+    )]
+    KeyMismatch {
+        /// Batch.
+        batch_id: String,
+        /// Row.
+        row: usize,
+        /// Scene.
+        scene_id: u64,
+        /// The first row's key.
+        first: Option<String>,
+        /// This row's key.
+        found: Option<String>,
     },
     /// A region is requested twice.
     #[error("batch {batch_id}: row {row}: scene {scene_id} {region} is requested twice")]
@@ -158,11 +177,25 @@ impl Request {
                         scene_id: r.scene_id,
                     })?;
                     let grid = Grid::new(extent, batch.grid);
-                    let s =
-                        SceneRequest { scene_id: r.scene_id, log_id: r.log_id, grid, regions: Vec::new() };
+                    let s = SceneRequest {
+                        scene_id: r.scene_id,
+                        log_id: r.log_id,
+                        scene_key: r.scene_key.clone(),
+                        grid,
+                        regions: Vec::new(),
+                    };
                     scenes.entry(r.scene_id).or_insert(s)
                 }
             };
+            if scene.scene_key != r.scene_key {
+                return Err(RequestError::KeyMismatch {
+                    batch_id: id(),
+                    row,
+                    scene_id: r.scene_id,
+                    first: scene.scene_key.clone(),
+                    found: r.scene_key.clone(),
+                });
+            }
             let outside = || RequestError::OutsideGrid {
                 batch_id: id(),
                 row,
@@ -212,5 +245,53 @@ impl Request {
     /// Requested regions over all scenes.
     pub fn region_count(&self) -> usize {
         self.scenes.iter().map(|s| s.regions.len()).sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use tessera_core::Rect;
+    use tessera_store::tables::BatchRow;
+
+    use super::*;
+
+    fn batch(keys: [Option<&str>; 3]) -> Batch {
+        let grid = Grid::new(Extent::default(), GridShape::new(2, 2).unwrap());
+        let rows = [(1, 0, 0), (1, 1, 1), (2, 0, 1)]
+            .into_iter()
+            .zip(keys)
+            .map(|((scene, row, col), key)| {
+                let region = RegionId { row, col };
+                let b: Rect = grid.bounds(region).unwrap();
+                BatchRow::new((scene, 9, 0), region, b, 1.0, 0.5).with_scene_key(key.unwrap_or(""))
+            })
+            .collect();
+        Batch {
+            batch_id: "b".into(),
+            iteration: 1,
+            strategy: "fine".into(),
+            model_version: "m".into(),
+            grid: grid.shape(),
+            rows,
+        }
+    }
+
+    #[test]
+    fn each_scene_request_carries_its_key() {
+        let r = Request::from_batch(&batch([Some("s3://a#1"), Some("s3://a#1"), None]), |_| {
+            Some(Extent::default())
+        })
+        .unwrap();
+        assert_eq!(r.scene(1).unwrap().scene_key.as_deref(), Some("s3://a#1"));
+        assert_eq!(r.scene(2).unwrap().scene_key, None);
+    }
+
+    #[test]
+    fn two_keys_for_one_scene_are_refused() {
+        let e = Request::from_batch(&batch([Some("s3://a#1"), Some("s3://a#2"), None]), |_| {
+            Some(Extent::default())
+        })
+        .unwrap_err();
+        assert!(matches!(e, RequestError::KeyMismatch { row: 1, scene_id: 1, .. }), "{e}");
     }
 }

@@ -193,6 +193,64 @@ pub enum ReadError {
         /// Length expected (that of the first scene read; at least 1).
         expected: usize,
     },
+    /// The same dataset directory is given twice.
+    #[error("dataset directory {dir} is given twice (as {first} and {second})")]
+    SameDataset {
+        /// The directory, canonical.
+        dir: PathBuf,
+        /// As given first.
+        first: PathBuf,
+        /// As given again.
+        second: PathBuf,
+    },
+    /// One (scene, model version) is in two datasets with different content (different
+    /// content hashes): which copy to label is not Tessera's to guess.
+    #[error(
+        "scene {} of model {} is in two datasets with different content: {} (row {}, content hash \
+         {:#018x}) and {} (row {}, content hash {:#018x}); remove one copy or select the datasets separately",
+        .0.scene_id, .0.model_version, .0.first.display(), .0.first_row, .0.first_hash,
+        .0.second.display(), .0.second_row, .0.second_hash
+    )]
+    ConflictingScene(Box<Copies>),
+    /// One (scene, model version) is in two datasets and one copy has no content hash (a
+    /// version-1 scenes table, or a hash of 0: not recorded), so identical copies cannot be
+    /// told from different ones.
+    #[error(
+        "scene {} of model {} is in two datasets, {} (row {}) and {} (row {}), and {} records no \
+         content hash for it (a version-1 scenes table, without content_hash), so whether the copies \
+         are identical cannot be checked; re-aggregate it or select the datasets separately",
+        .0.scene_id, .0.model_version, .0.first.display(), .0.first_row, .0.second.display(),
+        .0.second_row, .0.without_hash().display()
+    )]
+    UnverifiableDuplicate(Box<Copies>),
+}
+
+/// The two copies of one (scene, model version) found in two datasets.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Copies {
+    /// The scene.
+    pub scene_id: u64,
+    /// The model version.
+    pub model_version: String,
+    /// The scenes file of the first copy (the earlier dataset given).
+    pub first: PathBuf,
+    /// Its row.
+    pub first_row: u64,
+    /// Its content hash (0: not recorded).
+    pub first_hash: u64,
+    /// The scenes file of the second copy.
+    pub second: PathBuf,
+    /// Its row.
+    pub second_row: u64,
+    /// Its content hash (0: not recorded).
+    pub second_hash: u64,
+}
+
+impl Copies {
+    /// The file of a copy without a content hash (the first such).
+    pub fn without_hash(&self) -> &std::path::Path {
+        if self.first_hash == 0 { &self.first } else { &self.second }
+    }
 }
 
 impl ErrorDomain for ReadError {
