@@ -72,8 +72,10 @@ fn e2e_run(
 ) -> Result<support::E2e> {
     let service = format!("bench{}r{run}", std::process::id());
     let out = root.join(format!("dataset-{run}"));
-    let workers: Vec<Vec<String>> =
-        halves.iter().map(|d| vec!["replay".to_owned(), d.display().to_string()]).collect();
+    let workers: Vec<Vec<String>> = halves
+        .iter()
+        .map(|d| vec!["replay".to_owned(), "--data".to_owned(), d.display().to_string()])
+        .collect();
     let m = support::e2e(&out, &service, n as u64, &workers, timeout)?;
     let _ = std::fs::remove_dir_all(&out);
     Ok(m)

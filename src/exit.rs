@@ -66,6 +66,7 @@ pub fn domain(e: &anyhow::Error) -> Domain {
             tessera_transport::LoanError,
             tessera_transport::OpenError,
             tessera_transport::SendError,
+            tessera_transport::AckError,
             tessera_transport::replay::ReplayError,
         );
         if cause.downcast_ref::<std::io::Error>().is_some() {

@@ -9,10 +9,10 @@ test suite runs ``python -m tessera_worker.config`` and compares its JSON with t
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Dict
 
-from .layout import HEADER_TYPE_NAME, SECTION_ALIGN
+from .layout import HEADER_SIZE, HEADER_TYPE_NAME, SECTION_ALIGN
 
 # Event ids of the event service (crates/transport/src/config.rs, `event_ids`).
 EVENT_SENT = 1
@@ -21,6 +21,38 @@ EVENT_PUBLISHER_DROPPED = 3
 EVENT_PUBLISHER_DEAD = 4
 # On the "connected" event service: a subscriber has just updated its connections.
 EVENT_CONNECTED = 1
+# A publisher waits for acknowledgements: the aggregator commits what it holds now.
+EVENT_COMMIT_REQUESTED = 5
+
+# The acknowledgement wire format (crates/transport/src/ack.rs, schemas/transport.md).
+ACK_MAX_ENTRIES = 1024
+ACK_HEADER_LEN = 32
+ACK_ENTRY_LEN = 40
+
+
+@dataclass(frozen=True)
+class AckConfig:
+    """Commit acknowledgements (``tessera_transport::AckConfig``)."""
+
+    enabled: bool = False
+    unacked_bytes: int = 512 << 20
+    resend_ms: int = 60_000
+    timeout_ms: int = 120_000
+    buffer: int = 16
+
+    @staticmethod
+    def from_dict(d: Dict[str, Any]) -> "AckConfig":
+        _refuse_unknown(AckConfig, d, "acks")
+        return AckConfig(**d)
+
+
+def _refuse_unknown(cls, d: Dict[str, Any], what: str) -> None:
+    """Like serde with ``deny_unknown_fields``: unknown keys are refused."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"unknown {what} config field(s) {unknown}; known: {sorted(known)}")
+
 
 OVERFLOW_CHOICES = ("backpressure", "drop_oldest")
 
@@ -38,14 +70,15 @@ class TransportConfig:
     overflow: str = "backpressure"
     publish_timeout_ms: int = 30_000
     tick_ms: int = 500
+    acks: AckConfig = field(default_factory=AckConfig)
 
     @staticmethod
     def from_dict(d: Dict[str, Any]) -> "TransportConfig":
         """Like serde with ``deny_unknown_fields``: unknown keys are refused."""
-        known = {f.name for f in fields(TransportConfig)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown transport config field(s) {unknown}; known: {sorted(known)}")
+        _refuse_unknown(TransportConfig, d, "transport")
+        d = dict(d)
+        if isinstance(d.get("acks"), dict):
+            d["acks"] = AckConfig.from_dict(d["acks"])
         cfg = TransportConfig(**d)
         cfg.validate()
         return cfg
@@ -62,10 +95,19 @@ class TransportConfig:
                      "publish_timeout_ms", "tick_ms"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive")
+        for name in ("resend_ms", "timeout_ms", "buffer"):
+            if getattr(self.acks, name) <= 0:
+                raise ValueError(f"acks.{name} must be positive")
         if self.max_slice_len < SECTION_ALIGN:
             raise ValueError(f"max_slice_len {self.max_slice_len} is smaller than one 64-byte section")
         if self.overflow not in OVERFLOW_CHOICES:
             raise ValueError(f"overflow {self.overflow!r} must be one of {OVERFLOW_CHOICES}")
+        need = self.max_slice_len + HEADER_SIZE
+        if self.acks.unacked_bytes < need:
+            raise ValueError(
+                f"acks.unacked_bytes {self.acks.unacked_bytes} cannot hold one largest scene ({need} bytes: "
+                "max_slice_len + header)"
+            )
 
     def service_options(self) -> Dict[str, Any]:
         """The exact iceoryx2 options (``TransportConfig::service_options`` in Rust)."""
@@ -87,6 +129,14 @@ class TransportConfig:
             "event_ids": [EVENT_SENT, EVENT_PUBLISHER_CREATED, EVENT_PUBLISHER_DROPPED, EVENT_PUBLISHER_DEAD],
             "max_slice_len": self.max_slice_len,
             "max_loaned_samples": 2,
+            "ack_service_name": f"{self.service}/predictions/acks",
+            "ack_max_publishers": self.max_subscribers,
+            "ack_max_subscribers": self.max_publishers,
+            "ack_subscriber_max_buffer_size": self.acks.buffer,
+            "ack_subscriber_max_borrowed_samples": 2,
+            "ack_history_size": 0,
+            "ack_enable_safe_overflow": True,
+            "ack_max_slice_len": ACK_HEADER_LEN + ACK_MAX_ENTRIES * ACK_ENTRY_LEN,
         }
 
 

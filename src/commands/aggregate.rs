@@ -61,6 +61,10 @@ pub struct AggregateArgs {
     /// what was forgotten, and exit.
     #[arg(long)]
     repair: bool,
+    /// Do not publish commit acknowledgements (workers started with acknowledgements then
+    /// time out); for measuring their cost.
+    #[arg(long)]
+    no_acks: bool,
 }
 
 fn seconds(name: &str, s: f64) -> Result<Duration> {
@@ -95,7 +99,8 @@ pub fn run(args: AggregateArgs) -> Result<()> {
     if args.repair {
         return repair(&args.out);
     }
-    let transport = TransportConfig::for_service(&args.service);
+    let mut transport = TransportConfig::for_service(&args.service);
+    transport.acks.enabled = !args.no_acks;
     transport.validate().context("invalid --service")?;
     let mut dataset = DatasetConfig::new(&args.out);
     dataset.roll_scenes = args.roll_scenes.max(1);

@@ -1,6 +1,11 @@
-//! `tessera worker sim|replay`: built-in workers publishing scenes over shared memory.
+//! `tessera worker sim|replay|model`: built-in workers publishing scenes over shared memory.
+//!
+//! With acknowledgements on (the default), a worker exits 0 only once the aggregator has
+//! acknowledged every scene it sent as committed; after `--ack-timeout` it exits non-zero
+//! naming the scenes still unacknowledged (and any the aggregator refused).
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -21,6 +26,23 @@ pub struct WorkerArgs {
     /// This worker's id (unique among the pipeline's workers).
     #[arg(long, global = true, default_value_t = 0)]
     worker_id: u32,
+    /// Do not wait for commit acknowledgements: exit once every scene reached an aggregator
+    /// (a scene an aggregator held uncommitted when it died is then lost).
+    #[arg(long, global = true)]
+    no_acks: bool,
+    /// Seconds to wait for the last acknowledgements (and, while the buffer of
+    /// unacknowledged scenes is full, for room in it) before exiting non-zero naming the
+    /// unacknowledged scenes.
+    #[arg(long, global = true, default_value_t = 120.0)]
+    ack_timeout: f64,
+    /// Bytes of scenes kept until acknowledged (header + payload each); sending waits when
+    /// they are reached. Default 512 MiB.
+    #[arg(long, global = true, default_value_t = 512 << 20)]
+    unacked_bytes: usize,
+    /// Seconds a single delivery waits for an aggregator (its buffer full, or none there).
+    /// With acknowledgements the scene is kept and resent after that; without, the worker fails.
+    #[arg(long, global = true, default_value_t = 30.0)]
+    publish_timeout: f64,
 }
 
 #[derive(Debug, Subcommand)]
@@ -39,14 +61,26 @@ enum WorkerKind {
     /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
     Replay {
         /// Directory of prediction logs.
+        #[arg(long = "data", value_name = "DIR")]
         dir: PathBuf,
     },
 }
 
+fn seconds(flag: &str, s: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(s)
+        .map_err(|_| anyhow::anyhow!("{flag} {s} is not a non-negative number of seconds"))
+}
+
 /// Runs `tessera worker`.
 pub fn run(args: WorkerArgs) -> Result<()> {
-    let transport = TransportConfig::for_service(&args.service);
-    transport.validate().context("invalid --service")?;
+    let mut transport = TransportConfig::for_service(&args.service);
+    let ack_timeout = seconds("--ack-timeout", args.ack_timeout)?;
+    transport.publish_timeout_ms =
+        seconds("--publish-timeout", args.publish_timeout)?.as_millis().max(1) as u64;
+    transport.acks.enabled = !args.no_acks;
+    transport.acks.timeout_ms = ack_timeout.as_millis().max(1) as u64;
+    transport.acks.unacked_bytes = args.unacked_bytes;
+    transport.validate().context("invalid transport options (--service, --unacked-bytes, timeouts)")?;
     let publisher =
         ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
     match args.kind {
@@ -75,6 +109,21 @@ pub fn run(args: WorkerArgs) -> Result<()> {
         WorkerKind::Model(m) => crate::commands::worker_model::publish(&publisher, args.worker_id, m)?,
         WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
     }
+    if !args.no_acks {
+        wait_acked(&publisher, args.worker_id, ack_timeout)?;
+    }
+    Ok(())
+}
+
+/// Waits until every scene sent is acknowledged as committed.
+fn wait_acked(publisher: &ScenePublisher, worker_id: u32, timeout: Duration) -> Result<()> {
+    let report = publisher.wait_acked(timeout).with_context(|| format!("worker {worker_id}"))?;
+    let c = report.counts;
+    eprintln!(
+        "worker {worker_id}: every scene acknowledged: {} committed, {} already committed (duplicates), \
+         {} resent, {} aggregator instance(s)",
+        c.committed, c.duplicates, report.resent, report.instances
+    );
     Ok(())
 }
 

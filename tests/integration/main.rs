@@ -1,6 +1,7 @@
 //! End-to-end tests of the `tessera` binary: one entry point, one module per area.
 //! Regression tests are named after the issue they pin (`issue_N_...`).
 
+mod acks;
 mod aggregate_ops;
 mod batch_files;
 mod demo;

@@ -63,8 +63,13 @@ fn signal(child: &Child, sig: &str) {
 }
 
 fn worker(service: &str, id: u32, first: u64, scenes: u64, config: &Path) -> Child {
+    worker_with(service, id, first, scenes, config, &[])
+}
+
+fn worker_with(service: &str, id: u32, first: u64, scenes: u64, config: &Path, extra: &[&str]) -> Child {
     tessera()
         .args(["worker", "sim", "--service", service, "--worker-id", &id.to_string()])
+        .args(extra)
         .args(["--first", &first.to_string(), "--scenes", &scenes.to_string(), "--seed", "9"])
         .args(["--config", config.to_str().unwrap()])
         .stderr(Stdio::piped())
@@ -74,7 +79,7 @@ fn worker(service: &str, id: u32, first: u64, scenes: u64, config: &Path) -> Chi
 
 /// Scene id → how many times it appears in the committed `table`. Opens every file (an
 /// unreadable one fails the test).
-fn scene_counts(root: &Path, table: &str) -> BTreeMap<u64, usize> {
+pub(crate) fn scene_counts(root: &Path, table: &str) -> BTreeMap<u64, usize> {
     let mut counts = BTreeMap::new();
     for f in parquet_files_under(&root.join(table)) {
         let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&f).unwrap())
@@ -146,7 +151,9 @@ fn issue_5_several_workers_deliver_every_scene_exactly_once() {
 fn issue_5_aggregator_killed_mid_stream_recovers_exactly_once() {
     let Case { dir, config, svc, out } = case("kill");
     let mut agg = aggregator(&out, &svc, None, 120);
-    let w = worker(&svc, 1, 0, 200, &config);
+    // This run's worker does not wait for acknowledgements (a worker that does resends on
+    // its own: tests/integration/acks.rs); the recovery by re-publishing is tested here.
+    let w = worker_with(&svc, 1, 0, 200, &config, &["--no-acks"]);
     // Let some commits happen, then SIGKILL the aggregator mid-stream.
     let start = Instant::now();
     while scene_counts(&out, "scenes").len() < 32 {
@@ -230,7 +237,7 @@ fn issue_4_replayed_prediction_logs_score_like_the_live_worker() {
     let svc = service("replay");
     let agg = aggregator(&replayed, &svc, Some(20), 120);
     let w = tessera()
-        .args(["worker", "replay", logs.join("predictions").to_str().unwrap(), "--service", &svc])
+        .args(["worker", "replay", "--data", logs.join("predictions").to_str().unwrap(), "--service", &svc])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
@@ -272,14 +279,19 @@ fn issue_4_a_bad_log_is_refused_with_its_name() {
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("x.tpl"), b"PAR1 not a log").unwrap();
     let svc = service("badlog");
-    let o = tessera().args(["worker", "replay", dir.to_str().unwrap(), "--service", &svc]).output().unwrap();
+    let o = tessera()
+        .args(["worker", "replay", "--data", dir.to_str().unwrap(), "--service", &svc])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success());
     assert!(err.contains("x.tpl") && err.contains("not a Tessera prediction log"), "{err}");
     let empty = dir.join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let o =
-        tessera().args(["worker", "replay", empty.to_str().unwrap(), "--service", &svc]).output().unwrap();
+    let o = tessera()
+        .args(["worker", "replay", "--data", empty.to_str().unwrap(), "--service", &svc])
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&o.stderr).contains("holds no prediction logs"));
     std::fs::remove_dir_all(&dir).unwrap();
 }

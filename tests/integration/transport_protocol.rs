@@ -241,6 +241,7 @@ fn issue_15_1_the_transport_spec_is_what_the_code_opens() {
         assert_eq!(spec.as_u64(), Some(*code as u64), "transport constant #{i}: spec {spec} vs code {code}");
     }
     assert_eq!(ps["enable_safe_overflow"], o.enable_safe_overflow);
+    issue_16_acks_section_matches(&t["acks"], &config, &named);
     assert_eq!(named(&t["connected"]["name"]), o.connected_service_name);
     assert_eq!(named(&t["event"]["name"]), o.service_name);
     let md = transport_md();
@@ -451,4 +452,63 @@ fn issue_15_12_an_aggregator_without_access_to_shared_memory_says_so() {
     assert!(log.contains("run every process of the pipeline as the user"), "{log}");
     assert!(!log.contains("InternalError"), "{log}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 16.1: the `acks` part of the transport section is what the code opens and writes
+/// (service options, event id, wire-format offsets and sizes).
+fn issue_16_acks_section_matches(a: &Value, config: &TransportConfig, named: &dyn Fn(&Value) -> String) {
+    use tessera_transport::ack::{ACK_MAGIC, ACK_VERSION, AckEntry, AckStatus, encode, encoded_len};
+    let o = config.service_options();
+    assert!(a.is_object(), "the transport section has an acks part");
+    assert_eq!(named(&a["name"]), o.ack_service_name);
+    assert_eq!(a["enable_safe_overflow"], o.ack_enable_safe_overflow);
+    assert_eq!(a["magic"].as_str().unwrap().as_bytes(), &ACK_MAGIC.to_le_bytes());
+    let numbers = [
+        (&a["max_publishers"], o.ack_max_publishers),
+        (&a["max_subscribers"], o.ack_max_subscribers),
+        (&a["subscriber_max_buffer_size"], o.ack_subscriber_max_buffer_size),
+        (&a["subscriber_max_borrowed_samples"], o.ack_subscriber_max_borrowed_samples),
+        (&a["history_size"], o.ack_history_size),
+        (&a["max_nodes"], o.max_nodes),
+        (&a["initial_max_slice_len"], o.ack_max_slice_len),
+        (&a["commit_requested_event"], tessera_transport::event_ids::COMMIT_REQUESTED),
+        (&a["heartbeat_ms"], tessera_aggregate::ack::HEARTBEAT.as_millis() as usize),
+        (&a["version"], ACK_VERSION as usize),
+        (&a["header_size"], tessera_transport::ACK_HEADER_LEN),
+        (&a["entry_size"], tessera_transport::ACK_ENTRY_LEN),
+        (&a["max_entries"], tessera_transport::ACK_MAX_ENTRIES),
+    ];
+    for (i, (spec, code)) in numbers.iter().enumerate() {
+        assert_eq!(spec.as_u64(), Some(*code as u64), "acks constant #{i}: spec {spec} vs code {code}");
+    }
+    // Every field's offset, checked against bytes the encoder wrote.
+    let e = AckEntry {
+        origin: 0x0102 << 64 | 0x0304,
+        worker_id: 7,
+        status: AckStatus::Duplicate,
+        first_sequence: 9,
+        count: 3,
+    };
+    let mut buf = vec![0xFF; encoded_len(1)];
+    encode(0xABCD, 5, &[e], &mut buf);
+    let field = |list: &Value, name: &str| {
+        let f =
+            list.as_array().unwrap().iter().find(|f| f["name"] == name).unwrap_or_else(|| panic!("{name}"));
+        f["offset"].as_u64().unwrap() as usize
+    };
+    let u64_at = |at: usize| u64::from_le_bytes(buf[at..at + 8].try_into().unwrap());
+    let u32_at = |at: usize| u32::from_le_bytes(buf[at..at + 4].try_into().unwrap());
+    let h = &a["header"];
+    assert_eq!(u32_at(field(h, "magic")), ACK_MAGIC);
+    assert_eq!(u32_at(field(h, "entry_count")), 1);
+    assert_eq!(u64_at(field(h, "instance")), 0xABCD);
+    assert_eq!(u64_at(field(h, "number")), 5);
+    let en = &a["entry"];
+    let base = tessera_transport::ACK_HEADER_LEN;
+    let at = base + field(en, "origin");
+    assert_eq!(u128::from_le_bytes(buf[at..at + 16].try_into().unwrap()), e.origin);
+    assert_eq!(u64_at(base + field(en, "first_sequence")), 9);
+    assert_eq!(u32_at(base + field(en, "worker_id")), 7);
+    assert_eq!(u32_at(base + field(en, "count")), 3);
+    assert_eq!(buf[base + field(en, "status")], AckStatus::Duplicate as u8);
 }

@@ -226,7 +226,7 @@ def tessera_run(tessera, root, halves, n, run, roll, timeout):
     service = f"pyb{os.getpid()}r{run}"
     agg = [tessera, "aggregate", "--out", str(out), "--service", service, "--expect", str(n),
            "--roll-scenes", str(roll)]
-    workers = [[tessera, "worker", "--service", service, "--worker-id", str(w), "replay", str(d)]
+    workers = [[tessera, "worker", "--service", service, "--worker-id", str(w), "replay", "--data", str(d)]
                for w, d in enumerate(halves)]
     secs, cpu = timed_pipeline(agg, "aggregate:", workers, {}, f"; {n} scenes committed", root,
                                f"tessera-{run}", timeout)

@@ -206,6 +206,10 @@ pub struct Committed {
     pub scenes: u64,
     /// Bytes written.
     pub bytes: u64,
+    /// The model version of its scenes (one partition: one version).
+    pub model_version: String,
+    /// Its scenes, for acknowledgements.
+    pub scene_ids: Vec<u64>,
 }
 
 /// A partition's scenes since its last commit: the files they are being encoded into, and
@@ -508,7 +512,9 @@ impl Dataset {
         }
         let scenes = p.keys.len() as u64;
         let commit = self.log.next_commit();
-        let model = std::mem::take(&mut p.model_version);
+        let model_version = std::mem::take(&mut p.model_version);
+        let model = model_version.clone();
+        let scene_ids = p.keys.clone();
         let record = CommitRecord::new(
             commit,
             files,
@@ -522,7 +528,7 @@ impl Dataset {
             s.publish()?;
         }
         self.committed_scenes += scenes;
-        Ok(Committed { commit, scenes, bytes })
+        Ok(Committed { commit, scenes, bytes, model_version, scene_ids })
     }
 }
 

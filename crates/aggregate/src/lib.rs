@@ -30,6 +30,7 @@
 //!   (`tessera aggregate --repair`) forgets such commits so that their scenes can be sent
 //!   again.
 
+pub mod ack;
 mod commit_log;
 mod content;
 mod dataset;

@@ -33,6 +33,7 @@ use tessera_transport::{
     ReceiveError, ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, TransportConfig,
 };
 
+use crate::ack::{AckHandle, AckHook, Acks};
 use crate::dataset::{Dataset, DatasetConfig, DatasetError, Recovery};
 use crate::keys::SceneKeys;
 use crate::scored::Recycler;
@@ -138,10 +139,15 @@ struct Loop {
     last_scene: Instant,
     last_status: Instant,
     stop: Option<StopReason>,
+    /// Records every copy for acknowledgements (when they are on).
+    acks: Option<AckHandle>,
 }
 
 impl Loop {
     fn spawn(&mut self, scene: ReceivedScene) {
+        if let Some(acks) = &self.acks {
+            acks.received(&scene);
+        }
         for (scene_id, model_version) in self.forget.try_iter() {
             self.seen.remove(scene_id, &model_version); // refused by the scorer: a corrected resend is welcome
         }
@@ -251,11 +257,15 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
     // workers: memory stays flat and nothing accepted is dropped.
     let (tx, rx) = bounded(WRITER_BACKLOG);
     let (forget_tx, forget) = unbounded();
+    let (hook, ack_handle) = match config.transport.acks.enabled {
+        true => Acks::open(&config.transport).map(|(a, h)| (AckHook(Some(a)), Some(h)))?,
+        false => (AckHook(None), None),
+    };
     let writer = {
         let (counters, recycler) = (Arc::clone(&counters), recycler.clone());
         std::thread::Builder::new()
             .name("tessera-writer".into())
-            .spawn(move || writer(dataset, rx, forget_tx, &counters, &recycler))
+            .spawn(move || writer(dataset, rx, forget_tx, &counters, &recycler, hook))
             .expect("the writer thread starts")
     };
     let now = Instant::now();
@@ -274,6 +284,7 @@ pub fn run(config: AggregateConfig, on_status: &mut dyn FnMut(&Status)) -> Resul
         last_scene: now,
         last_status: now,
         stop: None,
+        acks: ack_handle,
     };
     let received = receive(&config, &mut l, &writer, on_status);
     if matches!(l.stop, Some(StopReason::Interrupted | StopReason::Terminated)) {
@@ -323,6 +334,11 @@ fn receive(
                     }
                 }
                 SceneEvent::Tick => {}
+                SceneEvent::CommitRequested => {
+                    if let Some(acks) = &l.acks {
+                        acks.request_commit();
+                    }
+                }
             }
             if writer.is_finished() {
                 return ControlFlow::Break(()); // it failed: `run` reports why

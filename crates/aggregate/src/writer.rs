@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 
+use crate::ack::{AckHook, CopyOutcome};
 use crate::dataset::{Added, Dataset, DatasetError, compare};
 use crate::keys::Content;
 use crate::scored::{Recycler, ScoredScene};
@@ -51,8 +52,13 @@ pub struct CopyOf {
 
 impl CopyOf {
     /// Logs and counts the copy against the one accepted first (`None`: that one was
-    /// refused by the scorer).
-    fn resolve(&self, first: Option<Content>, counters: &Counters) {
+    /// refused by the scorer), and tells `acks`.
+    fn resolve(&self, first: Option<Content>, counters: &Counters, acks: &mut AckHook) {
+        let outcome = self.log(first, counters);
+        acks.copy(self.scene_id, &self.model_version, self.worker, self.sequence, outcome);
+    }
+
+    fn log(&self, first: Option<Content>, counters: &Counters) -> CopyOutcome {
         let CopyOf { scene_id, model_version, worker, sequence, hash } = self;
         match first.map(|f| (f, compare(f, *hash))) {
             Some((first, Added::Conflict { .. })) => {
@@ -64,6 +70,7 @@ impl CopyOf {
                     first.worker,
                     first.hash
                 );
+                CopyOutcome::Conflict
             }
             Some((first, _)) => {
                 counters.duplicates.fetch_add(1, Ordering::Relaxed);
@@ -76,6 +83,7 @@ impl CopyOf {
                     "scene {scene_id} (model {model_version}) from worker {worker}, sequence {sequence}: \
                      dropped as a duplicate of the copy accepted from {from}"
                 );
+                CopyOutcome::Duplicate
             }
             None => {
                 counters.duplicates.fetch_add(1, Ordering::Relaxed);
@@ -83,6 +91,7 @@ impl CopyOf {
                     "scene {scene_id} (model {model_version}) from worker {worker}, sequence {sequence}: \
                      dropped as a duplicate of a copy the scorer refused; send it again if it is corrected"
                 );
+                CopyOutcome::OfRefused
             }
         }
     }
@@ -163,11 +172,15 @@ pub fn writer(
     forget: Sender<(u64, String)>,
     counters: &Counters,
     recycler: &Recycler,
+    mut acks: AckHook,
 ) -> Result<(), DatasetError> {
     let mut copies = Copies::default();
-    let result = write_loop(&mut dataset, &rx, &forget, counters, recycler, &mut copies);
+    let result = write_loop(&mut dataset, &rx, &forget, counters, recycler, &mut copies, &mut acks);
     // Unblock anyone waiting for the writer, whatever happened.
     counters.handled.store(u64::MAX, Ordering::Release);
+    if result.is_ok() {
+        acks.finish();
+    }
     result
 }
 
@@ -178,12 +191,19 @@ struct Copies(HashMap<(u64, String), Vec<CopyOf>>);
 
 impl Copies {
     /// Resolves the copies waiting for `(scene_id, model_version)` against its first copy.
-    fn resolve(&mut self, scene_id: u64, model_version: &str, first: Option<Content>, counters: &Counters) {
+    fn resolve(
+        &mut self,
+        scene_id: u64,
+        model_version: &str,
+        first: Option<Content>,
+        counters: &Counters,
+        acks: &mut AckHook,
+    ) {
         if self.0.is_empty() {
             return;
         }
         for copy in self.0.remove(&(scene_id, model_version.to_owned())).unwrap_or_default() {
-            copy.resolve(first, counters);
+            copy.resolve(first, counters, acks);
         }
     }
 }
@@ -195,9 +215,14 @@ fn write_loop(
     counters: &Counters,
     recycler: &Recycler,
     copies: &mut Copies,
+    acks: &mut AckHook,
 ) -> Result<(), DatasetError> {
     loop {
-        let next = match dataset.next_due() {
+        let due = match (dataset.next_due(), acks.deadline()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        let next = match due {
             Some(due) => rx.recv_deadline(due),
             None => rx.recv().map_err(|_| RecvTimeoutError::Disconnected),
         };
@@ -208,6 +233,8 @@ fn write_loop(
                 let added = dataset.add_scored(&scene, now)?;
                 if added == Added::Accepted {
                     counters.accepted.fetch_add(1, Ordering::Relaxed);
+                    let h = &scene.header;
+                    acks.accepted(h.scene_id, &scene.model_version, h.worker_id, h.sequence);
                 } else {
                     counters.dropped.fetch_add(1, Ordering::Release);
                     let h = &scene.header;
@@ -218,37 +245,45 @@ fn write_loop(
                         sequence: h.sequence,
                         hash: scene.content_hash,
                     };
-                    copy.resolve(dataset.content(h.scene_id, &scene.model_version), counters);
+                    copy.resolve(dataset.content(h.scene_id, &scene.model_version), counters, acks);
                 }
                 let first = dataset.content(scene.scene_id(), &scene.model_version);
-                copies.resolve(scene.scene_id(), &scene.model_version, first, counters);
+                copies.resolve(scene.scene_id(), &scene.model_version, first, counters, acks);
                 recycler.give(scene);
             }
             Ok(Scored::Refused { scene_id, model_version, problem }) => {
                 counters.refused.fetch_add(1, Ordering::Release);
                 tracing::warn!("scene {scene_id} (model {model_version}) refused by the scorer: {problem}");
-                copies.resolve(scene_id, &model_version, dataset.content(scene_id, &model_version), counters);
+                acks.refused(scene_id, &model_version);
+                let first = dataset.content(scene_id, &model_version);
+                copies.resolve(scene_id, &model_version, first, counters, acks);
                 let _ = forget.send((scene_id, model_version));
             }
             Ok(Scored::Copy(copy)) => match dataset.content(copy.scene_id, &copy.model_version) {
-                Some(first) => copy.resolve(Some(first), counters),
+                Some(first) => copy.resolve(Some(first), counters, acks),
                 None => copies.0.entry((copy.scene_id, copy.model_version.clone())).or_default().push(copy),
             },
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => break,
         }
-        dataset.commit_due(now)?;
+        let mut committed = dataset.commit_due(now)?;
+        if acks.take_commit_request() {
+            committed.extend(dataset.commit_all()?); // a worker waits for acknowledgements
+        }
         publish(dataset, counters);
+        acks.committed(&committed);
+        acks.flush(Instant::now(), !committed.is_empty());
         if handled {
             counters.handled.fetch_add(1, Ordering::Release);
         }
     }
     // Every first copy has reached the writer by now (each scoring task sends one message).
     for copy in std::mem::take(&mut copies.0).into_values().flatten() {
-        copy.resolve(None, counters);
+        copy.resolve(None, counters, acks);
     }
-    dataset.commit_all()?;
+    let committed = dataset.commit_all()?;
     publish(dataset, counters);
+    acks.committed(&committed);
     Ok(())
 }
 

@@ -60,7 +60,66 @@ pub struct TransportConfig {
     /// Subscriber tick in milliseconds, default 500: dead-node cleanup, reconnection, and an
     /// idle event for the caller.
     pub tick_ms: u64,
+    // ---- commit acknowledgements (h-acks): begin ----
+    /// Commit acknowledgements (`schemas/transport.md`, "Acknowledgements"): off by default
+    /// in the library; the `tessera` commands turn them on (`--no-acks` turns them off).
+    pub acks: AckConfig,
+    // ---- commit acknowledgements (h-acks): end ----
 }
+
+// ---- commit acknowledgements (h-acks): begin ----
+/// How acknowledgements of durable commits flow back from the aggregator to the workers.
+/// All fields have defaults; unknown fields are refused.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AckConfig {
+    /// Whether this process takes part: an aggregator publishes acknowledgements after every
+    /// durable commit; a publisher keeps every scene until it is acknowledged, resends it
+    /// when an aggregator (re)appears, and [`crate::ScenePublisher::wait_acked`] waits for
+    /// them. Default `false` in the library.
+    pub enabled: bool,
+    /// A publisher's buffer of scenes sent but not acknowledged, in bytes (header + payload
+    /// of each), default 512 MiB (about 1,090 standard scenes). When it is full, sending
+    /// waits for acknowledgements (back-pressure, never loss); past half of it the publisher
+    /// asks the aggregator to commit early.
+    pub unacked_bytes: usize,
+    /// A scene still unacknowledged this long after its last send is sent again (an
+    /// acknowledgement lost to the ack service's overflow), in milliseconds, default 60,000.
+    /// A new aggregator instance triggers a resend of everything at once.
+    pub resend_ms: u64,
+    /// Longest a publisher waits for room in its buffer, and `wait_acked`'s default, in
+    /// milliseconds, default 120,000.
+    pub timeout_ms: u64,
+    /// Acknowledgement messages queued per worker, default 16; the oldest is overwritten
+    /// when a worker does not read them (safe overflow on: the aggregator never waits).
+    pub buffer: usize,
+}
+
+impl Default for AckConfig {
+    fn default() -> Self {
+        Self { enabled: false, unacked_bytes: 512 << 20, resend_ms: 60_000, timeout_ms: 120_000, buffer: 16 }
+    }
+}
+
+impl AckConfig {
+    /// [`Self::timeout_ms`] as a duration.
+    pub fn timeout(&self) -> Duration {
+        Duration::from_millis(self.timeout_ms)
+    }
+
+    /// [`Self::resend_ms`] as a duration.
+    pub fn resend_interval(&self) -> Duration {
+        Duration::from_millis(self.resend_ms)
+    }
+}
+
+/// Entries of one acknowledgement message at most (more are split over several messages).
+pub const ACK_MAX_ENTRIES: usize = 1024;
+/// Bytes of an acknowledgement message's header.
+pub const ACK_HEADER_LEN: usize = 32;
+/// Bytes of one acknowledgement entry.
+pub const ACK_ENTRY_LEN: usize = 40;
+// ---- commit acknowledgements (h-acks): end ----
 
 impl Default for TransportConfig {
     fn default() -> Self {
@@ -74,6 +133,7 @@ impl Default for TransportConfig {
             overflow: Overflow::Backpressure,
             publish_timeout_ms: 30_000,
             tick_ms: 500,
+            acks: AckConfig::default(),
         }
     }
 }
@@ -91,6 +151,10 @@ pub mod event_ids {
     /// On the `connected` service: a subscriber has just updated its connections, so every
     /// publisher registered before that is connected to it.
     pub const CONNECTED: usize = 1;
+    // ---- commit acknowledgements (h-acks) ----
+    /// A publisher waits for acknowledgements (its buffer is half full, or it is finishing):
+    /// the aggregator commits what it holds now instead of at the next roll.
+    pub const COMMIT_REQUESTED: usize = 5;
 }
 
 /// The exact iceoryx2 options every process passes, derived from a [`TransportConfig`].
@@ -131,6 +195,25 @@ pub struct ServiceOptions {
     pub max_slice_len: usize,
     /// Publisher `max_loaned_samples`.
     pub max_loaned_samples: usize,
+    // ---- commit acknowledgements (h-acks): begin ----
+    /// Name of the acknowledgement publish-subscribe service (the aggregator publishes,
+    /// workers subscribe; payload `[u8]`, no user header).
+    pub ack_service_name: String,
+    /// Its `max_publishers` (one per aggregator: `max_subscribers`).
+    pub ack_max_publishers: usize,
+    /// Its `max_subscribers` (one per worker: `max_publishers`).
+    pub ack_max_subscribers: usize,
+    /// Its `subscriber_max_buffer_size` ([`AckConfig::buffer`]).
+    pub ack_subscriber_max_buffer_size: usize,
+    /// Its `subscriber_max_borrowed_samples`.
+    pub ack_subscriber_max_borrowed_samples: usize,
+    /// Its `history_size` (0).
+    pub ack_history_size: usize,
+    /// Its `enable_safe_overflow` (true: the aggregator never waits for a worker).
+    pub ack_enable_safe_overflow: bool,
+    /// Its publisher's `initial_max_slice_len` (header + [`ACK_MAX_ENTRIES`] entries).
+    pub ack_max_slice_len: usize,
+    // ---- commit acknowledgements (h-acks): end ----
 }
 
 impl TransportConfig {
@@ -164,12 +247,22 @@ impl TransportConfig {
             ("max_in_flight", self.max_in_flight as u64),
             ("publish_timeout_ms", self.publish_timeout_ms),
             ("tick_ms", self.tick_ms),
+            ("acks.resend_ms", self.acks.resend_ms),
+            ("acks.timeout_ms", self.acks.timeout_ms),
+            ("acks.buffer", self.acks.buffer as u64),
         ];
         if let Some((field, _)) = counts.iter().find(|(_, v)| *v == 0) {
             return Err(TransportConfigError::Zero { field });
         }
         if self.max_slice_len < tessera_message::SECTION_ALIGN {
             return Err(TransportConfigError::SliceTooSmall { max_slice_len: self.max_slice_len });
+        }
+        let one = self.max_slice_len + tessera_message::HEADER_SIZE;
+        if self.acks.unacked_bytes < one {
+            return Err(TransportConfigError::UnackedTooSmall {
+                unacked_bytes: self.acks.unacked_bytes,
+                need: one,
+            });
         }
         Ok(())
     }
@@ -195,6 +288,14 @@ impl TransportConfig {
             event_ids: [SENT, PUBLISHER_CREATED, PUBLISHER_DROPPED, PUBLISHER_DEAD],
             max_slice_len: self.max_slice_len,
             max_loaned_samples: 2,
+            ack_service_name: format!("{}/predictions/acks", self.service),
+            ack_max_publishers: self.max_subscribers,
+            ack_max_subscribers: self.max_publishers,
+            ack_subscriber_max_buffer_size: self.acks.buffer,
+            ack_subscriber_max_borrowed_samples: 2,
+            ack_history_size: 0,
+            ack_enable_safe_overflow: true,
+            ack_max_slice_len: ACK_HEADER_LEN + ACK_MAX_ENTRIES * ACK_ENTRY_LEN,
         }
     }
 }

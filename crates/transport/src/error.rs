@@ -28,6 +28,16 @@ pub enum TransportConfigError {
         /// The value given.
         max_slice_len: usize,
     },
+    /// `acks.unacked_bytes` cannot hold one scene of `max_slice_len` payload bytes.
+    #[error(
+        "acks.unacked_bytes {unacked_bytes} cannot hold one largest scene ({need} bytes: max_slice_len + header)"
+    )]
+    UnackedTooSmall {
+        /// The value given.
+        unacked_bytes: usize,
+        /// Bytes of the largest scene with its header.
+        need: usize,
+    },
 }
 
 impl ErrorDomain for TransportConfigError {
@@ -213,6 +223,79 @@ pub enum SendError {
         #[source]
         source: Source,
     },
+    /// With acknowledgements on: the buffer of unacknowledged scenes stayed full for the
+    /// whole `acks.timeout_ms` (no aggregator committed them); the scene was not sent.
+    #[error(
+        "scene {scene_id}: {unacked} scenes ({bytes} bytes, limit {limit}) stayed unacknowledged for          {waited:?}; first: {first}"
+    )]
+    BufferFull {
+        /// The scene.
+        scene_id: u64,
+        /// Scenes in the buffer.
+        unacked: usize,
+        /// Their bytes.
+        bytes: usize,
+        /// `acks.unacked_bytes`.
+        limit: usize,
+        /// How long the send waited.
+        waited: Duration,
+        /// The oldest unacknowledged scenes.
+        first: String,
+    },
+    /// Resending a buffered scene could not loan a sample.
+    #[error("resending a buffered scene: {0}")]
+    Resend(#[from] LoanError),
+}
+
+/// [`crate::ScenePublisher::wait_acked`] failed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum AckError {
+    /// Acknowledgements are off for this publisher (`acks.enabled = false`): nothing can be
+    /// waited for.
+    #[error("acknowledgements are off for this publisher (acks.enabled = false)")]
+    Disabled,
+    /// Scenes stayed unacknowledged for the whole timeout (no aggregator committed them:
+    /// none running, or it keeps failing), or some were refused.
+    #[error(
+        "{unacked} scene(s) unacknowledged after {waited:?}{}{}",
+        list(", first", first_unacked), refused_text(*refused, first_refused)
+    )]
+    Incomplete {
+        /// Scenes not acknowledged.
+        unacked: usize,
+        /// The oldest of them (up to 10).
+        first_unacked: Vec<crate::SceneRef>,
+        /// Scenes refused by the aggregator (a conflict, the scorer).
+        refused: u64,
+        /// The first of them (up to 10).
+        first_refused: Vec<crate::SceneRef>,
+        /// How long it waited.
+        waited: Duration,
+    },
+}
+
+fn list(what: &str, scenes: &[crate::SceneRef]) -> String {
+    if scenes.is_empty() {
+        return String::new();
+    }
+    let names: Vec<String> = scenes.iter().map(|s| s.to_string()).collect();
+    format!("{what}: {}", names.join(", "))
+}
+
+fn refused_text(refused: u64, first: &[crate::SceneRef]) -> String {
+    match refused {
+        0 => String::new(),
+        n => format!("; {n} refused by the aggregator (a conflict or the scorer){}", list(", first", first)),
+    }
+}
+
+impl ErrorDomain for AckError {
+    fn domain(&self) -> Domain {
+        match self {
+            AckError::Disabled => Domain::User,
+            AckError::Incomplete { .. } => Domain::External,
+        }
+    }
 }
 
 impl ErrorDomain for SendError {

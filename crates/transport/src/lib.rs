@@ -31,10 +31,18 @@
 //! The typestate `LoanedScene` → `FilledScene` makes "send a sample whose header was never
 //! written" a compile error (see [`publisher`]).
 //!
+//! **Durable means acknowledged.** With [`AckConfig::enabled`], the aggregator tells every
+//! worker, after each durable commit, which of its scenes are committed ([`ack`], a second,
+//! lossy service); the publisher keeps every scene until then, bounded in bytes, resends
+//! what a killed aggregator lost, and [`ScenePublisher::wait_acked`] waits for the last one
+//! ([`acked`]).
+//!
 //! A worker that replays prediction logs instead of running a model is part of the transport
 //! too ([`replay`]): it reads each record straight into its loan and knows which failures
 //! skip a record, which skip the rest of a log and which stop.
 
+pub mod ack;
+pub mod acked;
 mod config;
 mod error;
 pub mod publisher;
@@ -44,11 +52,18 @@ mod sequence;
 mod service;
 mod subscriber;
 pub mod synthetic;
+mod unacked;
 
-pub use config::{Overflow, ServiceOptions, TransportConfig, event_ids};
-pub use error::{LoanError, OpenError, ReceiveError, SendError, Source, TransportConfigError};
+pub use ack::{AckEntry, AckPublisher, AckStatus};
+pub use acked::AckReport;
+pub use config::{
+    ACK_ENTRY_LEN, ACK_HEADER_LEN, ACK_MAX_ENTRIES, AckConfig, Overflow, ServiceOptions, TransportConfig,
+    event_ids,
+};
+pub use error::{AckError, LoanError, OpenError, ReceiveError, SendError, Source, TransportConfigError};
 pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
 pub use read_loan::ReadLoanError;
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
 pub use service::Ipc;
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};
+pub use unacked::{AckCounts, SceneRef};

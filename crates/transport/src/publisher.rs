@@ -28,7 +28,7 @@
 //! # Ok(()) }
 //! ```
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::mem::MaybeUninit;
 use std::time::{Duration, Instant};
 
@@ -68,8 +68,10 @@ pub struct ScenePublisher {
     opened: Opened,
     worker_id: u32,
     next_sequence: Cell<u64>,
-    timeout: Duration,
+    pub(crate) timeout: Duration,
     max_slice_len: usize,
+    /// Commit acknowledgements, when enabled (see [`crate::acked`]).
+    pub(crate) acks: Option<RefCell<crate::acked::AckState>>,
 }
 
 /// What a successful send did.
@@ -88,6 +90,10 @@ pub struct SendReport {
     /// Whether the wake-up notification went out. The scene was delivered either way; a
     /// subscriber without a notification picks it up on its next tick.
     pub notified: bool,
+    /// With acknowledgements on: no aggregator took the scene yet (none is running, or it
+    /// stalled or died); it is kept in the publisher's buffer and sent when one appears.
+    /// `sequence` is then meaningless and `delivered` 0.
+    pub buffered: bool,
 }
 
 /// A loaned sample being written. Reach the sections through [`LoanedScene::encoder`];
@@ -126,8 +132,8 @@ impl<'a> LoanedBytes<'a> {
 /// A sample with its header written: ready to send.
 #[derive(Debug)]
 pub struct FilledScene<'a> {
-    publisher: &'a ScenePublisher,
-    sample: SampleMut<Ipc, [u8], WireHeader>,
+    pub(crate) publisher: &'a ScenePublisher,
+    pub(crate) sample: SampleMut<Ipc, [u8], WireHeader>,
 }
 
 impl ScenePublisher {
@@ -170,7 +176,14 @@ impl ScenePublisher {
         drain(&connected);
         let notifier =
             opened.events.notifier_builder().create().map_err(fail(&o.service_name, "notifier"))?;
+        let acks = match config.acks.enabled {
+            true => {
+                Some(RefCell::new(crate::acked::AckState::open(&opened, config, publisher.id().value())?))
+            }
+            false => None,
+        };
         Ok(Self {
+            acks,
             publisher,
             notifier,
             connected,
@@ -370,7 +383,23 @@ impl FilledScene<'_> {
     /// receive) cannot take a scene once its buffer is full; iceoryx2 then drops the scene
     /// instead of waiting. `send` resends it until the publish timeout, from a new loan
     /// holding the same bytes (see `ScenePublisher::reloan`).
-    pub fn send(mut self) -> Result<SendReport, SendError> {
+    ///
+    /// With acknowledgements on ([`crate::AckConfig::enabled`]) the scene is first copied
+    /// into the publisher's buffer of unacknowledged scenes (waiting, up to
+    /// [`crate::AckConfig::timeout_ms`], for room: back-pressure, never loss), and a send that
+    /// reaches no aggregator is not an error: the scene stays buffered
+    /// ([`SendReport::buffered`]) and goes out when one appears. See
+    /// [`ScenePublisher::wait_acked`].
+    pub fn send(self) -> Result<SendReport, SendError> {
+        if self.publisher.acks.is_some() {
+            return self.send_acked();
+        }
+        self.deliver(false)
+    }
+
+    /// The send itself. With `rollback`, a send that reached no subscriber gives its
+    /// sequence number back (the next send takes it: no gap at the aggregator).
+    pub(crate) fn deliver(mut self, rollback: bool) -> Result<SendReport, SendError> {
         let p = self.publisher;
         let sequence = p.next_sequence.get();
         p.next_sequence.set(sequence + 1);
@@ -394,7 +423,16 @@ impl FilledScene<'_> {
             match result {
                 Ok(delivered) if delivered >= subscribers => {
                     let notified = p.notify();
-                    return Ok(SendReport { scene_id, sequence, delivered, waited, attempts, notified });
+                    let buffered = false;
+                    return Ok(SendReport {
+                        scene_id,
+                        sequence,
+                        delivered,
+                        waited,
+                        attempts,
+                        notified,
+                        buffered,
+                    });
                 }
                 Ok(0) if waited < p.timeout => {
                     p.notify(); // wakes the subscriber, which connects when it receives
@@ -423,6 +461,9 @@ impl FilledScene<'_> {
             }
         };
         let cleaned = p.cleanup_dead_nodes();
+        if rollback && matches!(error, SendError::NoSubscriber { .. } | SendError::Timeout { .. }) {
+            p.next_sequence.set(sequence);
+        }
         tracing::warn!(worker = p.worker_id, cleaned, "{error}");
         Err(error)
     }
@@ -459,7 +500,12 @@ impl ScenePublisher {
     }
 
     fn notify(&self) -> bool {
-        match self.notifier.notify_with_custom_event_id(EventId::new(event_ids::SENT)) {
+        self.notify_event(event_ids::SENT)
+    }
+
+    /// Notifies event `id` on the prediction event service; false (logged) if it failed.
+    pub(crate) fn notify_event(&self, id: usize) -> bool {
+        match self.notifier.notify_with_custom_event_id(EventId::new(id)) {
             Ok(_) => true,
             Err(e) => {
                 tracing::warn!(worker = self.worker_id, "wake-up notification failed: {e}");

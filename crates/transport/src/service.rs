@@ -115,19 +115,26 @@ pub(crate) fn node_failure(
     fail(service, "node")(e)
 }
 
+/// Creates a node named `node_name` with the prefix of `o` (which also removes the resources
+/// of dead nodes).
+pub(crate) fn open_node(o: &ServiceOptions, node_name: &str) -> Result<Node<Ipc>, OpenError> {
+    let name = o.service_name.as_str();
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(o.prefix.as_bytes()).map_err(fail(name, "prefix"))?;
+    NodeBuilder::new()
+        .name(&NodeName::new(node_name).map_err(fail(name, "node name"))?)
+        .config(&cfg)
+        .create::<Ipc>()
+        .map_err(|e| node_failure(name, e, &iceoryx2_dirs(&cfg), accessible))
+}
+
 /// Creates a node named `node_name` and opens (or creates) both services with the options
 /// of `config`. Creating the node also removes the resources of dead nodes.
 pub(crate) fn open(config: &TransportConfig, node_name: &str) -> Result<Opened, OpenError> {
     config.validate()?;
     let o = config.service_options();
     let name = o.service_name.as_str();
-    let mut cfg = Config::default();
-    cfg.global.prefix = FileName::new(o.prefix.as_bytes()).map_err(fail(name, "prefix"))?;
-    let node = NodeBuilder::new()
-        .name(&NodeName::new(node_name).map_err(fail(name, "node name"))?)
-        .config(&cfg)
-        .create::<Ipc>()
-        .map_err(|e| node_failure(name, e, &iceoryx2_dirs(&cfg), accessible))?;
+    let node = open_node(&o, node_name)?;
     let service_name = ServiceName::new(name).map_err(fail(name, "service name"))?;
     let pubsub = node
         .service_builder(&service_name)

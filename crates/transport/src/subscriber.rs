@@ -32,6 +32,9 @@ pub enum SceneEvent {
     /// The tick passed (dead nodes were cleaned up). Lets the caller check its own stop
     /// conditions while no scene arrives.
     Tick,
+    /// A publisher waits for acknowledgements (`event_ids::COMMIT_REQUESTED`): commit what
+    /// is pending now. Reported once per wake-up that saw one or more requests.
+    CommitRequested,
 }
 
 /// How [`SceneSubscriber::run`] ended.
@@ -77,6 +80,8 @@ pub struct SubscriberStats {
     pub drains_max_borrows: u64,
     /// Drains that ended because no in-flight slot was freed within a tick.
     pub drains_slot_timeout: u64,
+    /// Wake-ups that carried a publisher's commit request.
+    pub commit_requests: u64,
 }
 
 /// Listener passes per wake-up at most (see `State::drain_listener`); each pass that finds
@@ -194,6 +199,8 @@ struct State {
     stats: SubscriberStats,
     tick: Duration,
     stop: bool,
+    /// A commit request arrived and is not yet reported.
+    commit_requested: bool,
 }
 
 /// The aggregator's subscriber: receives every worker's scenes.
@@ -233,6 +240,7 @@ impl SceneSubscriber {
             stats: SubscriberStats::default(),
             tick: config.tick(),
             stop: false,
+            commit_requested: false,
         };
         let mut this = Self { ports: Ports { subscriber, listener, confirm, opened }, state };
         this.state.cleanup(&this.ports);
@@ -329,6 +337,7 @@ impl State {
     fn on_notification(&mut self, ports: &Ports, on_event: Callback<'_>) -> Result<(), ReceiveError> {
         self.stats.notifications += 1;
         self.drain_listener(ports);
+        self.report_commit_request(on_event);
         self.drain(ports, on_event).map(drop)
     }
 
@@ -339,6 +348,7 @@ impl State {
         self.update_connections(ports);
         // Re-arms the listener if iceoryx2's race left it deaf (see `drain_listener`).
         self.drain_listener(ports);
+        self.report_commit_request(on_event);
         let received = self.drain(ports, on_event)?;
         if received > 0 {
             // Reached by the tick before a wake-up did; see `SubscriberStats::received_on_tick`.
@@ -369,6 +379,7 @@ impl State {
             let drained = ports.listener.try_wait(|e| match e.id.as_value() {
                 event_ids::PUBLISHER_CREATED => created = true,
                 event_ids::PUBLISHER_DEAD => died += e.count,
+                event_ids::COMMIT_REQUESTED => self.commit_requested = true,
                 _ => {}
             });
             match drained {
@@ -387,6 +398,13 @@ impl State {
         if created {
             // Connect to the new publisher before it can fill our buffer unconnected.
             self.update_connections(ports);
+        }
+    }
+
+    fn report_commit_request(&mut self, on_event: Callback<'_>) {
+        if std::mem::take(&mut self.commit_requested) && !self.stop {
+            self.stats.commit_requests += 1;
+            self.emit(on_event, SceneEvent::CommitRequested);
         }
     }
 

@@ -310,6 +310,7 @@ pub fn collect(
                 }
                 SceneEvent::Rejected(e) => r.rejected.push(e),
                 SceneEvent::Sequence(e) => r.sequence_events.push(e),
+                SceneEvent::CommitRequested => {}
                 SceneEvent::Tick => {
                     r.ticks += 1;
                     return ControlFlow::Break(()); // let the outer loop look at the subscriber

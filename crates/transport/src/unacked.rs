@@ -1,0 +1,294 @@
+//! A publisher's scenes sent but not yet acknowledged (pure: no I/O, no clock of its own).
+//!
+//! Each entry holds a copy of the scene's header and payload — the one form every worker can
+//! resend, a PyTorch worker included (it cannot produce a scene again from a key). The buffer
+//! is bounded in bytes (header + payload of every entry); [`Unacked::fits`] says whether one
+//! more scene fits, and the publisher waits for acknowledgements until it does.
+//!
+//! A resent scene is byte-identical but takes a **new sequence number**, so that each
+//! publisher's numbers stay consecutive and the aggregator's sequence tracker sees neither a
+//! gap nor a repeat. An entry remembers every number it was sent under: an acknowledgement of
+//! any of them (a late one for an earlier copy included) settles it.
+
+use std::collections::{BTreeMap, HashMap};
+use std::time::{Duration, Instant};
+
+use tessera_message::{HEADER_SIZE, PredictionHeader};
+
+use crate::ack::{AckEntry, AckStatus};
+
+/// A scene the publisher reports on: its id and the sequence numbers it was sent under.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SceneRef {
+    /// The scene.
+    pub scene_id: u64,
+    /// Every sequence number it was sent under (empty: never delivered).
+    pub sequences: Vec<u64>,
+}
+
+impl std::fmt::Display for SceneRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.sequences.as_slice() {
+            [] => write!(f, "scene {} (never delivered)", self.scene_id),
+            [s] => write!(f, "scene {} (sequence {s})", self.scene_id),
+            s => write!(f, "scene {} (sequences {s:?})", self.scene_id),
+        }
+    }
+}
+
+#[derive(Debug)]
+struct Entry {
+    header: PredictionHeader,
+    payload: Vec<u8>,
+    sequences: Vec<u64>,
+    /// When it was last delivered (`None`: it must be sent, or sent again).
+    last_sent: Option<Instant>,
+    /// The aggregator instance known when it was last delivered (0: none known yet).
+    instance: u64,
+}
+
+/// Outcome counts of the acknowledgements applied so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AckCounts {
+    /// Scenes acknowledged as committed.
+    pub committed: u64,
+    /// Scenes acknowledged as duplicates of committed ones.
+    pub duplicates: u64,
+    /// Scenes refused (conflict, scorer).
+    pub refused: u64,
+}
+
+/// Refused scenes kept by name (the rest are counted).
+const REFUSED_KEPT: usize = 64;
+/// Payload buffers kept for reuse (a fresh one costs page faults on every byte).
+const SPARE_BUFFERS: usize = 32;
+
+/// The buffer (see the module docs).
+#[derive(Debug)]
+pub(crate) struct Unacked {
+    entries: BTreeMap<u64, Entry>,
+    by_sequence: HashMap<u64, u64>,
+    bytes: usize,
+    limit: usize,
+    next_id: u64,
+    spare: Vec<Vec<u8>>,
+    counts: AckCounts,
+    refused: Vec<SceneRef>,
+}
+
+impl Unacked {
+    /// An empty buffer of at most `limit` bytes.
+    pub fn new(limit: usize) -> Self {
+        Self {
+            entries: BTreeMap::new(),
+            by_sequence: HashMap::new(),
+            bytes: 0,
+            limit,
+            next_id: 0,
+            spare: Vec::new(),
+            counts: AckCounts::default(),
+            refused: Vec::new(),
+        }
+    }
+
+    fn cost(payload_len: usize) -> usize {
+        payload_len + HEADER_SIZE
+    }
+
+    /// Whether a scene of `payload_len` bytes fits now (always when the buffer is empty).
+    pub fn fits(&self, payload_len: usize) -> bool {
+        self.entries.is_empty() || self.bytes + Self::cost(payload_len) <= self.limit
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.bytes
+    }
+
+    /// The bound.
+    pub fn limit(&self) -> usize {
+        self.limit
+    }
+
+    /// Scenes held.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether every scene is settled.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Outcomes so far.
+    pub fn counts(&self) -> AckCounts {
+        self.counts
+    }
+
+    /// The refused scenes (the first [`REFUSED_KEPT`]).
+    pub fn refused(&self) -> &[SceneRef] {
+        &self.refused
+    }
+
+    /// Keeps a copy of a scene, not yet delivered; returns its entry id.
+    pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8]) -> u64 {
+        let mut copy = self.spare.pop().unwrap_or_default();
+        copy.clear();
+        copy.extend_from_slice(payload);
+        self.bytes += Self::cost(payload.len());
+        let id = self.next_id;
+        self.next_id += 1;
+        let entry =
+            Entry { header: *header, payload: copy, sequences: Vec::new(), last_sent: None, instance: 0 };
+        self.entries.insert(id, entry);
+        id
+    }
+
+    /// Records that entry `id` was delivered as `sequence` at `now` to aggregator `instance`.
+    pub fn sent(&mut self, id: u64, sequence: u64, now: Instant, instance: u64) {
+        if let Some(e) = self.entries.get_mut(&id) {
+            e.sequences.push(sequence);
+            e.last_sent = Some(now);
+            e.instance = instance;
+            self.by_sequence.insert(sequence, id);
+        }
+    }
+
+    /// The header and payload of entry `id`, to send again.
+    pub fn get(&self, id: u64) -> Option<(&PredictionHeader, &[u8])> {
+        self.entries.get(&id).map(|e| (&e.header, e.payload.as_slice()))
+    }
+
+    /// Applies an acknowledgement of this publisher's scenes; returns how many it settled.
+    pub fn ack(&mut self, a: &AckEntry) -> usize {
+        let mut settled = 0;
+        for s in a.first_sequence..a.first_sequence.saturating_add(u64::from(a.count)) {
+            let Some(id) = self.by_sequence.remove(&s) else { continue };
+            let Some(e) = self.entries.remove(&id) else { continue };
+            for other in &e.sequences {
+                self.by_sequence.remove(other);
+            }
+            self.bytes -= Self::cost(e.payload.len());
+            match a.status {
+                AckStatus::Committed => self.counts.committed += 1,
+                AckStatus::Duplicate => self.counts.duplicates += 1,
+                AckStatus::Refused => {
+                    self.counts.refused += 1;
+                    if self.refused.len() < REFUSED_KEPT {
+                        self.refused.push(SceneRef { scene_id: e.header.scene_id, sequences: e.sequences });
+                    }
+                }
+            }
+            if self.spare.len() < SPARE_BUFFERS {
+                self.spare.push(e.payload);
+            }
+            settled += 1;
+        }
+        settled
+    }
+
+    /// A new aggregator instance appeared: every entry last delivered to another one is due
+    /// again (what a killed aggregator held uncommitted is gone). So are entries delivered
+    /// before any instance was known: they may have gone to one that died before its first
+    /// heartbeat reached this publisher (if they went to this one, the resend is a duplicate,
+    /// acknowledged with the scene). Returns how many became due.
+    pub fn new_instance(&mut self, instance: u64) -> usize {
+        let mut n = 0;
+        for e in self.entries.values_mut() {
+            if e.last_sent.is_some() && e.instance != instance {
+                e.last_sent = None;
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Entries to send now, oldest first: never delivered, or delivered more than `resend`
+    /// ago without an acknowledgement.
+    pub fn due(&self, now: Instant, resend: Duration) -> Vec<u64> {
+        self.entries
+            .iter()
+            .filter(|(_, e)| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
+            .map(|(&id, _)| id)
+            .collect()
+    }
+
+    /// Whether some entry is due now (see [`Self::due`]), cheaply.
+    pub fn any_due(&self, now: Instant, resend: Duration) -> bool {
+        self.entries.values().any(|e| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
+    }
+
+    /// The first `n` unsettled scenes, oldest first.
+    pub fn first(&self, n: usize) -> Vec<SceneRef> {
+        self.entries
+            .values()
+            .take(n)
+            .map(|e| SceneRef { scene_id: e.header.scene_id, sequences: e.sequences.clone() })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header(scene_id: u64) -> PredictionHeader {
+        let mut h = PredictionHeader::zeroed();
+        h.scene_id = scene_id;
+        h
+    }
+
+    fn ack(status: AckStatus, first: u64, count: u32) -> AckEntry {
+        AckEntry { origin: 1, worker_id: 1, status, first_sequence: first, count }
+    }
+
+    #[test]
+    fn the_bound_counts_header_and_payload_and_always_admits_one_scene() {
+        let mut u = Unacked::new(2 * (100 + HEADER_SIZE));
+        assert!(u.fits(10_000), "an empty buffer takes any scene");
+        u.insert(&header(1), &[1; 100]);
+        assert!(u.fits(100));
+        assert!(!u.fits(101));
+        u.insert(&header(2), &[2; 100]);
+        assert_eq!((u.len(), u.bytes()), (2, 2 * (100 + HEADER_SIZE)));
+        assert!(!u.fits(1));
+    }
+
+    #[test]
+    fn an_ack_of_any_sequence_a_scene_was_sent_under_settles_it_once() {
+        let t0 = Instant::now();
+        let mut u = Unacked::new(1 << 20);
+        let a = u.insert(&header(10), &[0; 8]);
+        let b = u.insert(&header(11), &[0; 8]);
+        u.sent(a, 0, t0, 7);
+        u.sent(b, 1, t0, 7);
+        u.sent(a, 2, t0, 9); // resent to instance 9 under a new number
+        assert_eq!(u.get(a).map(|(h, p)| (h.scene_id, p.len())), Some((10, 8)));
+        assert_eq!(u.ack(&ack(AckStatus::Committed, 0, 1)), 1, "the first copy's ack settles it");
+        assert_eq!(u.ack(&ack(AckStatus::Duplicate, 2, 1)), 0, "the resend's ack finds nothing left");
+        assert_eq!(u.ack(&ack(AckStatus::Refused, 1, 5)), 1);
+        assert!(u.is_empty());
+        assert_eq!(u.bytes(), 0);
+        assert_eq!(u.counts(), AckCounts { committed: 1, duplicates: 0, refused: 1 });
+        assert_eq!(u.refused(), &[SceneRef { scene_id: 11, sequences: vec![1] }]);
+    }
+
+    #[test]
+    fn a_new_instance_makes_what_others_may_have_held_due_and_the_interval_the_rest() {
+        let t0 = Instant::now();
+        let resend = Duration::from_secs(10);
+        let mut u = Unacked::new(1 << 20);
+        let ids: Vec<u64> = (0..4).map(|i| u.insert(&header(i), &[0; 4])).collect();
+        u.sent(ids[0], 0, t0, 0); // before any heartbeat
+        u.sent(ids[1], 1, t0, 5);
+        u.sent(ids[2], 2, t0, 6);
+        // ids[3] never delivered
+        assert_eq!(u.due(t0, resend), vec![ids[3]]);
+        assert_eq!(u.new_instance(6), 2, "the ones sent to instance 5 and to none known");
+        assert_eq!(u.due(t0, resend), vec![ids[0], ids[1], ids[3]]);
+        assert!(u.any_due(t0, resend));
+        assert_eq!(u.due(t0 + resend, resend), ids, "after the interval, everything unacknowledged");
+        assert_eq!(u.first(2).iter().map(|s| s.scene_id).collect::<Vec<_>>(), vec![0, 1]);
+        assert_eq!(u.first(1)[0].to_string(), "scene 0 (sequence 0)");
+    }
+}
