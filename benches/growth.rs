@@ -42,7 +42,7 @@ fn main() -> Result<()> {
             })
             .collect();
         let out = root.0.join(format!("dataset-{n}"));
-        let m = support::e2e(&out, &format!("growth{}n{n}", std::process::id()), n, &workers, timeout)?;
+        let m = support::e2e(&out, &format!("growth{}n{n}", std::process::id()), n, &workers, timeout, true)?;
         let per_scene_us = m.secs * 1e6 / n as f64;
         println!(
             "{n:>9} scenes: {:8.1} s, {per_scene_us:7.1} µs/scene, aggregator peak RSS {:6.0} MiB, dataset {:7.0} MiB",

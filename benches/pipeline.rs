@@ -9,6 +9,9 @@
 //! * End to end: `tessera aggregate --expect N` is started and, once it prints its first
 //!   status line (its subscriber is up), the clock starts and both workers are spawned; the
 //!   clock stops when the aggregator exits. Three runs, median.
+//! * Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
+//!   second until every scene is durable and every worker could exit knowing it — the last
+//!   worker's exit with acknowledgements, the aggregator's without (`E2e::durable_secs`).
 //! * Scoring alone: the same messages read from the logs into memory, then
 //!   `decode` + `Scorer::score_into` on the rayon pool (both cores). Three runs, median.
 //! * Per core: `score_into` single-threaded over the same messages, full scenes and anchors
@@ -69,14 +72,15 @@ fn e2e_run(
     n: usize,
     run: usize,
     timeout: Duration,
+    acks: bool,
 ) -> Result<support::E2e> {
-    let service = format!("bench{}r{run}", std::process::id());
-    let out = root.join(format!("dataset-{run}"));
+    let service = format!("bench{}r{run}{}", std::process::id(), if acks { "a" } else { "n" });
+    let out = root.join(format!("dataset-{run}-{acks}"));
     let workers: Vec<Vec<String>> = halves
         .iter()
         .map(|d| vec!["replay".to_owned(), "--data".to_owned(), d.display().to_string()])
         .collect();
-    let m = support::e2e(&out, &service, n as u64, &workers, timeout)?;
+    let m = support::e2e(&out, &service, n as u64, &workers, timeout, acks)?;
     let _ = std::fs::remove_dir_all(&out);
     Ok(m)
 }
@@ -207,8 +211,18 @@ fn main() -> Result<()> {
     // rusage), scoring alone's (this process's).
     let (mut e2e, mut alone) = (Vec::new(), Vec::new());
     let (mut agg_cpu, mut workers_cpu, mut alone_cpu) = (Vec::new(), Vec::new(), Vec::new());
+    // Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
+    // second until every scene is durable and every worker knows it (see `E2e::durable_secs`).
+    let (mut acks_on, mut acks_off) = (Vec::new(), Vec::new());
     for run in 0..RUNS {
-        let m = e2e_run(&root_path, &halves, n, run, timeout)?;
+        let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
+        acks_off.push(n as f64 / off.durable_secs);
+        let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
+        acks_on.push(n as f64 / m.durable_secs);
+        println!(
+            "run {run}: durable and known {:>7.0} scenes/s with acknowledgements, {:>7.0} without",
+            acks_on[run], acks_off[run]
+        );
         e2e.push(n as f64 / m.secs);
         agg_cpu.push(m.aggregator_cpu * 1e3 / n as f64);
         workers_cpu.push(m.workers_cpu * 1e3 / n as f64);
@@ -220,6 +234,15 @@ fn main() -> Result<()> {
             e2e[run], m.secs, agg_cpu[run], workers_cpu[run], alone[run], alone_cpu[run]
         );
     }
+    let (on_m, off_m) = (median(acks_on.clone()), median(acks_off.clone()));
+    result(
+        json!({"bench": "pipeline", "what": "acks_scenes_per_s", "on_runs": acks_on, "off_runs": acks_off,
+        "on": on_m, "off": off_m, "cost": 1.0 - on_m / off_m}),
+    );
+    result(
+        json!({"target": "acknowledgement cost (1 - on/off)", "value": 1.0 - on_m / off_m, "goal": "<= 0.05",
+        "ok": 1.0 - on_m / off_m <= 0.05}),
+    );
     let (e2e_m, alone_m) = (median(e2e.clone()), median(alone.clone()));
     result(json!({"bench": "pipeline", "what": "end_to_end_scenes_per_s", "runs": e2e, "median": e2e_m}));
     result(
@@ -273,6 +296,10 @@ fn main() -> Result<()> {
     println!(
         "| end to end: 2 replay workers -> iceoryx2 -> aggregate -> Parquet | {e2e_m:.0} | {:.2} (target >= 0.80) |",
         e2e_m / alone_m
+    );
+    println!(
+        "| until durable and acknowledged: commit acknowledgements on / off | {on_m:.0} / {off_m:.0} | cost {:.1} % (target <= 5 %) |",
+        100.0 * (1.0 - on_m / off_m)
     );
     println!();
     println!("| CPU per scene (median of {RUNS} runs) | ms | vs scoring alone |");

@@ -48,6 +48,11 @@ pub fn python() -> String {
 pub struct E2e {
     /// Seconds from the workers' start to the aggregator's exit (everything committed).
     pub secs: f64,
+    /// Seconds from the workers' start until every scene is committed *and* every worker
+    /// knows it could exit: the aggregator's exit without acknowledgements; the last
+    /// worker's exit with them (a worker exits only once all its scenes are acknowledged;
+    /// the aggregator then lingers a moment for the last acknowledgements to be read).
+    pub durable_secs: f64,
     /// The aggregator's peak resident memory (`VmHWM`), bytes.
     pub peak_rss: u64,
     /// Bytes of the committed dataset.
@@ -101,11 +106,20 @@ pub fn dir_bytes(dir: &Path) -> u64 {
 /// its first status line (its subscriber is up) the clock starts and `workers` (`tessera
 /// worker …` argument lists, `--service` added) are spawned; the clock stops when the
 /// aggregator exits with every scene committed.
-pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: Duration) -> Result<E2e> {
+pub fn e2e(
+    out: &Path,
+    service: &str,
+    n: u64,
+    workers: &[Vec<String>],
+    timeout: Duration,
+    acks: bool,
+) -> Result<E2e> {
+    let no_acks: &[&str] = if acks { &[] } else { &["--no-acks"] };
     let mut agg = Command::new(TESSERA)
         .args(["aggregate", "--out"])
         .arg(out)
         .args(["--service", service, "--expect", &n.to_string(), "--roll-scenes", "1024"])
+        .args(no_acks)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -143,6 +157,7 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
         children.push(
             Command::new(TESSERA)
                 .args(["worker", "--service", service, "--worker-id", &w.to_string()])
+                .args(no_acks)
                 .args(args)
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
@@ -154,10 +169,12 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
     // Children's CPU is counted as they are reaped: the aggregator first, then the workers.
     let cpu_before = children_cpu();
     let mut peak_rss = 0;
+    let mut workers_done = vec![None; workers.len()];
     let status = loop {
         if let Some(hwm) = vm_hwm(agg_pid) {
             peak_rss = peak_rss.max(hwm);
         }
+        note_workers(&mut workers_done, &mut children[1..], t0)?;
         if let Some(s) = children[0].try_wait()? {
             break s;
         }
@@ -172,14 +189,20 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
     reader.join().expect("stderr reader");
     lines.extend(rx.try_iter());
     // The workers are done once the aggregator has everything; reap them (bounded).
-    for c in children[1..].iter_mut() {
-        let until = Instant::now() + Duration::from_secs(10);
-        while c.try_wait()?.is_none() && Instant::now() < until {
-            std::thread::sleep(Duration::from_millis(5));
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        note_workers(&mut workers_done, &mut children[1..], t0)?;
+        if workers_done.iter().all(Option::is_some) || Instant::now() >= until {
+            break;
         }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    for c in children[1..].iter_mut() {
         let _ = c.kill();
         let _ = c.wait();
     }
+    let workers_secs = workers_done.iter().map(|d| d.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
+    let durable_secs = if acks { workers_secs } else { secs };
     let cpu_after = children_cpu();
     let last = lines.last().cloned().unwrap_or_default();
     if !status.success() || !last.contains(&format!("; {n} scenes committed")) {
@@ -187,11 +210,22 @@ pub fn e2e(out: &Path, service: &str, n: u64, workers: &[Vec<String>], timeout: 
     }
     Ok(E2e {
         secs,
+        durable_secs,
         peak_rss,
         dataset_bytes: dir_bytes(out),
         aggregator_cpu: cpu_aggregated - cpu_before,
         workers_cpu: cpu_after - cpu_aggregated,
     })
+}
+
+/// Records when each of `children` exited (seconds since `t0`).
+fn note_workers(done: &mut [Option<f64>], children: &mut [std::process::Child], t0: Instant) -> Result<()> {
+    for (done, c) in done.iter_mut().zip(children.iter_mut()) {
+        if done.is_none() && c.try_wait()?.is_some() {
+            *done = Some(t0.elapsed().as_secs_f64());
+        }
+    }
+    Ok(())
 }
 
 /// Prints a machine-readable result line for `benches/report.py`: `RESULT {json}`.

@@ -2,6 +2,10 @@
 
     PYTHONPATH=python .venv/bin/python python/examples/pytorch_style_worker.py --service tessera --scenes 20
 
+Like ``tessera worker``, it exits 0 only once the aggregator acknowledged every scene as
+committed (``--no-acks`` turns that off), and after ``--ack-timeout`` seconds exits 1 naming
+the scenes still unacknowledged. ``--worker`` is a deprecated alias of ``--worker-id``.
+
 The "model" returns what a P&P network produces per scene: a sigmoid anchor map (C, R, W),
 post-NMS detections with K mixture weights (softmax) and a predicted loss, and a scene
 embedding. With torch, write into the loaned views instead of numpy temporaries, e.g.
@@ -16,7 +20,7 @@ import time
 import numpy as np
 
 import iceoryx2 as iox2
-from tessera_worker import STANDARD, SceneMeta, ScenePublisher, TransportConfig, TransportError
+from tessera_worker import STANDARD, AckConfig, SceneMeta, ScenePublisher, TransportConfig, TransportError
 
 
 class StandInModel:
@@ -51,16 +55,24 @@ class StandInModel:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--service", default="tessera")
-    ap.add_argument("--worker", type=int, default=100)
+    ap.add_argument("--worker-id", "--worker", dest="worker_id", type=int, default=100,
+                    help="this worker's id (--worker is a deprecated alias)")
     ap.add_argument("--scenes", type=int, default=20)
+    ap.add_argument("--first", type=int, default=0, help="first scene index")
+    ap.add_argument("--no-acks", action="store_true", help="do not wait for commit acknowledgements")
+    ap.add_argument("--ack-timeout", type=float, default=120.0, help="seconds to wait for the last acknowledgements")
+    ap.add_argument("--publish-timeout", type=float, default=30.0, help="seconds one delivery waits")
+    ap.add_argument("--quiet", action="store_true", help="no line per scene")
     a = ap.parse_args()
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
 
-    publisher = ScenePublisher(TransportConfig(service=a.service), worker_id=a.worker)
-    model = StandInModel(seed=a.worker, k=STANDARD.mixture_modes)
-    for i in range(a.scenes):
+    acks = AckConfig(enabled=not a.no_acks, timeout_ms=max(1, int(a.ack_timeout * 1000)))
+    config = TransportConfig(service=a.service, acks=acks, publish_timeout_ms=max(1, int(a.publish_timeout * 1000)))
+    publisher = ScenePublisher(config, worker_id=a.worker_id)
+    model = StandInModel(seed=a.worker_id, k=STANDARD.mixture_modes)
+    for i in range(a.first, a.first + a.scenes):
         out = model(STANDARD.num_detections)
-        meta = SceneMeta(scene_id=(a.worker << 40) | i, log_id=1, timestamp_us=int(time.time() * 1e6),
+        meta = SceneMeta(scene_id=(a.worker_id << 40) | i, log_id=1, timestamp_us=int(time.time() * 1e6),
                          model_version="pnp-standin-v1", extent=(-50.0, 50.0, -40.0, 40.0))
         loaned = publisher.loan(meta, STANDARD)            # zeroed shared memory, sized for the scene
         loaned.anchors[:] = out["anchors"]                 # (3, 200, 200) float32, straight into shm
@@ -72,7 +84,15 @@ def main() -> int:
         except TransportError as e:
             print(f"scene {i}: {e}", file=sys.stderr)
             return 1
-        print(f"scene {i}: sequence {report.sequence}, waited {report.waited_s * 1e3:.2f} ms")
+        if not a.quiet:
+            print(f"scene {i}: sequence {report.sequence}, waited {report.waited_s * 1e3:.2f} ms")
+    if not a.no_acks:
+        try:
+            counts = publisher.wait_acked(a.ack_timeout)
+        except TransportError as e:
+            print(f"worker {a.worker_id}: {e}", file=sys.stderr)
+            return 1
+        print(f"worker {a.worker_id}: every scene acknowledged: {counts}", file=sys.stderr)
     return 0
 
 

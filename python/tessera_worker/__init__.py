@@ -7,7 +7,7 @@ bounded wait, ``layout`` for the message layout, ``config`` for the service opti
 must match the Rust processes.
 """
 
-from .config import TransportConfig
+from .config import AckConfig, TransportConfig
 from .layout import (
     HEADER_SIZE,
     HEADER_TYPE_NAME,
@@ -21,6 +21,8 @@ from .layout import (
     detection_dtype,
 )
 from .publisher import (
+    AckBufferFullError,
+    AckTimeoutError,
     FilledScene,
     LoanedScene,
     NoSubscriberError,
@@ -32,6 +34,7 @@ from .publisher import (
 )
 
 __all__ = [
+    "AckBufferFullError", "AckConfig", "AckTimeoutError",
     "HEADER_SIZE", "HEADER_TYPE_NAME", "MAGIC", "SCHEMA_VERSION", "STANDARD",
     "FilledScene", "Layout", "LoanedScene", "NoSubscriberError", "PredictionHeader", "SceneDims",
     "SceneMeta", "SceneTooLargeError", "ScenePublisher", "SendReport", "SendTimeoutError",

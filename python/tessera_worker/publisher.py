@@ -21,14 +21,24 @@ loans a new sample and copies the undelivered one into it; an undelivered sample
 back in this publisher's pool untouched (only this publisher writes its data segment), and
 usually the new loan *is* that chunk, so the copy is skipped. Keep one subscriber per
 service (the default): a scene that reached one of two subscribers is resent to both.
+
+Commit acknowledgements (``TransportConfig(acks=AckConfig(enabled=True))``, as the Rust
+publisher; ``schemas/transport.md``, "Acknowledgements"): ``send()`` keeps a copy of every
+scene (bounded by ``acks.unacked_bytes``; when full, it waits for acknowledgements), a send
+that reaches no aggregator keeps the scene instead of raising, every send reads the
+acknowledgements for this publisher, a new aggregator instance makes everything sent to an
+earlier one go out again (under new sequence numbers), and ``wait_acked()`` returns once every
+scene is durable or raises ``AckTimeoutError`` naming the rest.
 """
 
 from __future__ import annotations
 
 import ctypes
+import struct
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Optional
+from typing import Dict, List, Optional, Tuple
 
 import iceoryx2 as iox2
 import numpy as np
@@ -52,6 +62,114 @@ class SendTimeoutError(TransportError):
 
 class SceneTooLargeError(ValueError):
     """The scene's payload exceeds ``max_slice_len``."""
+
+
+class AckTimeoutError(TransportError):
+    """Scenes stayed unacknowledged (or were refused by the aggregator); the message names them."""
+
+
+class AckBufferFullError(TransportError):
+    """The buffer of unacknowledged scenes stayed full for ``acks.timeout_ms``."""
+
+
+ACK_MAGIC = int.from_bytes(b"TACK", "little")
+ACK_COMMITTED, ACK_DUPLICATE, ACK_REFUSED = 1, 2, 3
+_ACK_HEADER = struct.Struct("<IHHII QQ")
+_ACK_ENTRY = struct.Struct("<QQQII B7x")
+
+
+def decode_acks(data: bytes) -> Tuple[int, List[Tuple[int, int, int, int, int]]]:
+    """(instance, [(origin, first_sequence, worker_id, count, status)]) of one ack message."""
+    if len(data) < _cfg.ACK_HEADER_LEN:
+        raise ValueError(f"acknowledgement message of {len(data)} bytes is too short")
+    magic, version, _flags, count, _res, instance, _number = _ACK_HEADER.unpack_from(data, 0)
+    if magic != ACK_MAGIC or version != 1:
+        raise ValueError(f"not an acknowledgement message (magic {magic:#x}, version {version})")
+    need = _cfg.ACK_HEADER_LEN + count * _cfg.ACK_ENTRY_LEN
+    if len(data) < need:
+        raise ValueError(f"acknowledgement message of {len(data)} bytes, {need} announced")
+    entries = []
+    for i in range(count):
+        lo, hi, first, worker, n, status = _ACK_ENTRY.unpack_from(data, _cfg.ACK_HEADER_LEN + i * _cfg.ACK_ENTRY_LEN)
+        entries.append(((hi << 64) | lo, first, worker, n, status))
+    return instance, entries
+
+
+class _Unacked:
+    """Scenes sent (or kept) and not acknowledged: header bytes, payload copy, sequences."""
+
+    def __init__(self, limit: int):
+        self.limit, self.bytes = limit, 0
+        self.entries: "OrderedDict[int, dict]" = OrderedDict()
+        self.by_seq: Dict[int, int] = {}
+        self.next_id = 0
+        self.committed = self.duplicates = self.refused = 0
+        self.refused_scenes: List[str] = []
+
+    def fits(self, n: int) -> bool:
+        return not self.entries or self.bytes + n + HEADER_SIZE <= self.limit
+
+    def insert(self, header: bytes, scene_id: int, payload: bytes) -> int:
+        i = self.next_id
+        self.next_id += 1
+        self.entries[i] = {"header": header, "scene": scene_id, "payload": payload, "seqs": [], "sent": None,
+                           "instance": 0}
+        self.bytes += len(payload) + HEADER_SIZE
+        return i
+
+    def sent(self, i: int, seq: int, instance: int) -> None:
+        e = self.entries.get(i)
+        if e is not None:
+            e["seqs"].append(seq)
+            e["sent"], e["instance"] = time.monotonic(), instance
+            self.by_seq[seq] = i
+
+    def ack(self, first: int, count: int, status: int) -> None:
+        for s in range(first, first + count):
+            i = self.by_seq.pop(s, None)
+            e = self.entries.pop(i, None) if i is not None else None
+            if e is None:
+                continue
+            for o in e["seqs"]:
+                self.by_seq.pop(o, None)
+            self.bytes -= len(e["payload"]) + HEADER_SIZE
+            if status == ACK_REFUSED:
+                self.refused += 1
+                if len(self.refused_scenes) < 64:
+                    self.refused_scenes.append(_name(e))
+            elif status == ACK_DUPLICATE:
+                self.duplicates += 1
+            else:
+                self.committed += 1
+
+    def new_instance(self, instance: int) -> int:
+        n = 0
+        for e in self.entries.values():
+            if e["sent"] is not None and e["instance"] != instance:
+                e["sent"], n = None, n + 1
+        return n
+
+    def due(self, resend_s: float) -> List[int]:
+        now = time.monotonic()
+        return [i for i, e in self.entries.items() if e["sent"] is None or now - e["sent"] >= resend_s]
+
+    def first(self, n: int) -> List[str]:
+        return [_name(e) for _, e in zip(range(n), self.entries.values())]
+
+
+def _ack_bytes(sample) -> bytes:
+    """An ack sample's payload bytes (the header's entry count bounds what is read)."""
+    ptr = sample.payload_ptr() if callable(getattr(sample, "payload_ptr", None)) else sample.payload().as_ptr()
+    head = ctypes.string_at(ptr, _cfg.ACK_HEADER_LEN)
+    count = struct.unpack_from("<I", head, 8)[0]
+    return ctypes.string_at(ptr, _cfg.ACK_HEADER_LEN + min(count, _cfg.ACK_MAX_ENTRIES) * _cfg.ACK_ENTRY_LEN)
+
+
+def _name(e: dict) -> str:
+    seqs = e["seqs"]
+    if not seqs:
+        return f"scene {e['scene']} (never delivered)"
+    return f"scene {e['scene']} (sequence {seqs[0]})" if len(seqs) == 1 else f"scene {e['scene']} (sequences {seqs})"
 
 
 @dataclass(frozen=True)
@@ -108,6 +226,22 @@ def open_services(config: TransportConfig, node_name: str):
     return node, service, events, connected
 
 
+def open_ack_service(node, o):
+    """The acknowledgement service (``<service>/predictions/acks``) with exactly the Rust options."""
+    return (
+        node.service_builder(iox2.ServiceName.new(o["ack_service_name"]))
+        .publish_subscribe(iox2.Slice[ctypes.c_uint8])
+        .max_publishers(o["ack_max_publishers"])
+        .max_subscribers(o["ack_max_subscribers"])
+        .subscriber_max_buffer_size(o["ack_subscriber_max_buffer_size"])
+        .subscriber_max_borrowed_samples(o["ack_subscriber_max_borrowed_samples"])
+        .history_size(o["ack_history_size"])
+        .enable_safe_overflow(o["ack_enable_safe_overflow"])
+        .max_nodes(o["max_nodes"])
+        .open_or_create()
+    )
+
+
 def _event_value(activation) -> int:
     v = activation.id.as_value
     return v() if callable(v) else v
@@ -138,6 +272,102 @@ class ScenePublisher:
         self._connected.try_wait()  # confirmations so far predate this publisher
         self._notifier = events.notifier_builder().create()
         self._sent_event = iox2.EventId.new(_cfg.EVENT_SENT)
+        self._acks: Optional[_Unacked] = None
+        if config.acks.enabled:
+            self._ack_service = open_ack_service(self._node, o)
+            self._ack_sub = self._ack_service.subscriber_builder().create()
+            pid = self._publisher.id
+            self._origin = (pid() if callable(pid) else pid).value
+            self._acks = _Unacked(config.acks.unacked_bytes)
+            self._instance, self._link_down, self._last_request = 0, False, 0.0
+            self.resent = self.instances = 0
+
+    # ---- commit acknowledgements ----
+    def _read_acks(self) -> None:
+        while True:
+            sample = self._ack_sub.receive()
+            if sample is None:
+                return
+            data = _ack_bytes(sample)
+            sample.delete()
+            try:
+                instance, entries = decode_acks(data)
+            except ValueError:
+                continue
+            if instance != self._instance:
+                self.instances += 1
+                if self._instance != 0:
+                    self._acks.new_instance(instance)
+                self._instance, self._link_down = instance, False
+            for origin, first, _worker, count, status in entries:
+                if origin == self._origin:
+                    self._acks.ack(first, count, status)
+
+    def _request_commit(self, every_s: float) -> None:
+        now = time.monotonic()
+        if now - self._last_request >= every_s:
+            self._notifier.notify_with_custom_event_id(iox2.EventId.new(_cfg.EVENT_COMMIT_REQUESTED))
+            self._last_request = now
+
+    def _pump(self) -> None:
+        self._read_acks()
+        for i in self._acks.due(self.config.acks.resend_ms / 1000.0):
+            if self._link_down and self.subscribers == 0:
+                return
+            e = self._acks.entries.get(i)
+            if e is None:
+                continue
+            sample = self._publisher.loan_slice_uninit(len(e["payload"]))
+            ptr = sample.payload().as_ptr()
+            ctypes.memmove(ptr, e["payload"], len(e["payload"]))
+            header = PredictionHeader.from_buffer_copy(e["header"])
+            if not self._deliver_kept(i, FilledScene(self, sample, header, ptr, len(e["payload"]))):
+                return
+            self.resent += 1
+            self._read_acks()
+
+    def _deliver_kept(self, i: int, filled: "FilledScene") -> bool:
+        try:
+            report = filled._deliver(rollback=True)
+        except (NoSubscriberError, SendTimeoutError):
+            self._link_down = True
+            return False
+        self._acks.sent(i, report.sequence, self._instance)
+        self._link_down = False
+        return True
+
+    def unacked(self) -> int:
+        """Scenes sent (or kept) and not yet acknowledged."""
+        return len(self._acks.entries) if self._acks is not None else 0
+
+    def wait_acked(self, timeout_s: Optional[float] = None) -> dict:
+        """Waits until every scene sent is acknowledged as durable; raises ``AckTimeoutError``
+        naming the unacknowledged (or refused) scenes otherwise. Returns the counts."""
+        if self._acks is None:
+            raise RuntimeError("acknowledgements are off for this publisher (acks.enabled = False)")
+        timeout_s = self.config.acks.timeout_ms / 1000.0 if timeout_s is None else timeout_s
+        start = last_cleanup = time.monotonic()
+        while True:
+            self._pump()
+            now = time.monotonic()
+            if not self._acks.entries or now - start >= timeout_s:
+                break
+            self._request_commit(0.1)
+            if now - last_cleanup > 1.0:
+                self.cleanup_dead_nodes()
+                last_cleanup = now
+            time.sleep(0.002)
+        a = self._acks
+        if a.entries or a.refused:
+            msg = f"{len(a.entries)} scene(s) unacknowledged after {time.monotonic() - start:.3f}s"
+            if a.entries:
+                msg += ", first: " + ", ".join(a.first(10))
+            if a.refused:
+                msg += f"; {a.refused} refused by the aggregator (a conflict or the scorer), first: "
+                msg += ", ".join(a.refused_scenes[:10])
+            raise AckTimeoutError(msg)
+        return {"committed": a.committed, "duplicates": a.duplicates, "resent": self.resent,
+                "instances": self.instances}
 
     @property
     def subscribers(self) -> int:
@@ -234,6 +464,38 @@ class FilledScene:
         self._pub, self._sample, self._header, self._ptr, self._nbytes = pub, sample, header, ptr, nbytes
 
     def send(self) -> SendReport:
+        """Sends (see the module docs); with acknowledgements on, keeps a copy first."""
+        p = self._pub
+        if p._acks is None:
+            return self._deliver(rollback=False)
+        if self._sample is None:
+            raise RuntimeError("FilledScene.send() called twice")
+        start = time.monotonic()
+        while True:
+            p._pump()
+            if p._acks.fits(self._nbytes):
+                break
+            if time.monotonic() - start >= p.config.acks.timeout_ms / 1000.0:
+                raise AckBufferFullError(
+                    f"scene {self._header.scene_id}: {len(p._acks.entries)} scenes ({p._acks.bytes} bytes) stayed "
+                    f"unacknowledged for {time.monotonic() - start:.3f}s; first: {', '.join(p._acks.first(10))}")
+            p._request_commit(0.1)
+            time.sleep(0.002)
+        payload = ctypes.string_at(self._ptr, self._nbytes)
+        i = p._acks.insert(bytes(self._header), self._header.scene_id, payload)
+        if p._link_down and p.subscribers == 0:
+            if hasattr(self._sample, "delete"):
+                self._sample.delete()  # returned unsent; kept in the buffer
+            self._sample = None
+            return SendReport(self._header.scene_id, p.next_sequence, 0, time.monotonic() - start, 0)
+        delivered = p._deliver_kept(i, self)
+        if p._acks.bytes * 2 > p._acks.limit:
+            p._request_commit(0.2)
+        p._pump()
+        seq = p._acks.entries[i]["seqs"][-1] if delivered and i in p._acks.entries else p.next_sequence - 1
+        return SendReport(self._header.scene_id, seq, 1 if delivered else 0, time.monotonic() - start, 1)
+
+    def _deliver(self, rollback: bool) -> SendReport:
         p, sample = self._pub, self._sample
         if sample is None:
             raise RuntimeError("FilledScene.send() called twice")
@@ -269,6 +531,8 @@ class FilledScene:
                 last_cleanup = now
             if now >= deadline:
                 p.cleanup_dead_nodes()
+                if rollback:
+                    p.next_sequence = h.sequence  # nothing was delivered: no gap at the aggregator
                 what = f"scene {h.scene_id} (sequence {h.sequence})"
                 if want == 0:
                     raise NoSubscriberError(f"{what}: no subscriber connected within {p._timeout:.3f}s")

@@ -1,5 +1,7 @@
-//! Issue 16.1: commit acknowledgements end to end. Two workers publish overlapping ranges
-//! while a supervisor kill -9s the aggregator at seeded random points and restarts it; the
+//! Issue 16.1: commit acknowledgements end to end. Two Rust workers publish overlapping
+//! ranges, and a Python worker (`python/examples/pytorch_style_worker.py`, standard-size
+//! scenes) its own, while a supervisor kill -9s the aggregator at seeded random points and
+//! restarts it; the
 //! workers keep what is unacknowledged, resend it to each new aggregator, and exit 0 only
 //! once everything is committed. The dataset ends with every scene exactly once, and no
 //! range is re-published by hand.
@@ -13,7 +15,7 @@ use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::pipeline::scene_counts;
-use crate::util::{temp_dir, tessera};
+use crate::util::{python, repo_root, temp_dir, tessera};
 
 fn env_u64(name: &str, default: u64) -> u64 {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
@@ -56,6 +58,19 @@ fn worker(svc: &str, id: u32, first: u64, scenes: u64, config: &Path, ack_timeou
         .expect("worker starts")
 }
 
+/// The Python example worker (worker id 7): scenes `7 << 40 | i` for `i` in `0..scenes`.
+fn python_worker(svc: &str, scenes: u64, ack_timeout: u64) -> Child {
+    python()
+        .env("PYTHONPATH", repo_root().join("python"))
+        .arg(repo_root().join("python/examples/pytorch_style_worker.py"))
+        .args(["--service", svc, "--worker-id", "7", "--scenes", &scenes.to_string(), "--quiet"])
+        .args(["--publish-timeout", "1", "--ack-timeout", &ack_timeout.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python worker starts")
+}
+
 /// Waits for `child` until `deadline` (a watchdog: killed and failed after it).
 fn wait_until(mut child: Child, what: &str, deadline: Instant) -> Output {
     loop {
@@ -94,8 +109,12 @@ fn kill_run(name: &str, kills: usize, seed: u64) -> Soak {
     let per = 40 * kills as u64;
     let half = per / 2;
     let ack_timeout = 600 + 6 * kills as u64;
-    let workers =
-        [worker(&svc, 1, 0, per, &config, ack_timeout), worker(&svc, 2, half, per, &config, ack_timeout)];
+    let py_scenes = 5 * kills as u64;
+    let workers = [
+        worker(&svc, 1, 0, per, &config, ack_timeout),
+        worker(&svc, 2, half, per, &config, ack_timeout),
+        python_worker(&svc, py_scenes, ack_timeout),
+    ];
     for (k, ms) in points.iter().enumerate() {
         let mut agg = aggregator(&out, &svc, None);
         std::thread::sleep(Duration::from_millis(*ms));
@@ -115,25 +134,28 @@ fn kill_run(name: &str, kills: usize, seed: u64) -> Soak {
     for (i, w) in workers.into_iter().enumerate() {
         let o = wait_until(w, "worker", watchdog);
         let log = String::from_utf8_lossy(&o.stderr);
-        assert!(o.status.success(), "worker {}: {log}", i + 1);
+        assert!(o.status.success(), "worker #{i}: {log}");
         let line =
             log.lines().find(|l| l.contains("every scene acknowledged")).unwrap_or_else(|| panic!("{log}"));
-        resent.push(line.to_owned());
+        // The Python worker prints its counts as a dict; make its line read like the others.
+        resent.push(line.replace("'instances': 1}", " 1 aggregator instance(s)"));
     }
     let o = wait_until(agg, "the last aggregator", watchdog);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Every scene of the union exactly once, in every table; every file opens.
-    let total = half + per;
-    let expected: BTreeMap<u64, usize> = (0..total).map(|i| (i, 1)).collect();
+    let expected: BTreeMap<u64, usize> =
+        (0..half + per).chain((0..py_scenes).map(|i| 7 << 40 | i)).map(|i| (i, 1)).collect();
+    let total = expected.len() as u64;
     let scenes = scene_counts(&out, "scenes");
-    let missing: Vec<u64> = (0..total).filter(|i| !scenes.contains_key(i)).take(10).collect();
+    let missing: Vec<&u64> = expected.keys().filter(|i| !scenes.contains_key(i)).take(10).collect();
     let twice: Vec<(&u64, &usize)> = scenes.iter().filter(|(_, n)| **n > 1).take(10).collect();
     assert_eq!(scenes.len() as u64, total, "lost (first 10): {missing:?}; duplicated: {twice:?}");
     assert_eq!(scenes, expected, "scenes table: lost {missing:?}, duplicated {twice:?}");
     let regions = scene_counts(&out, "regions");
     assert_eq!(regions.len() as u64, total, "regions table covers every scene");
     assert!(regions.values().all(|&n| n == 400), "400 regions per scene, each once");
-    assert_eq!(scene_counts(&out, "detections").keys().max(), Some(&(total - 1)), "detections table reads");
+    let detections = scene_counts(&out, "detections");
+    assert!(detections.keys().all(|k| expected.contains_key(k)), "detections of known scenes only");
     std::fs::remove_dir_all(&dir).unwrap();
     Soak { kills, scenes: total, resent }
 }

@@ -255,6 +255,10 @@ fn issue_15_1_the_transport_spec_is_what_the_code_opens() {
         "Notify event 1 on the `S/predictions` event service, after every send",
         "A send that reaches 0\n   subscribers is a lost scene",
         "## 4. The connection handshake",
+        "## 8. Acknowledgements (optional)",
+        "| `enable_safe_overflow` | `true` |",
+        "notify event 5\n   (`COMMIT_REQUESTED`)",
+        "takes a **new sequence number**",
     ] {
         assert!(md.contains(stated), "schemas/transport.md states {stated:?}");
     }

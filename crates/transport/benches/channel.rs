@@ -362,6 +362,7 @@ fn run_iceoryx2(msg: &OwnedMessage, score: bool, warmup: u64, n: u64) -> Result<
             failure = Some(format!("sequence: {e:?}"));
             ControlFlow::Break(())
         }
+        SceneEvent::CommitRequested => ControlFlow::Continue(()),
         SceneEvent::Tick => {
             if let Some(status) = child.exited() {
                 failure = Some(format!("publisher exited early ({status})"));

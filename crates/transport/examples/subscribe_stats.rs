@@ -28,7 +28,7 @@ fn main() {
             SceneEvent::Scene(scene) => drop(scene),
             SceneEvent::Rejected(e) => println!("rejected: {e}"),
             SceneEvent::Sequence(e) => println!("sequence: {e:?}"),
-            SceneEvent::Tick => {}
+            SceneEvent::Tick | SceneEvent::CommitRequested => {}
         }
         let now = Instant::now();
         if now - last >= Duration::from_secs(1) {
