@@ -101,18 +101,19 @@ impl AckHandle {
     /// Records a received copy (call before it goes to scoring).
     pub fn received(&self, scene: &ReceivedScene) {
         let view = scene.view();
-        let sender = Sender {
-            origin: scene.origin(),
-            worker: view.header.worker_id,
-            sequence: view.header.sequence,
-            accepted: false,
-        };
+        let h = view.header;
+        self.received_copy(h.scene_id, view.model_version, scene.origin(), h.worker_id, h.sequence);
+    }
+
+    /// Records a received copy of `scene_id` from publisher `origin`.
+    pub fn received_copy(&self, scene_id: u64, model: &str, origin: u128, worker: u32, sequence: u64) {
+        let sender = Sender { origin, worker, sequence, accepted: false };
         let mut book = lock(&self.book);
-        let ids = match book.by_model.get_mut(view.model_version) {
+        let ids = match book.by_model.get_mut(model) {
             Some(ids) => ids,
-            None => book.by_model.entry(view.model_version.to_owned()).or_default(),
+            None => book.by_model.entry(model.to_owned()).or_default(),
         };
-        ids.entry(view.header.scene_id).or_default().senders.push(sender);
+        ids.entry(scene_id).or_default().senders.push(sender);
     }
 
     /// A worker asked for a commit.
@@ -125,7 +126,8 @@ impl AckHandle {
 #[derive(Debug)]
 pub struct Acks {
     handle: AckHandle,
-    publisher: AckPublisher,
+    /// `None` only in tests (what would be published stays in `out`).
+    publisher: Option<AckPublisher>,
     out: Vec<AckEntry>,
     last_publish: Instant,
 }
@@ -141,8 +143,18 @@ impl Acks {
         // first scene arrives.
         let now = Instant::now();
         let last_publish = now.checked_sub(HEARTBEAT).unwrap_or(now);
-        let acks = Acks { handle: handle.clone(), publisher, out: Vec::new(), last_publish };
+        let acks = Acks { handle: handle.clone(), publisher: Some(publisher), out: Vec::new(), last_publish };
         Ok((acks, handle))
+    }
+
+    /// Acks that publish nothing (tests read what would go out).
+    #[cfg(test)]
+    fn detached() -> (Acks, AckHandle) {
+        let handle =
+            AckHandle { book: Arc::new(Mutex::new(AckBook::default())), commit_requested: Arc::default() };
+        let acks =
+            Acks { handle: handle.clone(), publisher: None, out: Vec::new(), last_publish: Instant::now() };
+        (acks, handle)
     }
 
     fn emit(&mut self, s: &Sender, status: AckStatus) {
@@ -240,7 +252,9 @@ impl AckHook {
             return;
         }
         merge_runs(&mut a.out);
-        a.publisher.publish(&a.out);
+        if let Some(p) = &mut a.publisher {
+            p.publish(&a.out);
+        }
         a.out.clear();
         a.last_publish = now;
     }
@@ -251,9 +265,74 @@ impl AckHook {
         let Some(a) = &mut self.0 else { return };
         merge_runs(&mut a.out);
         let last = std::mem::take(&mut a.out);
+        let Some(p) = &mut a.publisher else { return };
         for _ in 0..2 {
-            a.publisher.publish(&last);
+            p.publish(&last);
             std::thread::sleep(LINGER / 2);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn committed(model: &str, scene_ids: Vec<u64>) -> Committed {
+        Committed {
+            commit: 0,
+            scenes: scene_ids.len() as u64,
+            bytes: 0,
+            model_version: model.into(),
+            scene_ids,
+        }
+    }
+
+    fn out(hook: &mut AckHook) -> Vec<(u128, u64, u32, AckStatus)> {
+        let a = hook.0.as_mut().unwrap();
+        merge_runs(&mut a.out);
+        let v = a.out.iter().map(|e| (e.origin, e.first_sequence, e.count, e.status)).collect();
+        a.out.clear();
+        v
+    }
+
+    /// Each copy is acknowledged once, when its fate is final: a pending scene's copies with
+    /// its commit, a copy of a committed scene at once, refusals at once.
+    #[test]
+    fn issue_16_every_copy_is_acknowledged_once_when_its_fate_is_final() {
+        use AckStatus::*;
+        let (acks, handle) = Acks::detached();
+        let mut hook = AckHook(Some(acks));
+        // Scene 1: accepted from publisher 10 (seq 0), a copy from publisher 20 (seq 5) while pending.
+        handle.received_copy(1, "m", 10, 1, 0);
+        hook.accepted(1, "m", 1, 0);
+        handle.received_copy(1, "m", 20, 2, 5);
+        hook.copy(1, "m", 2, 5, CopyOutcome::Duplicate);
+        assert!(out(&mut hook).is_empty(), "nothing is durable yet");
+        // Scene 2: committed in an earlier run; a resend is a duplicate, acknowledged at once.
+        handle.received_copy(2, "m", 10, 1, 1);
+        hook.copy(2, "m", 1, 1, CopyOutcome::Duplicate);
+        assert_eq!(out(&mut hook), vec![(10, 1, 1, Duplicate)]);
+        // Scene 3: a conflict; scene 4: the scorer refused it (both copies).
+        handle.received_copy(3, "m", 20, 2, 6);
+        hook.copy(3, "m", 2, 6, CopyOutcome::Conflict);
+        handle.received_copy(4, "m", 10, 1, 2);
+        handle.received_copy(4, "m", 20, 2, 7);
+        hook.refused(4, "m");
+        assert_eq!(out(&mut hook), vec![(10, 2, 1, Refused), (20, 6, 2, Refused)]);
+        // Scene 1 commits: the accepted copy is committed, the other one a duplicate.
+        hook.committed(&[committed("m", vec![1]), committed("other", vec![1])]);
+        assert_eq!(out(&mut hook), vec![(10, 0, 1, Committed), (20, 5, 1, Duplicate)]);
+        assert_eq!(lock(&handle.book).copies(), 0, "nothing is left behind");
+        // Consecutive numbers of one publisher merge into one run.
+        for s in 10..14 {
+            handle.received_copy(100 + s, "m", 10, 1, s);
+            hook.accepted(100 + s, "m", 1, s);
+        }
+        hook.committed(&[committed("m", (110..114).collect())]);
+        assert_eq!(out(&mut hook), vec![(10, 10, 4, Committed)]);
+        assert!(!hook.take_commit_request());
+        handle.request_commit();
+        assert!(hook.take_commit_request() && !hook.take_commit_request(), "taken once");
+        assert!(AckHook(None).deadline().is_none(), "off: no wake-ups");
     }
 }
