@@ -3,7 +3,7 @@
 Every value is an integer hash of (seed, scene id, stream, index) turned into float32 with
 exact steps, so the Rust receiver can check each field of a scene a Python worker sent.
 
-``python -m tessera_worker.synthetic --config-json '{"service": "x"}' --worker 2 --seed 7
+``python -m tessera_worker.synthetic --config-json '{"service": "x"}' --worker-id 2 --seed 7
 --first 0 --count 10 --preset small`` publishes such scenes (used by the Rust tests) and
 prints ``SUMMARY sent=<n> waited_ms=<t> max_wait_ms=<m> resends=<r>``.
 """
@@ -111,7 +111,8 @@ def _main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config-json", default="{}")
-    ap.add_argument("--worker", type=int, required=True)
+    ap.add_argument("--worker-id", "--worker", dest="worker", type=int, required=True,
+                    help="this worker's id (--worker is a deprecated alias)")
     ap.add_argument("--seed", type=int, default=42)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--count", type=int, default=10)
