@@ -1,7 +1,7 @@
 //! The publisher's side of commit acknowledgements: keep, resend, wait.
 //!
 //! With [`crate::AckConfig::enabled`], [`crate::FilledScene::send`] copies each scene into the
-//! publisher's [`Unacked`] buffer before sending it, and every send reads the acknowledgements
+//! publisher's buffer of unacknowledged scenes before sending it, and every send reads the acknowledgements
 //! that arrived (non-blocking) and resends what is due:
 //!
 //! * everything delivered to an earlier aggregator instance, as soon as a heartbeat of a new

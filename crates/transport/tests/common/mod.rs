@@ -189,7 +189,14 @@ pub fn spawn_python(
     let child = python_command()
         .args(["-m", "tessera_worker.synthetic", "--config-json"])
         .arg(serde_json::to_string(config).unwrap())
-        .args(["--worker-id", &worker.to_string(), "--seed", &seed.to_string(), "--first", &first.to_string()])
+        .args([
+            "--worker-id",
+            &worker.to_string(),
+            "--seed",
+            &seed.to_string(),
+            "--first",
+            &first.to_string(),
+        ])
         .args(["--count", &count.to_string(), "--preset", preset, "--pace-ms", &pace_ms.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
