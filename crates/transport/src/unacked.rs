@@ -60,8 +60,6 @@ pub struct AckCounts {
 
 /// Refused scenes kept by name (the rest are counted).
 const REFUSED_KEPT: usize = 64;
-/// Payload buffers kept for reuse (a fresh one costs page faults on every byte).
-const SPARE_BUFFERS: usize = 32;
 
 /// The buffer (see the module docs).
 #[derive(Debug)]
@@ -71,7 +69,11 @@ pub(crate) struct Unacked {
     bytes: usize,
     limit: usize,
     next_id: u64,
+    /// Payload buffers of settled entries, kept for reuse: a fresh one costs a page fault
+    /// and the kernel's zeroing on every page. Kept while entries and spares together stay
+    /// within the bound, so the buffer's memory never exceeds it.
     spare: Vec<Vec<u8>>,
+    spare_bytes: usize,
     counts: AckCounts,
     refused: Vec<SceneRef>,
 }
@@ -86,6 +88,7 @@ impl Unacked {
             limit,
             next_id: 0,
             spare: Vec::new(),
+            spare_bytes: 0,
             counts: AckCounts::default(),
             refused: Vec::new(),
         }
@@ -133,6 +136,7 @@ impl Unacked {
     /// Keeps a copy of a scene, not yet delivered; returns its entry id.
     pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8]) -> u64 {
         let mut copy = self.spare.pop().unwrap_or_default();
+        self.spare_bytes -= copy.capacity();
         copy.clear();
         copy.extend_from_slice(payload);
         self.bytes += Self::cost(payload.len());
@@ -179,7 +183,8 @@ impl Unacked {
                     }
                 }
             }
-            if self.spare.len() < SPARE_BUFFERS {
+            if self.bytes + self.spare_bytes + e.payload.capacity() <= self.limit {
+                self.spare_bytes += e.payload.capacity();
                 self.spare.push(e.payload);
             }
             settled += 1;
