@@ -198,7 +198,9 @@ pub fn e2e(
         std::thread::sleep(Duration::from_millis(1));
     }
     for c in children[1..].iter_mut() {
-        let _ = c.kill();
+        if c.try_wait()?.is_none() {
+            let _ = c.kill();
+        }
         let _ = c.wait();
     }
     let workers_secs = workers_done.iter().map(|d| d.unwrap_or(f64::INFINITY)).fold(0.0, f64::max);
@@ -218,10 +220,13 @@ pub fn e2e(
     })
 }
 
-/// Records when each of `children` exited (seconds since `t0`).
+/// Records when each of `children` exited (seconds since `t0`), without reaping them (a
+/// zombie in `/proc/<pid>/stat`), so that their CPU is still counted when they are reaped.
 fn note_workers(done: &mut [Option<f64>], children: &mut [std::process::Child], t0: Instant) -> Result<()> {
     for (done, c) in done.iter_mut().zip(children.iter_mut()) {
-        if done.is_none() && c.try_wait()?.is_some() {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", c.id())).unwrap_or_default();
+        let state = stat.rsplit(')').next().and_then(|rest| rest.split_whitespace().next());
+        if done.is_none() && matches!(state, Some("Z" | "X") | None) {
             *done = Some(t0.elapsed().as_secs_f64());
         }
     }
