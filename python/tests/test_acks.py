@@ -10,7 +10,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "python"))
 
 from tessera_worker import config as cfg  # noqa: E402
-from tessera_worker.publisher import ACK_COMMITTED, ACK_DUPLICATE, ACK_REFUSED, _Unacked, decode_acks  # noqa: E402
+from tessera_worker.acks import ACK_COMMITTED, ACK_DUPLICATE, ACK_REFUSED, _Unacked, decode_acks  # noqa: E402
 
 ACKS = json.loads((ROOT / "schemas" / "prediction-message.json").read_text())["transport"]["acks"]
 
