@@ -21,6 +21,14 @@ loans a new sample and copies the undelivered one into it; an undelivered sample
 back in this publisher's pool untouched (only this publisher writes its data segment), and
 usually the new loan *is* that chunk, so the copy is skipped. Keep one subscriber per
 service (the default): a scene that reached one of two subscribers is resent to both.
+
+Commit acknowledgements (``TransportConfig(acks=AckConfig(enabled=True))``, as the Rust
+publisher; ``schemas/transport.md``, "Acknowledgements"): ``send()`` keeps a copy of every
+scene (bounded by ``acks.unacked_bytes``; when full, it waits for acknowledgements), a send
+that reaches no aggregator keeps the scene instead of raising, every send reads the
+acknowledgements for this publisher, a new aggregator instance makes everything sent to an
+earlier one go out again (under new sequence numbers), and ``wait_acked()`` returns once every
+scene is durable or raises ``AckTimeoutError`` naming the rest.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import iceoryx2 as iox2
 import numpy as np
 
 from . import config as _cfg
+from .acks import _ack_bytes, _Unacked, decode_acks, open_ack_service
 from .config import TransportConfig
 from .layout import HEADER_SIZE, Layout, PredictionHeader, SceneDims, SceneMeta, detection_dtype, fill_header
 from .layout import write_scene_key
@@ -53,6 +62,14 @@ class SendTimeoutError(TransportError):
 
 class SceneTooLargeError(ValueError):
     """The scene's payload exceeds ``max_slice_len``."""
+
+
+class AckTimeoutError(TransportError):
+    """Scenes stayed unacknowledged (or were refused by the aggregator); the message names them."""
+
+
+class AckBufferFullError(TransportError):
+    """The buffer of unacknowledged scenes stayed full for ``acks.timeout_ms``."""
 
 
 @dataclass(frozen=True)
@@ -139,6 +156,102 @@ class ScenePublisher:
         self._connected.try_wait()  # confirmations so far predate this publisher
         self._notifier = events.notifier_builder().create()
         self._sent_event = iox2.EventId.new(_cfg.EVENT_SENT)
+        self._acks: Optional[_Unacked] = None
+        if config.acks.enabled:
+            self._ack_service = open_ack_service(self._node, o)
+            self._ack_sub = self._ack_service.subscriber_builder().create()
+            pid = self._publisher.id
+            self._origin = (pid() if callable(pid) else pid).value
+            self._acks = _Unacked(config.acks.unacked_bytes)
+            self._instance, self._link_down, self._last_request = 0, False, 0.0
+            self.resent = self.instances = 0
+
+    # ---- commit acknowledgements ----
+    def _read_acks(self) -> None:
+        while True:
+            sample = self._ack_sub.receive()
+            if sample is None:
+                return
+            data = _ack_bytes(sample)
+            sample.delete()
+            try:
+                instance, entries = decode_acks(data)
+            except ValueError:
+                continue
+            if instance != self._instance:
+                self.instances += 1
+                if self._instance != 0:
+                    self._acks.new_instance(instance)
+                self._instance, self._link_down = instance, False
+            for origin, first, _worker, count, status in entries:
+                if origin == self._origin:
+                    self._acks.ack(first, count, status)
+
+    def _request_commit(self, every_s: float) -> None:
+        now = time.monotonic()
+        if now - self._last_request >= every_s:
+            self._notifier.notify_with_custom_event_id(iox2.EventId.new(_cfg.EVENT_COMMIT_REQUESTED))
+            self._last_request = now
+
+    def _pump(self) -> None:
+        self._read_acks()
+        for i in self._acks.due(self.config.acks.resend_ms / 1000.0):
+            if self._link_down and self.subscribers == 0:
+                return
+            e = self._acks.entries.get(i)
+            if e is None:
+                continue
+            sample = self._publisher.loan_slice_uninit(len(e["payload"]))
+            ptr = sample.payload().as_ptr()
+            ctypes.memmove(ptr, e["payload"], len(e["payload"]))
+            header = PredictionHeader.from_buffer_copy(e["header"])
+            if not self._deliver_kept(i, FilledScene(self, sample, header, ptr, len(e["payload"]))):
+                return
+            self.resent += 1
+            self._read_acks()
+
+    def _deliver_kept(self, i: int, filled: "FilledScene") -> bool:
+        try:
+            report = filled._deliver(rollback=True)
+        except (NoSubscriberError, SendTimeoutError):
+            self._link_down = True
+            return False
+        self._acks.sent(i, report.sequence, self._instance)
+        self._link_down = False
+        return True
+
+    def unacked(self) -> int:
+        """Scenes sent (or kept) and not yet acknowledged."""
+        return len(self._acks.entries) if self._acks is not None else 0
+
+    def wait_acked(self, timeout_s: Optional[float] = None) -> dict:
+        """Waits until every scene sent is acknowledged as durable; raises ``AckTimeoutError``
+        naming the unacknowledged (or refused) scenes otherwise. Returns the counts."""
+        if self._acks is None:
+            raise RuntimeError("acknowledgements are off for this publisher (acks.enabled = False)")
+        timeout_s = self.config.acks.timeout_ms / 1000.0 if timeout_s is None else timeout_s
+        start = last_cleanup = time.monotonic()
+        while True:
+            self._pump()
+            now = time.monotonic()
+            if not self._acks.entries or now - start >= timeout_s:
+                break
+            self._request_commit(0.1)
+            if now - last_cleanup > 1.0:
+                self.cleanup_dead_nodes()
+                last_cleanup = now
+            time.sleep(0.002)
+        a = self._acks
+        if a.entries or a.refused:
+            msg = f"{len(a.entries)} scene(s) unacknowledged after {time.monotonic() - start:.3f}s"
+            if a.entries:
+                msg += ", first: " + ", ".join(a.first(10))
+            if a.refused:
+                msg += f"; {a.refused} refused by the aggregator (a conflict or the scorer), first: "
+                msg += ", ".join(a.refused_scenes[:10])
+            raise AckTimeoutError(msg)
+        return {"committed": a.committed, "duplicates": a.duplicates, "resent": self.resent,
+                "instances": self.instances}
 
     @property
     def subscribers(self) -> int:
@@ -238,6 +351,38 @@ class FilledScene:
         self._pub, self._sample, self._header, self._ptr, self._nbytes = pub, sample, header, ptr, nbytes
 
     def send(self) -> SendReport:
+        """Sends (see the module docs); with acknowledgements on, keeps a copy first."""
+        p = self._pub
+        if p._acks is None:
+            return self._deliver(rollback=False)
+        if self._sample is None:
+            raise RuntimeError("FilledScene.send() called twice")
+        start = time.monotonic()
+        while True:
+            p._pump()
+            if p._acks.fits(self._nbytes):
+                break
+            if time.monotonic() - start >= p.config.acks.timeout_ms / 1000.0:
+                raise AckBufferFullError(
+                    f"scene {self._header.scene_id}: {len(p._acks.entries)} scenes ({p._acks.bytes} bytes) stayed "
+                    f"unacknowledged for {time.monotonic() - start:.3f}s; first: {', '.join(p._acks.first(10))}")
+            p._request_commit(0.1)
+            time.sleep(0.002)
+        payload = ctypes.string_at(self._ptr, self._nbytes)
+        i = p._acks.insert(bytes(self._header), self._header.scene_id, payload)
+        if p._link_down and p.subscribers == 0:
+            if hasattr(self._sample, "delete"):
+                self._sample.delete()  # returned unsent; kept in the buffer
+            self._sample = None
+            return SendReport(self._header.scene_id, p.next_sequence, 0, time.monotonic() - start, 0)
+        delivered = p._deliver_kept(i, self)
+        if p._acks.bytes * 2 > p._acks.limit:
+            p._request_commit(0.2)
+        p._pump()
+        seq = p._acks.entries[i]["seqs"][-1] if delivered and i in p._acks.entries else p.next_sequence - 1
+        return SendReport(self._header.scene_id, seq, 1 if delivered else 0, time.monotonic() - start, 1)
+
+    def _deliver(self, rollback: bool) -> SendReport:
         p, sample = self._pub, self._sample
         if sample is None:
             raise RuntimeError("FilledScene.send() called twice")
@@ -273,6 +418,8 @@ class FilledScene:
                 last_cleanup = now
             if now >= deadline:
                 p.cleanup_dead_nodes()
+                if rollback:
+                    p.next_sequence = h.sequence  # nothing was delivered: no gap at the aggregator
                 what = f"scene {h.scene_id} (sequence {h.sequence})"
                 if want == 0:
                     raise NoSubscriberError(f"{what}: no subscriber connected within {p._timeout:.3f}s")

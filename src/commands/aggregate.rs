@@ -69,6 +69,10 @@ pub struct AggregateArgs {
     /// port, printed at start). See docs/metrics.md.
     #[arg(long, value_name = "HOST:PORT")]
     metrics_addr: Option<String>,
+    /// Do not publish commit acknowledgements (workers started with acknowledgements then
+    /// time out); for measuring their cost.
+    #[arg(long)]
+    no_acks: bool,
 }
 
 /// The aggregator's numbers on the endpoint.
@@ -178,6 +182,7 @@ pub fn run(args: AggregateArgs, cfg: &Config) -> Result<()> {
         transport.service = service.clone();
         transport.validate().context("invalid --service")?;
     }
+    transport.acks.enabled = !args.no_acks;
     let mut dataset = DatasetConfig::new(&out);
     dataset.roll_scenes = args.roll_scenes.unwrap_or(cfg.aggregate.roll_scenes).max(1);
     dataset.roll_age = seconds("--roll-secs", args.roll_secs.unwrap_or(cfg.aggregate.roll_secs))?;

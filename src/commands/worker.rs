@@ -1,6 +1,11 @@
-//! `tessera worker sim|replay`: built-in workers publishing scenes over shared memory.
+//! `tessera worker sim|replay|model`: built-in workers publishing scenes over shared memory.
+//!
+//! With acknowledgements on (the default), a worker exits 0 only once the aggregator has
+//! acknowledged every scene it sent as committed; after `--ack-timeout` it exits non-zero
+//! naming the scenes still unacknowledged (and any the aggregator refused).
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
@@ -27,6 +32,25 @@ pub struct WorkerArgs {
     /// runs (port 0: a free port, printed at start). See docs/metrics.md.
     #[arg(long, global = true, value_name = "HOST:PORT")]
     metrics_addr: Option<String>,
+    /// Do not wait for commit acknowledgements: exit once every scene reached an aggregator
+    /// (a scene an aggregator held uncommitted when it died is then lost). Same as
+    /// `transport.acks.enabled = false`.
+    #[arg(long, global = true)]
+    no_acks: bool,
+    /// Seconds to wait for the last acknowledgements (and, while the buffer of
+    /// unacknowledged scenes is full, for room in it) before exiting non-zero naming the
+    /// unacknowledged scenes. Default: `transport.acks.timeout_ms` (120 s).
+    #[arg(long, global = true)]
+    ack_timeout: Option<f64>,
+    /// Bytes of scenes kept until acknowledged (header + payload each); sending waits when
+    /// they are reached. Default: `transport.acks.unacked_bytes` (512 MiB).
+    #[arg(long, global = true)]
+    unacked_bytes: Option<usize>,
+    /// Seconds a single delivery waits for an aggregator (its buffer full, or none there).
+    /// With acknowledgements the scene is kept and resent after that; without, the worker
+    /// fails. Default: `transport.publish_timeout_ms` (30 s).
+    #[arg(long, global = true)]
+    publish_timeout: Option<f64>,
 }
 
 // h-metrics: begin
@@ -65,18 +89,36 @@ enum WorkerKind {
     /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
     Replay {
         /// Directory of prediction logs.
+        #[arg(long = "data", value_name = "DIR")]
         dir: PathBuf,
     },
 }
 
-/// Runs `tessera worker` with the configuration `cfg` (`[transport]`).
+fn seconds(flag: &str, s: f64) -> Result<Duration> {
+    Duration::try_from_secs_f64(s)
+        .map_err(|_| anyhow::anyhow!("{flag} {s} is not a non-negative number of seconds"))
+}
+
+/// Runs `tessera worker` with the configuration `cfg` (`[transport]`, acknowledgements
+/// included; each flag overrides its key).
 pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
-    // --- config wiring (h-config): `[transport]` of the configuration, `--service` over it.
+    // --- config wiring (h-config): `[transport]` of the configuration, flags over it.
     let mut transport = cfg.transport.clone();
     if let Some(service) = &args.service {
         transport.service = service.clone();
-        transport.validate().context("invalid --service")?;
     }
+    if let Some(s) = args.publish_timeout {
+        transport.publish_timeout_ms = seconds("--publish-timeout", s)?.as_millis().max(1) as u64;
+    }
+    if let Some(s) = args.ack_timeout {
+        transport.acks.timeout_ms = seconds("--ack-timeout", s)?.as_millis().max(1) as u64;
+    }
+    if let Some(b) = args.unacked_bytes {
+        transport.acks.unacked_bytes = b;
+    }
+    transport.acks.enabled &= !args.no_acks;
+    let ack_timeout = transport.acks.timeout();
+    transport.validate().context("invalid transport options (--service, --unacked-bytes, timeouts)")?;
     // --- end of config wiring.
     let metrics = serve_metrics(args.metrics_addr.as_deref(), args.worker_id)?; // h-metrics
     let publisher =
@@ -110,6 +152,21 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
         WorkerKind::Model(m) => crate::commands::worker_model::publish(&publisher, args.worker_id, m)?,
         WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
     }
+    if transport.acks.enabled {
+        wait_acked(&publisher, args.worker_id, ack_timeout)?;
+    }
+    Ok(())
+}
+
+/// Waits until every scene sent is acknowledged as committed.
+fn wait_acked(publisher: &ScenePublisher, worker_id: u32, timeout: Duration) -> Result<()> {
+    let report = publisher.wait_acked(timeout).with_context(|| format!("worker {worker_id}"))?;
+    let c = report.counts;
+    eprintln!(
+        "worker {worker_id}: every scene acknowledged: {} committed, {} already committed (duplicates), \
+         {} resent, {} aggregator instance(s)",
+        c.committed, c.duplicates, report.resent, report.instances
+    );
     Ok(())
 }
 

@@ -49,7 +49,7 @@ fn aggregator(out: &Path, svc: &str) -> Child {
 fn aggregate_logs(logs: &Path, out: &Path, svc: &str) {
     let agg = aggregator(out, svc);
     let replay = tessera()
-        .args(["worker", "replay", "--service", svc, "--worker-id", "1", s(logs)])
+        .args(["worker", "replay", "--service", svc, "--worker-id", "1", "--data", s(logs)])
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();

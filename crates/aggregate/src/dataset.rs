@@ -211,6 +211,10 @@ pub struct Committed {
     pub duration: Duration,
     /// Per worker with scenes in it, the highest sequence number of its scenes in it.
     pub workers: Vec<(u32, u64)>,
+    /// The model version of its scenes (one partition: one version).
+    pub model_version: String,
+    /// Its scenes, for acknowledgements.
+    pub scene_ids: Vec<u64>,
 }
 
 /// A partition's scenes since its last commit: the files they are being encoded into, and
@@ -526,7 +530,9 @@ impl Dataset {
         let scenes = p.keys.len() as u64;
         let workers = std::mem::take(&mut p.workers).into_iter().collect();
         let commit = self.log.next_commit();
-        let model = std::mem::take(&mut p.model_version);
+        let model_version = std::mem::take(&mut p.model_version);
+        let model = model_version.clone();
+        let scene_ids = p.keys.clone();
         let record = CommitRecord::new(
             commit,
             files,
@@ -540,7 +546,7 @@ impl Dataset {
             s.publish()?;
         }
         self.committed_scenes += scenes;
-        Ok(Committed { commit, scenes, bytes, duration: start.elapsed(), workers })
+        Ok(Committed { commit, scenes, bytes, duration: start.elapsed(), workers, model_version, scene_ids })
     }
 }
 

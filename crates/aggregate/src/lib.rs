@@ -33,6 +33,7 @@
 //!   status line, plus rejections by reason, commit durations and per-worker sequences, read
 //!   at scrape time; what `/healthz` and `/readyz` check is in [`health`] and [`readiness`].
 
+pub mod ack;
 mod commit_log;
 mod content;
 mod dataset;

@@ -391,6 +391,8 @@ mod tests {
             bytes: 100,
             duration: Duration::from_millis(3),
             workers,
+            model_version: "m".into(),
+            scene_ids: vec![0],
         };
         o.committed(&[c(vec![(1, 5)]), c(vec![(1, 3), (2, 0)])]);
         let w = o.workers();

@@ -34,7 +34,7 @@ pub const DEFAULT_TOML: &str = include_str!("tessera.default.toml");
 
 /// The whole configuration. Every field has a default (an empty file is valid); unknown
 /// keys are refused.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// How every process opens the prediction transport (`tessera_transport`'s own type).
@@ -47,6 +47,24 @@ pub struct Config {
     pub cost: CostModel,
     /// The defaults of `tessera select` (and `tessera loop`).
     pub select: SelectSection,
+}
+
+impl Default for Config {
+    /// The defaults of every crate's section, except that commit acknowledgements are on:
+    /// the library leaves them off (a send then reaches an aggregator or fails), every
+    /// `tessera` process takes part in them unless `transport.acks.enabled = false` or
+    /// `--no-acks`.
+    fn default() -> Self {
+        let mut transport = TransportConfig::default();
+        transport.acks.enabled = true;
+        Self {
+            transport,
+            aggregate: AggregateSection::default(),
+            grid: GridSection::default(),
+            cost: CostModel::default(),
+            select: SelectSection::default(),
+        }
+    }
 }
 
 /// `[aggregate]`: where the aggregator writes and when it commits.
@@ -133,6 +151,7 @@ impl Config {
                 E::Service(_) => "service",
                 E::Zero { field } => field,
                 E::SliceTooSmall { .. } => "max_slice_len",
+                E::UnackedTooSmall { .. } => "acks.unacked_bytes",
             };
             bad(&format!("transport.{field}"), e.to_string());
         }

@@ -35,7 +35,7 @@ fn the_template_parses_strictly_to_the_defaults_and_has_every_key() {
     let schema: BTreeSet<String> = leaf_paths().into_iter().collect();
     assert_eq!(in_template, schema);
     // Each key has its own comment line right above it, or shares the one of a group.
-    assert_eq!(schema.len(), 26);
+    assert_eq!(schema.len(), 31);
     // The defaults pass the range checks, and the template loads with the file's origin.
     assert_eq!(Config::default().problems(), vec![]);
     let r = load(&file(DEFAULT_TOML)).unwrap();
@@ -54,7 +54,10 @@ fn an_empty_file_and_no_environment_give_the_defaults() {
 #[test]
 fn the_defaults_match_the_flags_they_replace() {
     let c = Config::default();
-    assert_eq!(c.transport, TransportConfig::default());
+    // The commands take part in acknowledgements; the library leaves them off.
+    let mut transport = TransportConfig::default();
+    transport.acks.enabled = true;
+    assert_eq!(c.transport, transport);
     assert_eq!(c.cost, CostModel::PAPER);
     assert_eq!(c.grid_shape().unwrap().to_string(), "20x20");
     assert_eq!(c.strategy().unwrap(), StrategyConfig::default());

@@ -189,7 +189,14 @@ pub fn spawn_python(
     let child = python_command()
         .args(["-m", "tessera_worker.synthetic", "--config-json"])
         .arg(serde_json::to_string(config).unwrap())
-        .args(["--worker", &worker.to_string(), "--seed", &seed.to_string(), "--first", &first.to_string()])
+        .args([
+            "--worker-id",
+            &worker.to_string(),
+            "--seed",
+            &seed.to_string(),
+            "--first",
+            &first.to_string(),
+        ])
         .args(["--count", &count.to_string(), "--preset", preset, "--pace-ms", &pace_ms.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -310,6 +317,7 @@ pub fn collect(
                 }
                 SceneEvent::Rejected(e) => r.rejected.push(e),
                 SceneEvent::Sequence(e) => r.sequence_events.push(e),
+                SceneEvent::CommitRequested => {}
                 SceneEvent::Tick => {
                     r.ticks += 1;
                     return ControlFlow::Break(()); // let the outer loop look at the subscriber

@@ -7,7 +7,7 @@ bounded wait, ``layout`` for the message layout, ``config`` for the service opti
 must match the Rust processes.
 """
 
-from .config import TransportConfig
+from .config import AckConfig, TransportConfig
 from .layout import (
     MAX_SCENE_KEY_LEN,
     HEADER_SIZE,
@@ -24,6 +24,8 @@ from .layout import (
     detection_dtype,
 )
 from .publisher import (
+    AckBufferFullError,
+    AckTimeoutError,
     FilledScene,
     LoanedScene,
     NoSubscriberError,
@@ -35,6 +37,7 @@ from .publisher import (
 )
 
 __all__ = [
+    "AckBufferFullError", "AckConfig", "AckTimeoutError",
     "HEADER_SIZE", "HEADER_TYPE_NAME", "MAGIC", "MAX_SCENE_KEY_LEN", "SCHEMA_VERSION", "STANDARD",
     "SceneKeyError", "__version__",
     "FilledScene", "Layout", "LoanedScene", "NoSubscriberError", "PredictionHeader", "SceneDims",
