@@ -61,7 +61,15 @@ impl AtomicFile {
     pub fn create(dest: impl Into<PathBuf>) -> Result<Self, StoreError> {
         let dest = dest.into();
         let temp = dir_of(&dest).join(temp_name(&dest));
-        Self::create_at(dest, temp)
+        Self::create_at(dest, temp, false)
+    }
+
+    /// Like [`create`](Self::create) for a file that will replace the one at `dest`
+    /// ([`StagedFile::replace`]): an existing destination is not an error.
+    pub fn create_replacing(dest: impl Into<PathBuf>) -> Result<Self, StoreError> {
+        let dest = dest.into();
+        let temp = dir_of(&dest).join(temp_name(&dest));
+        Self::create_at(dest, temp, true)
     }
 
     /// Like [`create`](Self::create), with the in-progress name chosen by the caller (it must
@@ -71,14 +79,14 @@ impl AtomicFile {
         debug_assert!(temp_name.starts_with(IN_PROGRESS_PREFIX));
         let dest = dest.into();
         let temp = dir_of(&dest).join(temp_name);
-        Self::create_at(dest, temp)
+        Self::create_at(dest, temp, false)
     }
 
-    fn create_at(dest: PathBuf, temp: PathBuf) -> Result<Self, StoreError> {
+    fn create_at(dest: PathBuf, temp: PathBuf, replacing: bool) -> Result<Self, StoreError> {
         let dir = dir_of(&dest);
         patiently("creating directory", &dir, || fs::create_dir_all(&dir))
             .map_err(io("creating directory", &dir))?;
-        if dest.exists() {
+        if !replacing && dest.exists() {
             return Err(StoreError::Exists(dest));
         }
         let file = patiently("creating", &temp, || File::create(&temp)).map_err(io("creating", &temp))?;
@@ -179,6 +187,16 @@ impl StagedFile {
         Ok(CommittedFile { path: self.dest, bytes: self.bytes })
     }
 
+    /// Renames the file into place over whatever is there (a state file that is replaced
+    /// whole, such as a checkpoint: readers see the old or the new one, never a mix) and
+    /// makes the rename durable.
+    pub fn replace(self) -> Result<CommittedFile, StoreError> {
+        patiently("renaming into place", &self.dest, || fs::rename(&self.temp, &self.dest))
+            .map_err(io("renaming into place", &self.dest))?;
+        sync_dir(&dir_of(&self.dest))?;
+        Ok(CommittedFile { path: self.dest, bytes: self.bytes })
+    }
+
     /// Removes the staged file (a unit that will not be published).
     pub fn discard(self) {
         let _ = fs::remove_file(&self.temp);
@@ -209,9 +227,17 @@ pub fn write_atomic(dest: impl Into<PathBuf>, bytes: &[u8]) -> Result<CommittedF
     stage_bytes(dest, bytes)?.publish()
 }
 
+/// Writes `bytes` to `dest` atomically, replacing the file there if any ([`StagedFile::replace`]).
+pub fn replace_atomic(dest: impl Into<PathBuf>, bytes: &[u8]) -> Result<CommittedFile, StoreError> {
+    stage_into(AtomicFile::create_replacing(dest)?, bytes)?.replace()
+}
+
 /// Writes `bytes` to `dest`'s in-progress name and stages it.
 pub fn stage_bytes(dest: impl Into<PathBuf>, bytes: &[u8]) -> Result<StagedFile, StoreError> {
-    let mut f = AtomicFile::create(dest)?;
+    stage_into(AtomicFile::create(dest)?, bytes)
+}
+
+fn stage_into(mut f: AtomicFile, bytes: &[u8]) -> Result<StagedFile, StoreError> {
     let temp = f.temp.clone();
     f.write_all(bytes).map_err(io("writing", &temp))?;
     f.stage()

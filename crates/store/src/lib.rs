@@ -30,7 +30,7 @@ pub mod tables;
 
 pub use atomic::{
     AtomicFile, CommittedFile, IN_PROGRESS_PREFIX, StagedFile, clean_in_progress, dir_of, publish_all,
-    remove_stale_in_progress, stage_bytes, sync_dir, write_atomic,
+    remove_stale_in_progress, replace_atomic, stage_bytes, sync_dir, write_atomic,
 };
 pub use parquet_file::{ParquetFile, StoreError, WriteOptions};
 pub use read::{Columns, TableReadError, read_key_value, read_parquet, read_rows};
