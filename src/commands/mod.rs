@@ -3,6 +3,7 @@
 pub mod aggregate;
 pub mod demo;
 pub mod experiment;
+pub mod follow;
 pub mod labels;
 pub mod loop_cmd;
 pub mod schema;

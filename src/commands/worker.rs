@@ -58,11 +58,33 @@ enum WorkerKind {
     /// Publish the simulator's scenes with a learned model's prediction outputs (mixture
     /// weights, predicted loss, scene embedding; detections stay simulated).
     Model(crate::commands::worker_model::ModelArgs),
-    /// Publish the prediction logs (*.tpl) of a directory, in file-name order.
+    /// Publish the prediction logs (*.tpl) of a directory, in file-name order; with
+    /// `--follow`, every log that appears in it until SIGTERM.
     Replay {
         /// Directory of prediction logs.
         #[arg(long = "data", value_name = "DIR")]
         dir: PathBuf,
+        /// Keep publishing logs as they appear, checkpointing each once all its scenes are
+        /// acknowledged as committed (a restart re-sends nothing committed) and quarantining
+        /// torn or invalid ones. A log is complete once it has its final `*.tpl` name: write
+        /// it as `NAME.tpl.partial` (any other name) and rename it.
+        #[arg(long)]
+        follow: bool,
+        /// With `--follow`: seconds between two scans of the directory (file events wake it
+        /// sooner).
+        #[arg(long, default_value_t = 1.0, requires = "follow")]
+        poll_interval: f64,
+        /// With `--follow`: no file events, scans only (network filesystems, where other
+        /// hosts' writes raise no event).
+        #[arg(long, requires = "follow")]
+        poll_only: bool,
+        /// With `--follow`: the checkpoint file (default `DIR/.tessera-follow/checkpoint.json`).
+        #[arg(long, requires = "follow")]
+        checkpoint: Option<PathBuf>,
+        /// With `--follow`: where refused logs go, each with a `.reason.json` (default
+        /// `DIR/.tessera-follow/quarantine`; must be on DIR's filesystem).
+        #[arg(long, requires = "follow")]
+        quarantine: Option<PathBuf>,
     },
 }
 
@@ -107,7 +129,22 @@ pub fn run(args: WorkerArgs) -> Result<()> {
             );
         }
         WorkerKind::Model(m) => crate::commands::worker_model::publish(&publisher, args.worker_id, m)?,
-        WorkerKind::Replay { dir } => replay(&publisher, &dir)?,
+        WorkerKind::Replay { dir, follow: true, poll_interval, poll_only, checkpoint, quarantine } => {
+            if args.no_acks {
+                anyhow::bail!(
+                    "--follow checkpoints the logs the aggregator acknowledged: it cannot run with --no-acks"
+                );
+            }
+            let config = crate::commands::follow::config(
+                &dir,
+                poll_interval,
+                poll_only,
+                checkpoint.as_deref(),
+                quarantine.as_deref(),
+            )?;
+            return crate::commands::follow::follow(&publisher, args.worker_id, config, ack_timeout);
+        }
+        WorkerKind::Replay { dir, .. } => replay(&publisher, &dir)?,
     }
     if !args.no_acks {
         wait_acked(&publisher, args.worker_id, ack_timeout)?;

@@ -6,6 +6,7 @@ mod aggregate_ops;
 mod batch_files;
 mod demo;
 mod edges;
+mod follow;
 mod learned;
 mod pipeline;
 mod readme;

@@ -6,6 +6,9 @@ use std::time::Duration;
 
 use notify::{RecommendedWatcher, RecursiveMode, Watcher};
 
+/// The shortest time between two scans, however many events arrive.
+pub const MIN_SCAN_INTERVAL: Duration = Duration::from_millis(50);
+
 /// How a follower learns that the directory changed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum WatchMode {
@@ -35,7 +38,12 @@ impl DirWatch {
             WatchMode::Poll => None,
             WatchMode::Events => {
                 let watch = || -> notify::Result<RecommendedWatcher> {
-                    let mut w = notify::recommended_watcher(move |_event: notify::Result<notify::Event>| {
+                    let mut w = notify::recommended_watcher(move |event: notify::Result<notify::Event>| {
+                        // Opening and reading files (the follower's own scans and
+                        // validation) raise access events: they are no change.
+                        if event.is_ok_and(|e| matches!(e.kind, notify::EventKind::Access(_))) {
+                            return;
+                        }
                         let _ = tx.try_send(()); // one pending wake-up is enough
                     })?;
                     w.watch(dir, RecursiveMode::NonRecursive)?;
@@ -63,13 +71,19 @@ impl DirWatch {
         self.mode
     }
 
-    /// Waits for a change, at most `max` and at most the scan interval.
+    /// Waits for a change, at most `max` and at most the scan interval, and at least
+    /// [`MIN_SCAN_INTERVAL`] (a burst of events costs one scan, never a busy loop).
     pub fn wait(&self, max: Duration) {
+        let max = max.min(self.poll);
         if self._watcher.is_none() {
-            std::thread::sleep(max.min(self.poll));
+            std::thread::sleep(max);
             return;
         }
-        let _ = self.wake.recv_timeout(max.min(self.poll));
+        let start = std::time::Instant::now();
+        let _ = self.wake.recv_timeout(max);
+        if let Some(rest) = MIN_SCAN_INTERVAL.min(max).checked_sub(start.elapsed()) {
+            std::thread::sleep(rest);
+        }
         while self.wake.try_recv().is_ok() {} // the wake-ups that came meanwhile
     }
 }

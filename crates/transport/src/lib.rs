@@ -64,6 +64,6 @@ pub use error::{AckError, LoanError, OpenError, ReceiveError, SendError, Source,
 pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
 pub use read_loan::ReadLoanError;
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
-pub use service::Ipc;
+pub use service::{Ipc, termination_requested};
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};
 pub use unacked::{AckCounts, SceneRef};

@@ -186,41 +186,55 @@ pub fn replay_dir(
     let files = logs_in(dir)?;
     let mut report = ReplayReport { logs: files.len(), ..ReplayReport::default() };
     for path in &files {
-        let file = File::open(path).map_err(|source| ReplayError::Open { path: path.clone(), source })?;
-        let mut log = LogReader::new(BufReader::with_capacity(READ_BUFFER, file))
-            .map_err(|source| ReplayError::LogHeader { path: path.clone(), source })?;
-        loop {
-            let header = match log.read_header() {
-                Ok(Some(header)) => header,
-                Ok(None) => break,
-                Err(e) => {
-                    on(ReplayEvent::Skipped { path, at: log.offset(), error: &RecordError::Log(e) });
-                    break;
-                }
-            };
-            let scene_id = header.scene_id;
-            let loan = match loan_payload(publisher, &mut log, &header) {
-                Ok(loan) => loan,
-                Err(RecordError::Read(ReadLoanError::Loan(source))) => {
-                    return Err(ReplayError::Loan { scene_id, source });
-                }
-                Err(error) => {
-                    on(ReplayEvent::Skipped { path, at: log.offset(), error: &error });
-                    break;
-                }
-            };
-            let filled = match loan.finish() {
-                Ok(f) => f,
-                Err(LoanError::Invalid(error)) => {
-                    report.refused += 1;
-                    on(ReplayEvent::Refused { path, error: &error });
-                    continue;
-                }
-                Err(source) => return Err(ReplayError::Finish { scene_id, source }),
-            };
-            filled.send().map_err(|source| ReplayError::Send { scene_id, source })?;
-            report.sent += 1;
-        }
+        let one = replay_file(publisher, path, on)?;
+        report.sent += one.sent;
+        report.refused += one.refused;
+    }
+    Ok(report)
+}
+
+/// Publishes every record of the prediction log at `path` through `publisher`, telling `on`
+/// what it skips (see the [module docs](self)).
+pub fn replay_file(
+    publisher: &ScenePublisher,
+    path: &Path,
+    on: &mut dyn FnMut(ReplayEvent<'_>),
+) -> Result<ReplayReport, ReplayError> {
+    let mut report = ReplayReport { logs: 1, ..ReplayReport::default() };
+    let file = File::open(path).map_err(|source| ReplayError::Open { path: path.to_owned(), source })?;
+    let mut log = LogReader::new(BufReader::with_capacity(READ_BUFFER, file))
+        .map_err(|source| ReplayError::LogHeader { path: path.to_owned(), source })?;
+    loop {
+        let header = match log.read_header() {
+            Ok(Some(header)) => header,
+            Ok(None) => break,
+            Err(e) => {
+                on(ReplayEvent::Skipped { path, at: log.offset(), error: &RecordError::Log(e) });
+                break;
+            }
+        };
+        let scene_id = header.scene_id;
+        let loan = match loan_payload(publisher, &mut log, &header) {
+            Ok(loan) => loan,
+            Err(RecordError::Read(ReadLoanError::Loan(source))) => {
+                return Err(ReplayError::Loan { scene_id, source });
+            }
+            Err(error) => {
+                on(ReplayEvent::Skipped { path, at: log.offset(), error: &error });
+                break;
+            }
+        };
+        let filled = match loan.finish() {
+            Ok(f) => f,
+            Err(LoanError::Invalid(error)) => {
+                report.refused += 1;
+                on(ReplayEvent::Refused { path, error: &error });
+                continue;
+            }
+            Err(source) => return Err(ReplayError::Finish { scene_id, source }),
+        };
+        filled.send().map_err(|source| ReplayError::Send { scene_id, source })?;
+        report.sent += 1;
     }
     Ok(report)
 }

@@ -223,3 +223,10 @@ mod tests {
         accessible(&tmp.join("tessera-no-such-directory-h-transport")).unwrap();
     }
 }
+
+/// Whether SIGINT or SIGTERM arrived. iceoryx2 catches both in every process that opened a
+/// node (so that shared memory is cleaned up), which means a worker's loop must ask: a
+/// long-running worker (`worker replay --follow`) stops at its next step when this is true.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
