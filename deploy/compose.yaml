@@ -48,7 +48,7 @@ services:
 
   worker-0:
     <<: *tessera
-    command: [worker, replay, --data, /var/lib/tessera/inbox/0, --worker-id, "0",
+    command: [worker, replay, --data, /var/lib/tessera/inbox/0, --follow, --worker-id, "0",
               --metrics-addr, "0.0.0.0:9470", --log-format, json]
     # Joins the aggregator's IPC namespace and /dev/shm (shm_size is the aggregator's).
     ipc: "service:aggregator"
@@ -63,7 +63,7 @@ services:
 
   worker-1:
     <<: *tessera
-    command: [worker, replay, --data, /var/lib/tessera/inbox/1, --worker-id, "1",
+    command: [worker, replay, --data, /var/lib/tessera/inbox/1, --follow, --worker-id, "1",
               --metrics-addr, "0.0.0.0:9471", --log-format, json]
     ipc: "service:aggregator"
     depends_on:

@@ -111,7 +111,7 @@ spec:
         # duplicates of committed ones.
         - name: worker-0
           image: tessera:0.1.0
-          args: [worker, replay, --data, /var/lib/tessera/inbox/0, --worker-id, "0",
+          args: [worker, replay, --data, /var/lib/tessera/inbox/0, --follow, --worker-id, "0",
                  --metrics-addr, "0.0.0.0:9470", --log-format, json]
           env:
             - name: TESSERA_CONFIG
@@ -142,7 +142,7 @@ spec:
           volumeMounts: *mounts
         - name: worker-1
           image: tessera:0.1.0
-          args: [worker, replay, --data, /var/lib/tessera/inbox/1, --worker-id, "1",
+          args: [worker, replay, --data, /var/lib/tessera/inbox/1, --follow, --worker-id, "1",
                  --metrics-addr, "0.0.0.0:9471", --log-format, json]
           env:
             - name: TESSERA_CONFIG

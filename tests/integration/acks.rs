@@ -172,8 +172,9 @@ fn issue_16_kill_9_of_the_aggregator_loses_and_duplicates_nothing() {
         s.scenes,
         s.resent.join("; ")
     );
-    // The kills hit the workers mid-stream: each of them met more than one aggregator.
-    assert!(s.resent.iter().all(|l| !l.contains(" 1 aggregator instance(s)")), "{:?}", s.resent);
+    // The kills hit the workers mid-stream: some worker met more than one aggregator (a fast
+    // one may finish within the first instance's life on an idle machine).
+    assert!(s.resent.iter().any(|l| !l.contains(" 1 aggregator instance(s)")), "{:?}", s.resent);
 }
 
 /// A worker whose scenes no aggregator acknowledges exits non-zero after `--ack-timeout`,

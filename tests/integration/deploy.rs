@@ -31,13 +31,7 @@ const UNITS: [&str; 4] = [
 const DROP_IN: &str = "tessera-.service.d/10-shared-memory.conf";
 /// Flags the deploy files use that other items of issue 16 add (config, metrics, acks), by
 /// subcommand. Every other flag must be in today's `--help`.
-const PLANNED: [(&str, &str); 5] = [
-    ("aggregate", "--metrics-addr"),
-    ("aggregate", "--log-format"),
-    ("worker replay", "--data"),
-    ("worker replay", "--metrics-addr"),
-    ("worker replay", "--log-format"),
-];
+const PLANNED: [(&str, &str); 0] = [];
 
 fn deploy() -> PathBuf {
     repo_root().join("deploy")

@@ -9,6 +9,7 @@ mod config;
 mod demo;
 mod deploy;
 mod edges;
+mod follow;
 mod learned;
 mod metrics;
 mod multi_data;

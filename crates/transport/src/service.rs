@@ -173,6 +173,13 @@ pub(crate) fn open(config: &TransportConfig, node_name: &str) -> Result<Opened, 
     Ok(Opened { node, pubsub, events, connected, options: o })
 }
 
+/// Whether SIGINT or SIGTERM arrived. iceoryx2 catches both in every process that opened a
+/// node (so that shared memory is cleaned up), which means a worker's loop must ask: a
+/// long-running worker (`worker replay --follow`) stops at its next step when this is true.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
