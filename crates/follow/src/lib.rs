@@ -42,7 +42,7 @@ pub use checkpoint::{CHECKPOINT_VERSION, Checkpoint, CheckpointError, LogMark};
 pub use quarantine::{Quarantine, QuarantineError};
 pub use scan::{LOG_SUFFIX, LogFile, ScanError, scan};
 pub use validate::{InvalidLog, LogSummary, validate};
-pub use watch::{DirWatch, WatchMode};
+pub use watch::{DirWatch, MIN_SCAN_INTERVAL, WatchMode};
 
 /// Name of the follower's state directory inside the followed directory.
 pub const STATE_DIR: &str = ".tessera-follow";
