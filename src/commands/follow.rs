@@ -19,13 +19,18 @@ use tessera_transport::{AckError, ScenePublisher, termination_requested};
 
 /// Longest wait for a new log before checking for SIGTERM again.
 const IDLE_STEP: Duration = Duration::from_millis(500);
+/// Longest wait for acknowledgements before checking for SIGTERM again.
+const ACK_STEP: Duration = Duration::from_secs(1);
 
-/// Follows `config.dir` until SIGTERM/SIGINT.
+/// Follows `config.dir` until SIGTERM/SIGINT. `metrics` (the worker's `--metrics-addr`
+/// endpoint) counts the scenes sent and shows the unacknowledged ones and how long the current
+/// log has waited for its acknowledgements.
 pub fn follow(
     publisher: &ScenePublisher,
     worker_id: u32,
     config: FollowConfig,
     ack_timeout: Duration,
+    metrics: &tessera_observe::WorkerMetrics,
 ) -> Result<()> {
     let dir = config.dir.clone();
     let mut follower =
@@ -52,11 +57,19 @@ pub fn follow(
             ReplayEvent::Refused { error, .. } => skipped.push(error.to_string()),
         })
         .with_context(|| format!("publishing {}", log.path.display()))?;
+        metrics.sent_unmeasured(sent.sent);
+        let published = std::time::Instant::now();
         // Validated whole before publishing: only a log changed since then gets here.
         let mut problem =
             (!skipped.is_empty()).then(|| format!("changed while it was published: {}", skipped.join("; ")));
+        let mut waited = Duration::ZERO;
         loop {
-            match publisher.wait_acked(ack_timeout) {
+            if let Some((unacked, _bytes)) = publisher.unacked() {
+                metrics.set_unacked(unacked as u64);
+            }
+            metrics.set_ack_lag(published.elapsed());
+            // In steps, so that SIGTERM is seen within one while no aggregator commits.
+            match publisher.wait_acked(ACK_STEP.min(ack_timeout)) {
                 Ok(_) => break,
                 Err(AckError::Incomplete { unacked: 0, refused, first_refused, .. }) => {
                     if refused > refused_before {
@@ -71,12 +84,7 @@ pub fn follow(
                     }
                     break;
                 }
-                Err(AckError::Incomplete { unacked, .. }) if !termination_requested() => eprintln!(
-                    "worker {worker_id}: {}: {unacked} scenes still unacknowledged after {ack_timeout:?}; \
-                     waiting for an aggregator to commit them",
-                    log.name
-                ),
-                Err(AckError::Incomplete { unacked, .. }) => {
+                Err(AckError::Incomplete { unacked, .. }) if termination_requested() => {
                     eprintln!(
                         "worker {worker_id}: stopping with {unacked} scenes of {} unacknowledged: it is not \
                          checkpointed and the next run sends it again",
@@ -84,9 +92,23 @@ pub fn follow(
                     );
                     return Ok(());
                 }
+                Err(AckError::Incomplete { unacked, .. }) => {
+                    waited += ACK_STEP.min(ack_timeout);
+                    if waited >= ack_timeout {
+                        eprintln!(
+                            "worker {worker_id}: {}: {unacked} scenes still unacknowledged after {:?}; \
+                             waiting for an aggregator to commit them",
+                            log.name,
+                            published.elapsed()
+                        );
+                        waited = Duration::ZERO;
+                    }
+                }
                 Err(e) => return Err(e).context("waiting for acknowledgements"),
             }
         }
+        metrics.set_unacked(publisher.unacked().map_or(0, |(n, _)| n as u64));
+        metrics.set_ack_lag(Duration::ZERO);
         match problem {
             Some(reason) => follower.quarantine(&log, &reason)?,
             None => {

@@ -163,6 +163,9 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
                     i,
                 )?;
                 metrics.sent(started.elapsed()); // h-metrics
+                if let Some((unacked, _bytes)) = publisher.unacked() {
+                    metrics.set_unacked(unacked as u64);
+                }
                 progress.update(n as u64 + 1);
             }
             progress.finish();
@@ -186,7 +189,13 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
                 checkpoint.as_deref(),
                 quarantine.as_deref(),
             )?;
-            return crate::commands::follow::follow(&publisher, args.worker_id, config, ack_timeout);
+            return crate::commands::follow::follow(
+                &publisher,
+                args.worker_id,
+                config,
+                ack_timeout,
+                &metrics,
+            );
         }
         WorkerKind::Replay { dir, .. } => replay(&publisher, &dir)?,
     }
