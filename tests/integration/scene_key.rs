@@ -233,8 +233,16 @@ fn issue_16_3_the_python_package_installs_with_pip() {
     std::fs::create_dir_all(&dir).unwrap();
     let venv = dir.join("venv");
     ok(&python().args(["-m", "venv", s(&venv)]).output().unwrap(), "python -m venv");
+    // From a copy: setuptools builds in the source directory (build/, *.egg-info), and the
+    // checkout must stay as it is.
+    let source = dir.join("python");
+    let cp = std::process::Command::new("cp")
+        .args(["-r", s(&repo_root().join("python")), s(&source)])
+        .output()
+        .unwrap();
+    ok(&cp, "copying python/");
     let pip = std::process::Command::new(venv.join("bin/pip"))
-        .args(["install", "--quiet", "--disable-pip-version-check", s(&repo_root().join("python"))])
+        .args(["install", "--quiet", "--disable-pip-version-check", s(&source)])
         .stderr(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
