@@ -62,14 +62,14 @@ pub fn follow(
         // Validated whole before publishing: only a log changed since then gets here.
         let mut problem =
             (!skipped.is_empty()).then(|| format!("changed while it was published: {}", skipped.join("; ")));
-        let mut waited = Duration::ZERO;
+        let (step, mut waited) = (ACK_STEP.min(ack_timeout), Duration::ZERO);
         loop {
             if let Some((unacked, _bytes)) = publisher.unacked() {
                 metrics.set_unacked(unacked as u64);
             }
             metrics.set_ack_lag(published.elapsed());
             // In steps, so that SIGTERM is seen within one while no aggregator commits.
-            match publisher.wait_acked(ACK_STEP.min(ack_timeout)) {
+            match publisher.wait_acked(step) {
                 Ok(_) => break,
                 Err(AckError::Incomplete { unacked: 0, refused, first_refused, .. }) => {
                     if refused > refused_before {
@@ -93,7 +93,7 @@ pub fn follow(
                     return Ok(());
                 }
                 Err(AckError::Incomplete { unacked, .. }) => {
-                    waited += ACK_STEP.min(ack_timeout);
+                    waited += step;
                     if waited >= ack_timeout {
                         eprintln!(
                             "worker {worker_id}: {}: {unacked} scenes still unacknowledged after {:?}; \

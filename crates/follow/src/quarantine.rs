@@ -92,8 +92,7 @@ impl Quarantine {
         tessera_store::write_atomic(&reason_file, &serde_json::to_vec_pretty(&json).expect("json"))?;
         if let Err(e) = std::fs::rename(log, &dest) {
             let _ = std::fs::remove_file(&reason_file);
-            return Err(if e.raw_os_error() == Some(18) {
-                // EXDEV
+            return Err(if e.kind() == std::io::ErrorKind::CrossesDevices {
                 QuarantineError::OtherFilesystem { log: log.to_path_buf(), dir: self.dir.clone() }
             } else {
                 io("moving the log", e)

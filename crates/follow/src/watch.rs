@@ -23,7 +23,7 @@ pub enum WatchMode {
 /// A directory watch: [`DirWatch::wait`] returns on a change or after the interval.
 #[derive(Debug)]
 pub struct DirWatch {
-    _watcher: Option<RecommendedWatcher>,
+    watcher: Option<RecommendedWatcher>,
     wake: Receiver<()>,
     poll: Duration,
     mode: WatchMode,
@@ -63,7 +63,7 @@ impl DirWatch {
             }
         };
         let mode = if watcher.is_some() { WatchMode::Events } else { WatchMode::Poll };
-        Self { _watcher: watcher, wake, poll, mode }
+        Self { watcher, wake, poll, mode }
     }
 
     /// The mode in use (events may have fallen back to polling).
@@ -75,7 +75,7 @@ impl DirWatch {
     /// [`MIN_SCAN_INTERVAL`] (a burst of events costs one scan, never a busy loop).
     pub fn wait(&self, max: Duration) {
         let max = max.min(self.poll);
-        if self._watcher.is_none() {
+        if self.watcher.is_none() {
             std::thread::sleep(max);
             return;
         }
