@@ -48,7 +48,7 @@ mod request;
 pub use answered::{DEFAULT_REGION_MARGIN_M, EMPTY_REGIONS_KEY, IngestOptions, empty_regions_value};
 pub use cost::{PriorLabels, RegionCost, TrueCost, true_cost};
 pub use ground_truth::{GroundTruth, GroundTruthError};
-pub use ingest::{IngestError, Location, Returned, from_answer, read_returned};
+pub use ingest::{IngestError, Location, Returned, from_answer, read_returned, validate_rows};
 pub use initial::{InitialConfig, InitialError, InitialMode, InitialScene, InitialSet, initial_set};
 pub use ledger::{IterationSpend, LedgerDir, LedgerError, LedgerState, Recorded, ledger_entries, now_us};
 pub use manifest::{ManifestError, ManifestRow, build_manifest, set_scene_keys};

@@ -41,6 +41,9 @@ pub enum Location {
     Line(u64),
     /// The Parquet footer metadata key [`EMPTY_REGIONS_KEY`].
     Metadata,
+    /// A labeling tool's export: the task (Label Studio), item (Datumaro) or sample
+    /// (Segments.ai), 0-based in the file.
+    Item(u64),
 }
 
 impl fmt::Display for Location {
@@ -49,6 +52,7 @@ impl fmt::Display for Location {
             Location::Row(r) => write!(f, "row {r}"),
             Location::Line(l) => write!(f, "line {l}"),
             Location::Metadata => write!(f, "metadata {EMPTY_REGIONS_KEY}"),
+            Location::Item(i) => write!(f, "entry {i}"),
         }
     }
 }
@@ -109,6 +113,24 @@ pub fn from_answer(answer: &Answer, request: &Request) -> Result<Returned, Inges
     let rows = answer.rows.iter().enumerate().map(|(i, r)| (Location::Row(i as u64), r.clone())).collect();
     let options = IngestOptions { region_margin_m: 0.0, unlisted_empty: true };
     let (rows, empty_regions) = validate(Path::new("<oracle>"), request, rows, Vec::new(), &options)?;
+    Ok(Returned { batch_id: request.batch_id.clone(), rows, ignored_fields: BTreeSet::new(), empty_regions })
+}
+
+/// Rows read from another form (a labeling tool's export, converted by `tessera-handoff`)
+/// validated exactly as a labels file is: `empty` lists the regions the source declares
+/// empty, each with where it says so. `path` names the source in errors.
+pub fn validate_rows(
+    path: &Path,
+    request: &Request,
+    rows: Vec<(Location, LabelRow)>,
+    empty: Vec<(Location, u64, RegionId)>,
+    options: &IngestOptions,
+) -> Result<Returned, IngestError> {
+    let declared = empty
+        .into_iter()
+        .map(|(at, scene_id, region)| Declared { at, scene_id, region, batch_id: None })
+        .collect();
+    let (rows, empty_regions) = validate(path, request, rows, declared, options)?;
     Ok(Returned { batch_id: request.batch_id.clone(), rows, ignored_fields: BTreeSet::new(), empty_regions })
 }
 

@@ -1,0 +1,90 @@
+//! Handing a batch to labeling tools and reading their exports back.
+//!
+//! # Design
+//!
+//! A batch asks for *regions* of scenes; no labeling tool has a region-of-interest primitive,
+//! so each format carries the request its own way, and every export is read back into the
+//! same [`LabelRow`]s a labels file gives, then validated by
+//! [`tessera_labels::validate_rows`] — the checks of `tessera labels ingest` (a requested
+//! region, a box near it, every region answered, …), not a second set of rules.
+//!
+//! * **Label Studio** ([`label_studio`]): one task per scene, a BEV image ([`svg`]) with the
+//!   requested regions outlined, the regions listed in the task data, the detections that
+//!   touch them as rotated-rectangle predictions in percent of the image ([`frame`]). A task
+//!   with a submitted annotation answers all its regions.
+//! * **CVAT** ([`cvat`]): a Datumaro point-cloud dataset, one item per scene, actors as
+//!   `cuboid_3d`, the area outside the requested regions covered by `ignore` cuboids.
+//! * **Segments.ai** ([`segments`]): one point-cloud sample per requested region, its
+//!   `bounds` the region, actors as cuboids.
+//!
+//! The scene key travels into every task, item and sample. Which region a returned actor
+//! came through is geometry, not a field the tool keeps: every requested region of its scene
+//! the box touches ([`cells_touched`](tessera_core::geometry::cells_touched), the oracle's
+//! rule), or, touching none, the nearest one — where the margin check then refuses it if it
+//! is too far ([`attribute`]). Track ids travel as the tool's object id (`track-<id>`); an
+//! object the annotator drew gets a synthetic id with the top bit set ([`synthetic_track`]).
+//!
+//! Everything here is pure (text in, text out); the files are the caller's.
+
+pub mod attribute;
+pub mod cvat;
+mod error;
+pub mod files;
+pub mod frame;
+pub mod label_studio;
+pub mod segments;
+pub mod svg;
+
+pub use attribute::{SceneAnswer, assemble, synthetic_track, track_of};
+pub use error::ImportError;
+
+use tessera_core::{ActorClass, RotatedBox};
+
+/// A model detection to pre-annotate with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection {
+    /// Detection id within its scene.
+    pub det_id: u32,
+    /// Class.
+    pub class: ActorClass,
+    /// Confidence in `[0, 1]`.
+    pub score: f32,
+    /// Box.
+    pub bbox: RotatedBox,
+}
+
+/// One file of an export, relative to the output directory.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct OutFile {
+    /// Path below the output directory (`/`-separated).
+    pub path: String,
+    /// Contents.
+    pub bytes: Vec<u8>,
+}
+
+/// The tools Tessera hands batches to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Tool {
+    /// Label Studio (JSON tasks and export).
+    LabelStudio,
+    /// CVAT through Datumaro's JSON layout.
+    Cvat,
+    /// Segments.ai point-cloud samples.
+    Segments,
+}
+
+impl Tool {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tool::LabelStudio => "label-studio",
+            Tool::Cvat => "cvat",
+            Tool::Segments => "segments",
+        }
+    }
+}
+
+/// The class named `name` (the tools carry class names, `ActorClass::name`).
+pub fn class_named(name: &str) -> Option<ActorClass> {
+    ActorClass::ALL.iter().copied().find(|c| c.name() == name)
+}
