@@ -52,9 +52,14 @@ enum LabelsCommand {
         /// The batch the labels answer.
         #[arg(long)]
         batch: PathBuf,
-        /// The returned labels (`*.parquet` in the `labels` schema, or `*.jsonl`).
+        /// The returned labels (`*.parquet` in the `labels` schema, or `*.jsonl`), or with
+        /// `--format` a labeling tool's export.
         #[arg(long)]
         labels: PathBuf,
+        /// Read `--labels` as this tool's export (Label Studio JSON export, CVAT's Datumaro
+        /// JSON, a Segments.ai release; docs/labeling-tools.md) instead of a labels file.
+        #[arg(long, value_enum)]
+        format: Option<crate::commands::export::Format>,
         /// The ledger directory.
         #[arg(long)]
         ledger: PathBuf,
@@ -79,7 +84,7 @@ enum LabelsCommand {
 }
 
 /// The request of a batch file, with scene extents from the datasets it was selected from.
-fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
+pub(crate) fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
     let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
     let pool =
@@ -88,6 +93,22 @@ fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
             format!("reading the dataset {}", names.join(", "))
         })?;
     Ok(Request::from_batch(&batch, |id| pool.extent_of(id))?)
+}
+
+/// Reads a labeling tool's export as the answers to `request`.
+fn tool_export(
+    path: &Path,
+    format: crate::commands::export::Format,
+    request: &Request,
+    options: &IngestOptions,
+) -> Result<tessera_labels::Returned> {
+    use crate::commands::export::Format;
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(match format {
+        Format::LabelStudio => tessera_handoff::label_studio::import(path, &text, request, options)?,
+        Format::Cvat => tessera_handoff::cvat::import(path, &text, request, options)?,
+        Format::Segments => tessera_handoff::segments::import(path, &text, request, options)?,
+    })
 }
 
 /// Runs `tessera oracle`.
@@ -121,13 +142,25 @@ pub fn run_oracle(args: OracleArgs) -> Result<()> {
 /// Runs `tessera labels ...` with the configuration `cfg` (`[cost]`).
 pub fn run(args: LabelsArgs, cfg: &Config) -> Result<()> {
     match args.command {
-        LabelsCommand::Ingest { batch, labels, ledger, data, cost_model, unlisted_empty, region_margin } => {
+        LabelsCommand::Ingest {
+            batch,
+            labels,
+            format,
+            ledger,
+            data,
+            cost_model,
+            unlisted_empty,
+            region_margin,
+        } => {
             if !(region_margin.is_finite() && region_margin >= 0.0) {
                 anyhow::bail!("--region-margin must be a finite number of metres >= 0, got {region_margin}");
             }
             let request = request(&batch, &data)?;
             let options = IngestOptions { region_margin_m: region_margin, unlisted_empty };
-            let returned = read_returned(&labels, &request, &options)?;
+            let returned = match format {
+                None => read_returned(&labels, &request, &options)?,
+                Some(f) => tool_export(&labels, f, &request, &options)?,
+            };
             for field in &returned.ignored_fields {
                 eprintln!("labels: ignored unknown field {field:?} in {}", labels.display());
             }

@@ -4,6 +4,7 @@ pub mod aggregate;
 pub mod config;
 pub mod demo;
 pub mod experiment;
+pub mod export;
 pub mod follow;
 pub mod labels;
 pub mod loop_cmd;

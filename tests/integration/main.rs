@@ -10,6 +10,7 @@ mod demo;
 mod deploy;
 mod edges;
 mod follow;
+mod labeltools;
 mod learned;
 mod metrics;
 mod multi_data;

@@ -137,7 +137,11 @@ pub fn assemble(
             }
         }
         if a.submitted {
-            let open = scene.regions.iter().zip(&through).filter(|(q, t)| !**t && a.region.is_none_or(|r| r == q.region));
+            let open = scene
+                .regions
+                .iter()
+                .zip(&through)
+                .filter(|(q, t)| !**t && a.region.is_none_or(|r| r == q.region));
             empty.extend(open.map(|(q, _)| (a.at, a.scene_id, q.region)));
         }
     }

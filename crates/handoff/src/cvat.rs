@@ -25,7 +25,7 @@ use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
 use crate::attribute::{SceneAnswer, assemble, track_of};
 use crate::label_studio::touches_request;
-use crate::{Detection, ImportError, OutFile, class_named};
+use crate::{Detection, ImportError, OutFile, class_of, pretty};
 
 /// The label of the cuboids that cover what was not requested.
 pub const IGNORE: &str = "ignore";
@@ -80,7 +80,14 @@ fn item(request: &Request, scene: &SceneRequest, dets: &[Detection]) -> Value {
         let b = &d.bbox;
         let pos = [b.x() as f64, b.y() as f64, h / 2.0];
         let scale = [b.length() as f64, b.width() as f64, h];
-        anns.push(cuboid(anns.len(), d.class.index(), pos, b.heading() as f64, scale, &format!("det-{}", d.det_id)));
+        anns.push(cuboid(
+            anns.len(),
+            d.class.index(),
+            pos,
+            b.heading() as f64,
+            scale,
+            &format!("det-{}", d.det_id),
+        ));
     }
     for (row, c0, c1) in unrequested_runs(scene) {
         let a = scene.grid.bounds(tessera_core::RegionId { row, col: c0 }).expect("on the grid");
@@ -89,7 +96,8 @@ fn item(request: &Request, scene: &SceneRequest, dets: &[Detection]) -> Value {
         let pos = [a.x_min + w / 2.0, a.y_min + h / 2.0, IGNORE_HEIGHT_M / 2.0];
         anns.push(cuboid(anns.len(), ignore, pos, 0.0, [w, h, IGNORE_HEIGHT_M], IGNORE));
     }
-    let regions: Vec<String> = scene.regions.iter().map(|q| format!("{},{}", q.region.row, q.region.col)).collect();
+    let regions: Vec<String> =
+        scene.regions.iter().map(|q| format!("{},{}", q.region.row, q.region.col)).collect();
     json!({
         "id": format!("scene-{}", scene.scene_id),
         "annotations": anns,
@@ -102,8 +110,10 @@ fn item(request: &Request, scene: &SceneRequest, dets: &[Detection]) -> Value {
 
 /// The Datumaro dataset of `request`, pre-annotated with the `detections`.
 pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> Vec<OutFile> {
-    let mut labels: Vec<Value> =
-        ActorClass::ALL.iter().map(|c| json!({"name": c.name(), "parent": "", "attributes": ["track"]})).collect();
+    let mut labels: Vec<Value> = ActorClass::ALL
+        .iter()
+        .map(|c| json!({"name": c.name(), "parent": "", "attributes": ["track"]}))
+        .collect();
     labels.push(json!({"name": IGNORE, "parent": "", "attributes": []}));
     let items: Vec<Value> = request
         .scenes
@@ -117,15 +127,20 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
         "categories": {"label": {"labels": labels, "label_groups": [], "attributes": ["occluded"]}},
         "items": items,
     });
-    let mut bytes = serde_json::to_vec_pretty(&doc).expect("JSON values serialize");
-    bytes.push(b'\n');
+    let bytes = pretty(&doc);
     vec![OutFile { path: "annotations/default.json".into(), bytes }]
 }
 
 /// Reads a Datumaro export (`text`, from `path`) as the answers to `request`.
-pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOptions) -> Result<Returned, ImportError> {
+pub fn import(
+    path: &Path,
+    text: &str,
+    request: &Request,
+    options: &IngestOptions,
+) -> Result<Returned, ImportError> {
     let bad = |at: Location, message: String| ImportError::Json { path: path.to_owned(), at, message };
-    let doc: Value = serde_json::from_str(text).map_err(|e| bad(Location::Item(0), format!("not Datumaro JSON: {e}")))?;
+    let doc: Value =
+        serde_json::from_str(text).map_err(|e| bad(Location::Item(0), format!("not Datumaro JSON: {e}")))?;
     let labels: Vec<&str> = doc["categories"]["label"]["labels"]
         .as_array()
         .ok_or_else(|| bad(Location::Item(0), "categories.label.labels is missing".into()))?
@@ -137,7 +152,9 @@ pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOption
     for (i, it) in items.iter().enumerate() {
         let at = Location::Item(i as u64);
         let attr = &it["attr"];
-        let scene_id = attr["scene_id"].as_u64().ok_or_else(|| bad(at, "attr.scene_id is missing or not an integer".into()))?;
+        let scene_id = attr["scene_id"]
+            .as_u64()
+            .ok_or_else(|| bad(at, "attr.scene_id is missing or not an integer".into()))?;
         let batch_id = attr["batch_id"].as_str().ok_or_else(|| bad(at, "attr.batch_id is missing".into()))?;
         let mut actors = Vec::new();
         for a in it["annotations"].as_array().map_or(&[][..], |a| &a[..]) {
@@ -149,14 +166,10 @@ pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOption
             if name == IGNORE {
                 continue;
             }
-            let class = class_named(name).ok_or_else(|| ImportError::UnknownLabel {
-                path: path.to_owned(),
-                at,
-                label: name.to_owned(),
-                expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
-            })?;
+            let class = class_of(path, at, name)?;
             let num = |v: &Value, k: usize, field: &str| {
-                v[k].as_f64().ok_or_else(|| bad(at, format!("annotation {}: {field}[{k}] is not a number", a["id"])))
+                v[k].as_f64()
+                    .ok_or_else(|| bad(at, format!("annotation {}: {field}[{k}] is not a number", a["id"])))
             };
             let (p, r, s) = (&a["position"], &a["rotation"], &a["scale"]);
             let f = |v: f64| v as f32;
@@ -167,14 +180,25 @@ pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOption
                 f(num(s, 1, "scale")?),
                 f(num(r, 2, "rotation")?),
             )
-            .map_err(|e| ImportError::Unsupported { path: path.to_owned(), at, problem: format!("annotation {}: {e}", a["id"]) })?;
+            .map_err(|e| ImportError::Unsupported {
+                path: path.to_owned(),
+                at,
+                problem: format!("annotation {}: {e}", a["id"]),
+            })?;
             let id = match a["attributes"]["track"].as_str() {
                 Some(t) => t.to_owned(),
                 None => format!("{}/{}", it["id"].as_str().unwrap_or(""), a["id"]),
             };
             actors.push((track_of(scene_id, &id), class, bbox));
         }
-        answers.push(SceneAnswer { at, scene_id, batch_id: batch_id.to_owned(), region: None, submitted: false, actors });
+        answers.push(SceneAnswer {
+            at,
+            scene_id,
+            batch_id: batch_id.to_owned(),
+            region: None,
+            submitted: false,
+            actors,
+        });
     }
     assemble(path, request, answers, options)
 }

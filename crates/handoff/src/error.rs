@@ -30,7 +30,9 @@ pub enum ImportError {
         batch_id: String,
     },
     /// A scene is answered twice (two tasks, or a task with two submitted annotations).
-    #[error("{path}: {at}: scene {scene_id} has {count} submitted answers; keep one (Label Studio: one annotation per task, or export after review)")]
+    #[error(
+        "{path}: {at}: scene {scene_id} has {count} submitted answers; keep one (Label Studio: one annotation per task, or export after review)"
+    )]
     SeveralAnswers {
         /// The file.
         path: PathBuf,

@@ -49,8 +49,9 @@ pub fn read_detections(
                         }
                         let class = ActorClass::from_code(class.value(i) as u32)
                             .map_err(|e| c.invalid(i, format!("class: {e}")))?;
-                        let bbox = RotatedBox::new(x.value(i), y.value(i), l.value(i), w.value(i), h.value(i))
-                            .map_err(|e| c.invalid(i, e.to_string()))?;
+                        let bbox =
+                            RotatedBox::new(x.value(i), y.value(i), l.value(i), w.value(i), h.value(i))
+                                .map_err(|e| c.invalid(i, e.to_string()))?;
                         let d = Detection { det_id: det.value(i), class, score: score.value(i), bbox };
                         acc.push((id.value(i), d));
                     }
@@ -78,7 +79,9 @@ pub struct Written {
 #[derive(Debug, thiserror::Error)]
 pub enum WriteError {
     /// A file of the export already exists with other contents.
-    #[error("{path} exists with other contents (an export of another batch or format?); remove it or choose another --out")]
+    #[error(
+        "{path} exists with other contents (an export of another batch or format?); remove it or choose another --out"
+    )]
     Exists {
         /// The file.
         path: PathBuf,
@@ -115,7 +118,11 @@ pub fn write_export(out: &Path, files: &[OutFile]) -> Result<Written, WriteError
     }
     for (path, f) in todo {
         let dir = tessera_store::dir_of(&path);
-        fs::create_dir_all(&dir).map_err(|source| WriteError::Io { action: "creating", path: dir, source })?;
+        fs::create_dir_all(&dir).map_err(|source| WriteError::Io {
+            action: "creating",
+            path: dir,
+            source,
+        })?;
         write_atomic(&path, &f.bytes)?;
         done.written += 1;
     }

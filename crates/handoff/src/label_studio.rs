@@ -26,7 +26,7 @@ use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 use crate::attribute::{SceneAnswer, assemble, object_id, track_of};
 use crate::frame::{ImageFrame, PercentRect};
 use crate::svg::scene_svg;
-use crate::{Detection, ImportError, OutFile, class_named};
+use crate::{Detection, ImportError, OutFile, class_of, pretty};
 
 /// The control and object names of the labeling config.
 const FROM_NAME: &str = "label";
@@ -35,7 +35,8 @@ const TO_NAME: &str = "image";
 /// The project's labeling interface: the BEV image, the region list, rotatable rectangles
 /// with one label per class.
 pub fn labeling_config() -> String {
-    let labels: String = ActorClass::ALL.iter().map(|c| format!("    <Label value=\"{}\"/>\n", c.name())).collect();
+    let labels: String =
+        ActorClass::ALL.iter().map(|c| format!("    <Label value=\"{}\"/>\n", c.name())).collect();
     format!(
         "<View>\n  <Header value=\"Scene $scene_id ($scene_key), batch $batch_id: box every actor with any part inside an orange region\"/>\n  <Text name=\"regions\" value=\"$regions_text\"/>\n  <Image name=\"{TO_NAME}\" value=\"$image\" zoom=\"true\"/>\n  <RectangleLabels name=\"{FROM_NAME}\" toName=\"{TO_NAME}\" canRotate=\"true\">\n{labels}  </RectangleLabels>\n</View>\n"
     )
@@ -69,7 +70,10 @@ fn task(request: &Request, scene: &SceneRequest, dets: &[Detection], svg: &str) 
         .iter()
         .map(|q| {
             let b = scene.grid.bounds(q.region).expect("a requested region lies on its grid");
-            format!("{},{}: x {:.1}..{:.1} m, y {:.1}..{:.1} m", q.region.row, q.region.col, b.x_min, b.x_max, b.y_min, b.y_max)
+            format!(
+                "{},{}: x {:.1}..{:.1} m, y {:.1}..{:.1} m",
+                q.region.row, q.region.col, b.x_min, b.x_max, b.y_min, b.y_max
+            )
         })
         .collect();
     let e = scene.grid.extent().rect();
@@ -95,7 +99,8 @@ fn task(request: &Request, scene: &SceneRequest, dets: &[Detection], svg: &str) 
     });
     if !results.is_empty() {
         let mean = inside.iter().map(|d| d.score as f64).sum::<f64>() / inside.len() as f64;
-        t["predictions"] = json!([{"model_version": request.model_version, "score": mean, "result": results}]);
+        t["predictions"] =
+            json!([{"model_version": request.model_version, "score": mean, "result": results}]);
     }
     t
 }
@@ -117,8 +122,7 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
         tasks.push(task(request, scene, dets, &svg));
         files.push(OutFile { path: format!("images/scene-{}.svg", scene.scene_id), bytes: svg.into_bytes() });
     }
-    let mut json = serde_json::to_vec_pretty(&tasks).expect("JSON values serialize");
-    json.push(b'\n');
+    let json = pretty(&Value::Array(tasks));
     files.push(OutFile { path: "labeling-config.xml".into(), bytes: labeling_config().into_bytes() });
     files.push(OutFile { path: "tasks.json".into(), bytes: json });
     files
@@ -131,21 +135,36 @@ pub fn actor_result(scene: &SceneRequest, track_id: u64, class: ActorClass, b: &
 }
 
 /// Reads a Label Studio JSON export (`text`, from `path`) as the answers to `request`.
-pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOptions) -> Result<Returned, ImportError> {
+pub fn import(
+    path: &Path,
+    text: &str,
+    request: &Request,
+    options: &IngestOptions,
+) -> Result<Returned, ImportError> {
     let bad = |at: Location, message: String| ImportError::Json { path: path.to_owned(), at, message };
-    let tasks: Vec<Value> =
-        serde_json::from_str(text).map_err(|e| bad(Location::Item(0), format!("not a Label Studio JSON export (a list of tasks): {e}")))?;
+    let tasks: Vec<Value> = serde_json::from_str(text).map_err(|e| {
+        bad(Location::Item(0), format!("not a Label Studio JSON export (a list of tasks): {e}"))
+    })?;
     let mut answers = Vec::with_capacity(tasks.len());
     for (i, t) in tasks.iter().enumerate() {
         let at = Location::Item(i as u64);
-        let scene_id = t["data"]["scene_id"].as_u64().ok_or_else(|| bad(at, "data.scene_id is missing or not an integer (a task Tessera did not export?)".into()))?;
-        let batch_id = t["data"]["batch_id"].as_str().ok_or_else(|| bad(at, "data.batch_id is missing or not a string".into()))?;
+        let scene_id = t["data"]["scene_id"].as_u64().ok_or_else(|| {
+            bad(at, "data.scene_id is missing or not an integer (a task Tessera did not export?)".into())
+        })?;
+        let batch_id = t["data"]["batch_id"]
+            .as_str()
+            .ok_or_else(|| bad(at, "data.batch_id is missing or not a string".into()))?;
         let submitted: Vec<&Value> = t["annotations"]
             .as_array()
             .map(|a| a.iter().filter(|a| a["was_cancelled"] != Value::Bool(true)).collect())
             .unwrap_or_default();
         if submitted.len() > 1 {
-            return Err(ImportError::SeveralAnswers { path: path.to_owned(), at, scene_id, count: submitted.len() });
+            return Err(ImportError::SeveralAnswers {
+                path: path.to_owned(),
+                at,
+                scene_id,
+                count: submitted.len(),
+            });
         }
         let mut actors = Vec::new();
         if let (Some(a), Some(scene)) = (submitted.first(), request.scene(scene_id)) {
@@ -154,15 +173,31 @@ pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOption
                 actors.push(actor(path, at, scene_id, &frame, r)?);
             }
         }
-        answers.push(SceneAnswer { at, scene_id, batch_id: batch_id.to_owned(), region: None, submitted: !submitted.is_empty(), actors });
+        answers.push(SceneAnswer {
+            at,
+            scene_id,
+            batch_id: batch_id.to_owned(),
+            region: None,
+            submitted: !submitted.is_empty(),
+            actors,
+        });
     }
     assemble(path, request, answers, options)
 }
 
-fn actor(path: &Path, at: Location, scene_id: u64, frame: &ImageFrame, r: &Value) -> Result<(u64, ActorClass, RotatedBox), ImportError> {
+fn actor(
+    path: &Path,
+    at: Location,
+    scene_id: u64,
+    frame: &ImageFrame,
+    r: &Value,
+) -> Result<(u64, ActorClass, RotatedBox), ImportError> {
     let id = r["id"].as_str().unwrap_or("");
     if r["type"] != "rectanglelabels" {
-        let problem = format!("result {id:?} is a {}, not a rectanglelabels box (the only shape Tessera reads)", r["type"]);
+        let problem = format!(
+            "result {id:?} is a {}, not a rectanglelabels box (the only shape Tessera reads)",
+            r["type"]
+        );
         return Err(ImportError::Unsupported { path: path.to_owned(), at, problem });
     }
     let rect: PercentRect = serde_json::from_value(r["value"].clone()).map_err(|e| ImportError::Json {
@@ -176,12 +211,7 @@ fn actor(path: &Path, at: Location, scene_id: u64, frame: &ImageFrame, r: &Value
         return Err(ImportError::Unsupported { path: path.to_owned(), at, problem });
     };
     let label = label.as_str().unwrap_or("");
-    let class = class_named(label).ok_or_else(|| ImportError::UnknownLabel {
-        path: path.to_owned(),
-        at,
-        label: label.to_owned(),
-        expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
-    })?;
+    let class = class_of(path, at, label)?;
     let [x, y, l, w, h] = frame.to_box(&rect).map(|v| v as f32);
     let bbox = RotatedBox::new(x, y, l, w, h).map_err(|e| ImportError::Unsupported {
         path: path.to_owned(),

@@ -88,3 +88,24 @@ impl Tool {
 pub fn class_named(name: &str) -> Option<ActorClass> {
     ActorClass::ALL.iter().copied().find(|c| c.name() == name)
 }
+
+/// [`class_named`], or the error naming the label and the classes.
+fn class_of(
+    path: &std::path::Path,
+    at: tessera_labels::Location,
+    name: &str,
+) -> Result<ActorClass, ImportError> {
+    class_named(name).ok_or_else(|| ImportError::UnknownLabel {
+        path: path.to_owned(),
+        at,
+        label: name.to_owned(),
+        expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
+    })
+}
+
+/// A JSON document as an export file's bytes (pretty, newline-terminated).
+fn pretty(doc: &serde_json::Value) -> Vec<u8> {
+    let mut bytes = serde_json::to_vec_pretty(doc).expect("JSON values serialize");
+    bytes.push(b'\n');
+    bytes
+}

@@ -10,7 +10,7 @@
 //!
 //! Back: a release file (`dataset.samples[]`, each with `metadata` and
 //! `labels["ground-truth"]`). A sample's cuboids are actors *through its region*; a sample
-//! whose label status is `LABELED` or `REVIEWED` declares its region empty when it has no
+//! whose label status is `LABELED`, `REVIEWED` or `VERIFIED` declares its region empty when it has no
 //! cuboid; any other status answers nothing.
 
 use std::collections::BTreeMap;
@@ -22,10 +22,10 @@ use tessera_labels::{IngestOptions, Location, Request, Returned};
 
 use crate::attribute::{SceneAnswer, assemble, track_of};
 use crate::cvat::class_height;
-use crate::{Detection, ImportError, OutFile, class_named};
+use crate::{Detection, ImportError, OutFile, class_of, pretty};
 
 /// The label statuses that mean "annotated".
-pub const DONE: [&str; 2] = ["LABELED", "REVIEWED"];
+pub const DONE: [&str; 3] = ["LABELED", "REVIEWED", "VERIFIED"];
 
 fn sample_name(scene_id: u64, r: RegionId) -> String {
     format!("scene-{scene_id}-r{}c{}", r.row, r.col)
@@ -71,16 +71,23 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
         }
     }
     let doc = json!({"task_type": "pointcloud-cuboid", "categories": categories, "samples": samples});
-    let mut bytes = serde_json::to_vec_pretty(&doc).expect("JSON values serialize");
-    bytes.push(b'\n');
+    let bytes = pretty(&doc);
     vec![OutFile { path: "samples.json".into(), bytes }]
 }
 
 /// Reads a Segments.ai release (`text`, from `path`) as the answers to `request`.
-pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOptions) -> Result<Returned, ImportError> {
+pub fn import(
+    path: &Path,
+    text: &str,
+    request: &Request,
+    options: &IngestOptions,
+) -> Result<Returned, ImportError> {
     let bad = |at: Location, message: String| ImportError::Json { path: path.to_owned(), at, message };
-    let doc: Value = serde_json::from_str(text).map_err(|e| bad(Location::Item(0), format!("not a Segments.ai release: {e}")))?;
-    let samples = doc["dataset"]["samples"].as_array().ok_or_else(|| bad(Location::Item(0), "dataset.samples is missing".into()))?;
+    let doc: Value = serde_json::from_str(text)
+        .map_err(|e| bad(Location::Item(0), format!("not a Segments.ai release: {e}")))?;
+    let samples = doc["dataset"]["samples"]
+        .as_array()
+        .ok_or_else(|| bad(Location::Item(0), "dataset.samples is missing".into()))?;
     let categories: BTreeMap<u64, &str> = doc["dataset"]["task_attributes"]["categories"]
         .as_array()
         .map(|c| c.iter().filter_map(|c| Some((c["id"].as_u64()?, c["name"].as_str()?))).collect())
@@ -89,32 +96,51 @@ pub fn import(path: &Path, text: &str, request: &Request, options: &IngestOption
     for (i, s) in samples.iter().enumerate() {
         let at = Location::Item(i as u64);
         let m = &s["metadata"];
-        let field = |k: &str| m[k].as_u64().ok_or_else(|| bad(at, format!("metadata.{k} is missing or not an integer")));
+        let field = |k: &str| {
+            m[k].as_u64().ok_or_else(|| bad(at, format!("metadata.{k} is missing or not an integer")))
+        };
         let scene_id = field("scene_id")?;
         let region = RegionId { row: field("region_row")? as u16, col: field("region_col")? as u16 };
-        let batch_id = m["batch_id"].as_str().ok_or_else(|| bad(at, "metadata.batch_id is missing".into()))?;
+        let batch_id =
+            m["batch_id"].as_str().ok_or_else(|| bad(at, "metadata.batch_id is missing".into()))?;
         let label = &s["labels"]["ground-truth"];
         let submitted = label["label_status"].as_str().is_some_and(|st| DONE.contains(&st));
         let mut actors = Vec::new();
         for a in label["attributes"]["annotations"].as_array().map_or(&[][..], |a| &a[..]) {
             let name = a["category_id"].as_u64().and_then(|c| categories.get(&c)).copied().unwrap_or("");
-            let class = class_named(name).ok_or_else(|| ImportError::UnknownLabel {
+            let class = class_of(path, at, name)?;
+            let num = |v: &Value, what: &str| {
+                v.as_f64()
+                    .map(|v| v as f32)
+                    .ok_or_else(|| bad(at, format!("annotation {}: {what} is not a number", a["id"])))
+            };
+            let (p, d) = (&a["position"], &a["dimensions"]);
+            let bbox = RotatedBox::new(
+                num(&p["x"], "position.x")?,
+                num(&p["y"], "position.y")?,
+                num(&d["x"], "dimensions.x")?,
+                num(&d["y"], "dimensions.y")?,
+                num(&a["yaw"], "yaw")?,
+            )
+            .map_err(|e| ImportError::Unsupported {
                 path: path.to_owned(),
                 at,
-                label: name.to_owned(),
-                expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
+                problem: format!("annotation {}: {e}", a["id"]),
             })?;
-            let num = |v: &Value, what: &str| v.as_f64().map(|v| v as f32).ok_or_else(|| bad(at, format!("annotation {}: {what} is not a number", a["id"])));
-            let (p, d) = (&a["position"], &a["dimensions"]);
-            let bbox = RotatedBox::new(num(&p["x"], "position.x")?, num(&p["y"], "position.y")?, num(&d["x"], "dimensions.x")?, num(&d["y"], "dimensions.y")?, num(&a["yaw"], "yaw")?)
-                .map_err(|e| ImportError::Unsupported { path: path.to_owned(), at, problem: format!("annotation {}: {e}", a["id"]) })?;
             let id = match a["attributes"]["track"].as_str() {
                 Some(t) => t.to_owned(),
                 None => format!("{}/{}", s["name"].as_str().unwrap_or(""), a["id"]),
             };
             actors.push((track_of(scene_id, &id), class, bbox));
         }
-        answers.push(SceneAnswer { at, scene_id, batch_id: batch_id.to_owned(), region: Some(region), submitted, actors });
+        answers.push(SceneAnswer {
+            at,
+            scene_id,
+            batch_id: batch_id.to_owned(),
+            region: Some(region),
+            submitted,
+            actors,
+        });
     }
     assemble(path, request, answers, options)
 }

@@ -1,0 +1,24 @@
+"""Shared by the labeling-tool checks: the batch's requested regions and the oracle's answers."""
+
+import json
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+CLASS_NAMES = {0: "vehicle", 1: "pedestrian", 2: "cyclist"}
+HEIGHTS = {"vehicle": 1.6, "pedestrian": 1.8, "cyclist": 1.7}
+
+
+def batch_rows(jsonl):
+    """The batch's rows (`tessera select`'s JSONL form) by scene: {scene: [row, …]}."""
+    out = {}
+    for line in Path(jsonl).read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            out.setdefault(r["scene_id"], []).append(r)
+    return out
+
+
+def answer_rows(parquet):
+    """The oracle's rows: one per (actor, requested region it touches)."""
+    return pq.read_table(parquet).to_pylist()
