@@ -1,0 +1,271 @@
+//! The loading edge: reads the dataset, the ledgers (with their returned labels and batch
+//! summaries), the ground truth and an experiment's results into a [`ReportInput`].
+
+use std::collections::{BTreeMap, BTreeSet, HashSet};
+use std::path::{Path, PathBuf};
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, UInt8Type, UInt32Type, UInt64Type};
+use arrow_array::{Array, RecordBatch};
+use tessera_core::{ActorClass, Grid, RotatedBox};
+use tessera_labels::GroundTruth;
+use tessera_schema::Table;
+use tessera_select::{Criterion, Needs, Pool, Summary, no_progress};
+use tessera_store::tables::ledger::{LABELS_SUBDIR, read_ledger_dir};
+use tessera_store::{LabelRow, layout, read_parquet, read_rows};
+
+use crate::input::{DetectionRow, ExperimentRow, SceneInput, StrategyInput};
+
+/// Why the report's inputs could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The score tables could not be read.
+    #[error("reading the dataset: {0}")]
+    Pool(#[from] tessera_select::ReadError),
+    /// A table file could not be read or decoded.
+    #[error(transparent)]
+    Table(#[from] tessera_store::TableReadError),
+    /// A `--ledger` directory does not exist.
+    #[error("ledger directory {0} does not exist")]
+    MissingLedger(PathBuf),
+    /// A ledger holds no labeled region: there is nothing to report about it.
+    #[error("ledger {0} holds no labeled region (no committed batch-*.parquet)")]
+    EmptyLedger(PathBuf),
+    /// A ledger row has no true cost: its labels never came back, so spend per cost is
+    /// undefined.
+    #[error("ledger {path}: batch {batch} has no true cost (labels not returned)")]
+    NoTrueCost {
+        /// The ledger.
+        path: PathBuf,
+        /// The batch.
+        batch: String,
+    },
+    /// A ledger names a scene the dataset does not have.
+    #[error("ledger {path}: scene {scene} is not in the dataset")]
+    UnknownScene {
+        /// The ledger.
+        path: PathBuf,
+        /// The scene.
+        scene: u64,
+    },
+    /// Two `--ledger` directories hold the same strategy.
+    #[error("ledgers {first} and {second} both hold strategy {strategy}")]
+    DuplicateStrategy {
+        /// The strategy.
+        strategy: String,
+        /// The first ledger.
+        first: PathBuf,
+        /// The second ledger.
+        second: PathBuf,
+    },
+    /// A batch summary could not be read.
+    #[error("batch summary {path}: {problem}")]
+    Summary {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The ground truth could not be read.
+    #[error("ground truth: {0}")]
+    Truth(#[from] tessera_labels::GroundTruthError),
+    /// The experiment directory has no `results.parquet`, or it is malformed.
+    #[error("experiment results {path}: {problem}")]
+    Experiment {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+/// The pool of `data` (one model version): every scene's grid, region scores and detections.
+pub fn pool(data: &[PathBuf]) -> Result<BTreeMap<u64, SceneInput>, LoadError> {
+    let needs = Needs { scores: Some(Criterion::Prediction), embeddings: false };
+    let pool = Pool::load_datasets(data, None, needs, &no_progress)?;
+    let mut scenes = BTreeMap::new();
+    for (s, &id) in pool.scenes().id.iter().enumerate() {
+        let grid = Grid::new(pool.extent(s), pool.grid());
+        let scores = pool.scene_scores(s).map(<[f32]>::to_vec).unwrap_or_default();
+        scenes.insert(id, SceneInput { grid, scores, detections: Vec::new() });
+    }
+    let mut seen = HashSet::new();
+    for dir in data {
+        for path in layout::parquet_files_recursive(&dir.join(layout::table_dir(Table::Detections)))? {
+            for (scene, det) in read_detections(&path, pool.model_version())? {
+                if let Some(s) = scenes.get_mut(&scene)
+                    && seen.insert((scene, det.det_id))
+                {
+                    s.detections.push(det);
+                }
+            }
+        }
+    }
+    Ok(scenes)
+}
+
+fn read_detections(path: &Path, model: &str) -> Result<Vec<(u64, DetectionRow)>, LoadError> {
+    Ok(read_rows(path, |c, out| {
+        let (scene, mv, det) =
+            (c.prim::<UInt64Type>("scene_id")?, c.string("model_version")?, c.prim::<UInt32Type>("det_id")?);
+        let (class, score, h) = (
+            c.prim::<UInt8Type>("class")?,
+            c.prim::<Float32Type>("score")?,
+            c.prim::<Float32Type>("pred_entropy")?,
+        );
+        let geo: Vec<_> = ["x", "y", "length", "width", "heading"]
+            .into_iter()
+            .map(|n| c.prim::<Float32Type>(n))
+            .collect::<Result<_, _>>()?;
+        let cells = c.list("cells", true)?;
+        for i in 0..c.len() {
+            if mv.value(i) != model {
+                continue;
+            }
+            let bbox = RotatedBox::new(
+                geo[0].value(i),
+                geo[1].value(i),
+                geo[2].value(i),
+                geo[3].value(i),
+                geo[4].value(i),
+            )
+            .map_err(|e| c.invalid(i, e.to_string()))?;
+            let class =
+                ActorClass::from_code(class.value(i) as u32).map_err(|e| c.invalid(i, e.to_string()))?;
+            let cells = c.list_values::<UInt32Type>(cells, "cells", i)?.values().to_vec();
+            out.push((
+                scene.value(i),
+                DetectionRow {
+                    det_id: det.value(i),
+                    class: class.name().to_owned(),
+                    score: score.value(i),
+                    bbox,
+                    pred_entropy: h.value(i),
+                    cells,
+                },
+            ));
+        }
+        Ok(())
+    })?)
+}
+
+/// One ledger directory: its rows, returned labels (`_labels/`) and, from the batch
+/// summaries in `<ledger>/../batches/` when that exists (the layout `tessera loop` and
+/// `tessera demo` write), each iteration's budget (the largest of its batches' budgets: the
+/// first batch gets the iteration's, top-ups what remained).
+pub fn ledger(dir: &Path, scenes: &BTreeMap<u64, SceneInput>) -> Result<StrategyInput, LoadError> {
+    if !dir.is_dir() {
+        return Err(LoadError::MissingLedger(dir.to_owned()));
+    }
+    let entries: Vec<_> = read_ledger_dir(dir)?.into_iter().flat_map(|f| f.entries).collect();
+    let Some(first) = entries.first() else { return Err(LoadError::EmptyLedger(dir.to_owned())) };
+    let name = first.strategy.clone();
+    for e in &entries {
+        if e.true_cost.is_none() {
+            return Err(LoadError::NoTrueCost { path: dir.to_owned(), batch: e.batch_id.clone() });
+        }
+        if !scenes.contains_key(&e.scene_id) {
+            return Err(LoadError::UnknownScene { path: dir.to_owned(), scene: e.scene_id });
+        }
+    }
+    let mut labels = Vec::new();
+    for path in layout::parquet_files(&dir.join(LABELS_SUBDIR))? {
+        labels.extend(tessera_store::tables::labels::read_labels(&path)?);
+    }
+    let mut budgets: BTreeMap<u32, f64> = BTreeMap::new();
+    let batches = dir.parent().map(|p| p.join("batches"));
+    if let Some(batches) = batches.filter(|b| b.is_dir()) {
+        let ids: BTreeSet<&str> = entries.iter().map(|e| e.batch_id.as_str()).collect();
+        for id in ids {
+            let path = batches.join(format!("{id}.summary.json"));
+            let Ok(bytes) = std::fs::read(&path) else { continue };
+            let s: Summary = serde_json::from_slice(&bytes)
+                .map_err(|e| LoadError::Summary { path: path.clone(), problem: e.to_string() })?;
+            let b = budgets.entry(s.iteration).or_insert(s.budget);
+            *b = b.max(s.budget);
+        }
+    }
+    Ok(StrategyInput { name, entries, labels, budgets })
+}
+
+/// Every strategy of `dirs`, refusing two ledgers of one strategy.
+pub fn ledgers(
+    dirs: &[PathBuf],
+    scenes: &BTreeMap<u64, SceneInput>,
+) -> Result<Vec<StrategyInput>, LoadError> {
+    let mut out: Vec<(StrategyInput, &PathBuf)> = Vec::new();
+    for dir in dirs {
+        let s = ledger(dir, scenes)?;
+        if let Some((_, first)) = out.iter().find(|(o, _)| o.name == s.name) {
+            return Err(LoadError::DuplicateStrategy {
+                strategy: s.name,
+                first: (*first).clone(),
+                second: dir.clone(),
+            });
+        }
+        out.push((s, dir));
+    }
+    Ok(out.into_iter().map(|(s, _)| s).collect())
+}
+
+/// The ground truth of `only` from `dir` (the `labels` table as `tessera sim` writes it).
+pub fn truth(dir: &Path, only: &BTreeSet<u64>) -> Result<BTreeMap<u64, Vec<LabelRow>>, LoadError> {
+    let g = GroundTruth::read_dir(dir, Some(only))?;
+    Ok(only.iter().map(|&id| (id, g.scene(id).map(<[LabelRow]>::to_vec).unwrap_or_default())).collect())
+}
+
+/// The rows of `<dir>/results.parquet` (what `tessera experiment` writes).
+pub fn experiment(dir: &Path) -> Result<Vec<ExperimentRow>, LoadError> {
+    let path = dir.join("results.parquet");
+    let bad = |problem: String| LoadError::Experiment { path: path.clone(), problem };
+    if !path.is_file() {
+        return Err(bad("missing (is this the --out of `tessera experiment`?)".into()));
+    }
+    let mut rows = Vec::new();
+    for batch in read_parquet(&path)? {
+        experiment_rows(&batch, &mut rows).map_err(bad)?;
+    }
+    if rows.is_empty() {
+        return Err(bad("holds no row".into()));
+    }
+    Ok(rows)
+}
+
+fn experiment_rows(b: &RecordBatch, out: &mut Vec<ExperimentRow>) -> Result<(), String> {
+    let col = |name: &str| b.column_by_name(name).ok_or_else(|| format!("no column {name}"));
+    let string = |name: &str| col(name)?.as_string_opt::<i32>().cloned().ok_or(format!("{name} is not utf8"));
+    let (experiment, method) = (string("experiment")?, string("method")?);
+    let seed = col("seed")?.as_primitive_opt::<UInt64Type>().cloned().ok_or("seed is not uint64")?;
+    let iteration =
+        col("iteration")?.as_primitive_opt::<UInt32Type>().cloned().ok_or("iteration is not uint32")?;
+    let actors = col("labeled_actors")?
+        .as_primitive_opt::<UInt64Type>()
+        .cloned()
+        .ok_or("labeled_actors is not uint64")?;
+    let floats: Vec<(String, _)> = b
+        .schema()
+        .fields()
+        .iter()
+        .zip(b.columns())
+        .filter_map(|(f, c)| c.as_primitive_opt::<Float64Type>().map(|a| (f.name().clone(), a.clone())))
+        .collect();
+    for i in 0..b.num_rows() {
+        let mut values = BTreeMap::new();
+        for (name, a) in &floats {
+            let v = a.value(i);
+            if a.is_valid(i) && !v.is_finite() && !name.ends_with("_ade") {
+                return Err(format!("row {i}: {name} is {v}"));
+            }
+            values.insert(name.clone(), v);
+        }
+        out.push(ExperimentRow {
+            experiment: experiment.value(i).to_owned(),
+            method: method.value(i).to_owned(),
+            seed: seed.value(i),
+            iteration: iteration.value(i),
+            labeled_actors: actors.value(i),
+            values,
+        });
+    }
+    Ok(())
+}
