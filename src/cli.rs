@@ -58,6 +58,7 @@ enum Command {
     Loop(commands::loop_cmd::LoopArgs),
     Demo(commands::demo::DemoArgs),
     Experiment(commands::experiment::ExperimentArgs),
+    Report(commands::report::ReportArgs),
     Config(commands::config::ConfigArgs),
 }
 
@@ -95,6 +96,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Loop(args) => commands::loop_cmd::run(args, settings()?.config()),
         Command::Demo(args) => commands::demo::run(args, &settings()?),
         Command::Experiment(args) => commands::experiment::run(args),
+        Command::Report(args) => commands::report::run(args),
         Command::Config(args) => commands::config::run(args, cli.config.as_deref()),
     }
 }

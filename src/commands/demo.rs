@@ -3,24 +3,25 @@
 //! Simulated workers and the aggregator run as real processes over iceoryx2; then each
 //! strategy selects with the same budget, the simulated oracle answers, true costs top the
 //! batch up to the budget, and its ledger records everything. The comparison is printed and
-//! written to `<out>/comparison.json`.
+//! written to `<out>/comparison.json`, and the report (`tessera report` of the same outputs)
+//! to `<out>/report/index.html`; the simulated ground truth is kept in `<out>/truth/labels/`
+//! for the report's bird's-eye views.
 
-use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use serde::Serialize;
 use tessera_active::{LoopContext, run_iteration};
 use tessera_core::CostModel;
 use tessera_labels::{GroundTruth, LedgerDir};
+use tessera_report::{ComparisonRow, Sources};
 use tessera_select::{
     Coarse, Criterion, Fine, Needs, Pool, RandomRegions, RandomScenes, ReserveConfig, StrategyConfig,
     no_progress,
 };
-use tessera_sim::{SimConfig, Simulator, label_rows};
+use tessera_sim::{ExportOptions, SimConfig, Simulator, label_rows};
 
 use crate::args::{ReserveArgs, Settings, overshoot_note};
 
@@ -66,54 +67,6 @@ pub struct DemoArgs {
 /// The strategies the demo compares by default.
 const DEFAULT_STRATEGIES: [&str; 4] = [Fine::NAME, Coarse::NAME, RandomRegions::NAME, RandomScenes::NAME];
 
-/// What one iteration of a strategy spent.
-#[derive(Debug, Clone, Serialize)]
-pub struct IterationResult {
-    /// Iteration.
-    pub iteration: u32,
-    /// Batches (the first and its top-ups).
-    pub batches: u32,
-    /// Estimated cost of what was selected.
-    pub estimated: f64,
-    /// True cost spent.
-    pub cost: f64,
-    /// Budget of the iteration.
-    pub budget: f64,
-    /// `max(0, cost − budget)`.
-    pub overshoot: f64,
-}
-
-/// What one strategy bought, summed over its iterations.
-#[derive(Debug, Clone, Serialize)]
-pub struct StrategyResult {
-    /// Strategy.
-    pub strategy: String,
-    /// Distinct actors labeled.
-    pub actors: u64,
-    /// Of which not stationary.
-    pub moving: u64,
-    /// Scenes touched.
-    pub scenes: u64,
-    /// Regions labeled.
-    pub regions: u64,
-    /// True cost spent.
-    pub cost: f64,
-    /// Budget given (all iterations).
-    pub budget: f64,
-    /// Overshoot summed over the iterations (each `max(0, true cost − budget)`).
-    pub overshoot: f64,
-    /// Iterations whose true cost exceeded the budget.
-    pub iterations_over: u32,
-    /// Each iteration's spend.
-    pub iterations: Vec<IterationResult>,
-    /// Share of labeled actors that move.
-    pub moving_share: f64,
-    /// Moving actors per unit of cost.
-    pub moving_per_cost: f64,
-    /// Prediction entropy of the labeled regions per unit of cost.
-    pub entropy_per_cost: f64,
-}
-
 const WATCHDOG: Duration = Duration::from_secs(900);
 
 /// Runs `tessera demo` with the configuration `settings`: its aggregator and workers get the
@@ -128,14 +81,10 @@ pub fn run(args: DemoArgs, settings: &Settings) -> Result<()> {
         "demo: simulating a pool of {} scenes (simulated scenes, labels and model outputs)",
         args.scenes
     );
-    // Each simulated scene once: its ground truth for the oracle, its actors' motion for the
-    // comparison.
+    // Each simulated scene once: its ground truth for the oracle.
     let mut rows = Vec::new();
-    let mut moving: HashMap<(u64, u64), bool> = HashMap::new();
     for i in 0..args.scenes {
-        let scene = sim.scene(i);
-        moving.extend(scene.actors.iter().map(|a| ((i, a.track_id), a.action.is_moving())));
-        rows.extend(label_rows(&scene));
+        rows.extend(label_rows(&sim.scene(i)));
     }
     let mut truth = GroundTruth::from_rows(rows);
     truth.cover(0..args.scenes); // scenes without actors are known, and empty
@@ -150,25 +99,47 @@ pub fn run(args: DemoArgs, settings: &Settings) -> Result<()> {
     )
     .context("reading the scored pool")?;
 
-    let mut results = Vec::new();
     let cfg = settings.config();
     let reserve = args.reserve.config(&cfg.select)?;
+    let mut ledgers = Vec::new();
     for strategy in strategies(&args.strategies, args.min_actors)? {
-        let name = strategy.name();
         let spending = Spending { reserve, cost_model: cfg.cost };
-        let r = run_strategy(&args, strategy, spending, &dataset, &pool, &truth, &moving)?;
+        ledgers.push(run_strategy(&args, strategy, spending, &dataset, &pool, &truth)?);
+    }
+    let truth_dir = args.out.join("truth");
+    let opts = ExportOptions::labels(0..args.scenes, &truth_dir);
+    tessera_sim::export(&sim, &opts, &mut |_| {}).context("writing the simulated ground truth")?;
+    let sources = Sources {
+        data: vec![dataset.clone()],
+        ledgers,
+        truth: Some(truth_dir.join("labels")),
+        experiment: None,
+        top_scenes: 1,
+        random_scenes: 2,
+        seed: args.seed,
+    };
+    let note = format!(
+        "Simulated pool (tessera-sim: simulated scenes, labels and model outputs; not real data): {} scenes, \
+         {} iterations x budget {} actors, informativeness {}.",
+        args.scenes, args.iterations, args.budget, args.informativeness
+    );
+    let report_dir = args.out.join("report");
+    let (report, _) = tessera_report::generate(&sources, "Tessera demo report", vec![note], &report_dir)
+        .context("writing the demo's report")?;
+    let results = report.comparison;
+    for r in &results {
         eprintln!(
-            "demo: {name}: {} actors in {} scenes for {:.0} cost units; {} of {} iterations overshot (by {:.0} in all)",
-            r.actors, r.scenes, r.cost, r.iterations_over, args.iterations, r.overshoot
+            "demo: {}: {} actors in {} scenes for {:.0} cost units; {} of {} iterations overshot (by {:.0} in all)",
+            r.strategy, r.actors, r.scenes, r.cost, r.iterations_over, args.iterations, r.overshoot
         );
-        results.push(r);
     }
     print_comparison(&args, &results);
     let json = args.out.join("comparison.json");
     std::fs::write(&json, serde_json::to_string_pretty(&results)? + "\n")
         .with_context(|| json.display().to_string())?;
+    eprintln!("demo: report: {}", report_dir.join("index.html").display());
     eprintln!(
-        "demo: done in {:.0} s; outputs in {} (dataset/: score tables, <strategy>/: batches and ledger, comparison.json)",
+        "demo: done in {:.0} s; outputs in {} (dataset/: score tables, <strategy>/: batches and ledger, truth/: simulated ground truth, report/, comparison.json)",
         started.elapsed().as_secs_f64(),
         args.out.display()
     );
@@ -283,7 +254,7 @@ struct Spending {
 }
 
 /// The strategy's iterations (select → oracle → true cost → ledger, topped up to the
-/// budget), then what its ledger holds.
+/// budget); returns its ledger directory.
 fn run_strategy(
     args: &DemoArgs,
     strategy: StrategyConfig,
@@ -291,8 +262,7 @@ fn run_strategy(
     dataset: &Path,
     pool: &Pool,
     truth: &GroundTruth,
-    moving: &HashMap<(u64, u64), bool>,
-) -> Result<StrategyResult> {
+) -> Result<PathBuf> {
     let name = strategy.name();
     let dir = args.out.join(name);
     let (ledger, _) = LedgerDir::open(dir.join("ledger"))?;
@@ -308,54 +278,16 @@ fn run_strategy(
         cost_model: spending.cost_model,
         reserve: spending.reserve,
     };
-    let mut iterations = Vec::new();
     for iteration in 1..=args.iterations {
         let r = run_iteration(&ctx, iteration)?;
         if let Some(note) = overshoot_note(r.spent, r.budget) {
             eprintln!("demo: {name}: iteration {iteration}: {note}");
         }
-        iterations.push(IterationResult {
-            iteration,
-            batches: r.batches,
-            estimated: r.estimated,
-            cost: r.spent,
-            budget: r.budget,
-            overshoot: r.overshoot(),
-        });
     }
-    let state = ledger.read()?;
-    let actors = state.labeled_actors();
-    let moving_n = actors.iter().filter(|k| moving.get(k).copied().unwrap_or(false)).count() as u64;
-    let regions = state.labeled_regions();
-    let scenes: BTreeSet<u64> = regions.iter().map(|r| r.0).collect();
-    let cost: f64 = state.spend().values().map(|s| s.true_cost).sum();
-    let hw = pool.grid().cols() as usize;
-    let entropy: f64 = regions
-        .iter()
-        .filter_map(|(scene, _, region)| {
-            let s = pool.scene_index(*scene)?;
-            pool.score(s, region.row as usize * hw + region.col as usize).map(f64::from)
-        })
-        .sum();
-    let per = |x: f64| if cost > 0.0 { x / cost } else { 0.0 };
-    Ok(StrategyResult {
-        strategy: name.to_owned(),
-        actors: actors.len() as u64,
-        moving: moving_n,
-        scenes: scenes.len() as u64,
-        regions: regions.len() as u64,
-        cost,
-        budget: args.budget * args.iterations as f64,
-        overshoot: iterations.iter().map(|i| i.overshoot).sum(),
-        iterations_over: iterations.iter().filter(|i| i.overshoot > 0.0).count() as u32,
-        iterations,
-        moving_share: if actors.is_empty() { 0.0 } else { moving_n as f64 / actors.len() as f64 },
-        moving_per_cost: per(moving_n as f64),
-        entropy_per_cost: per(entropy),
-    })
+    Ok(ledger.path().to_owned())
 }
 
-fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
+fn print_comparison(args: &DemoArgs, results: &[ComparisonRow]) {
     use std::io::Write;
     let mut out = std::io::stdout().lock();
     let _ = writeln!(
@@ -365,7 +297,7 @@ fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
     );
     let _ = writeln!(
         out,
-        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9} {:>13} {:>15}",
+        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9} {:>13} {:>14} {:>15} {:>17}",
         "strategy",
         "actors",
         "scenes",
@@ -374,12 +306,14 @@ fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
         "overshoot",
         "moving %",
         "moving/cost",
-        "H_P per cost"
+        "turning/cost",
+        "H_P/cost",
+        "region H_P/cost"
     );
     for r in results {
         let _ = writeln!(
             out,
-            "{:<16} {:>8} {:>8} {:>8} {:>9.0} {:>10.0} {:>8.1}% {:>13.3} {:>15.3}",
+            "{:<16} {:>8} {:>8} {:>8} {:>9.0} {:>10.0} {:>8.1}% {:>13.3} {:>14.3} {:>15.3} {:>17.3}",
             r.strategy,
             r.actors,
             r.scenes,
@@ -388,19 +322,34 @@ fn print_comparison(args: &DemoArgs, results: &[StrategyResult]) {
             r.overshoot,
             100.0 * r.moving_share,
             r.moving_per_cost,
-            r.entropy_per_cost
+            r.turning_per_cost,
+            r.entropy_per_cost,
+            r.region_entropy_per_cost
         );
     }
+    let _ = writeln!(
+        out,
+        "\nH_P/cost: prediction entropy of the distinct detections touching a labeled region, each once, per unit \
+         of cost;\nregion H_P/cost: the labeled regions' scores summed (a detection once per region it touches)."
+    );
     let by_name = |name: &str| results.iter().find(|r| r.strategy == name);
-    if let (Some(fine), Some(random)) = (by_name(Fine::NAME), by_name(RandomScenes::NAME)) {
-        let ratio = if random.moving_per_cost > 0.0 {
-            fine.moving_per_cost / random.moving_per_cost
-        } else {
-            f64::NAN
-        };
+    let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let fine = by_name(Fine::NAME);
+    if let (Some(fine), Some(random)) = (fine, by_name(RandomScenes::NAME)) {
+        let x = ratio(fine.moving_per_cost, random.moving_per_cost);
+        let _ =
+            writeln!(out, "\nfine buys {x:.2}x the moving actors per unit of cost that random scenes buy");
+    }
+    if let (Some(fine), Some(coarse)) = (fine, by_name(Coarse::NAME)) {
         let _ = writeln!(
             out,
-            "\nfine buys {ratio:.2}x the moving actors per unit of cost that random scenes buy"
+            "fine buys {:.2}x the moving actors and {:.2}x the turning actors per unit of cost that coarse buys \
+             (the same score, at scene granularity)",
+            ratio(fine.moving_per_cost, coarse.moving_per_cost),
+            ratio(fine.turning_per_cost, coarse.turning_per_cost)
         );
     }
+    let turning: Vec<String> =
+        results.iter().map(|r| format!("{} {:.3}", r.strategy, r.turning_per_cost)).collect();
+    let _ = writeln!(out, "turning actors (left or right turn) per unit of cost: {}", turning.join(", "));
 }

@@ -7,6 +7,7 @@ pub mod experiment;
 pub mod follow;
 pub mod labels;
 pub mod loop_cmd;
+pub mod report;
 pub mod schema;
 pub mod select;
 pub mod sim;

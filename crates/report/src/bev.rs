@@ -298,7 +298,7 @@ fn selected(s: &mut String, scene: &BevScene, p: &Projection) {
         let [x1, y1] = p.to_px(b.x_max, b.y_min);
         let _ = write!(
             s,
-            r##"<rect class="selected" x="{x0:.2}" y="{y0:.2}" width="{:.2}" height="{:.2}" fill="#3b6fd4" fill-opacity="0.28" stroke="#1f4fb0" stroke-width="2"/>"##,
+            r##"<rect class="selected" x="{x0:.2}" y="{y0:.2}" width="{:.2}" height="{:.2}" fill="#3b6fd4" fill-opacity="0.3" stroke="#1f4fb0" stroke-width="0.8"/>"##,
             x1 - x0,
             y1 - y0
         );

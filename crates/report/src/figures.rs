@@ -160,8 +160,8 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
         let Some(scene) = input.scenes.get(&scene_id) else { continue };
         let truth = input.truth.as_ref().and_then(|t| t.get(&scene_id));
         let why = match pick {
-            Pick::Valuable => "most valuable",
-            Pick::Random => "random",
+            Pick::Valuable(s) => format!("{}'s most valuable", bev::escape(s)),
+            Pick::Random => "random".to_owned(),
         };
         rows.push_str(&format!("<tr><th>scene {scene_id}<br>({why})</th>"));
         for s in &input.strategies {
@@ -200,7 +200,7 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
             let selected: Vec<_> =
                 s.entries.iter().filter(|e| e.scene_id == scene_id).map(|e| e.region).collect();
             let bev = BevScene {
-                title: format!("{}: {} regions, {} actors returned", s.name, selected.len(), returned.len()),
+                title: format!("{}: {} regions, {} returned", s.name, selected.len(), returned.len()),
                 grid: scene.grid,
                 region_scores: scene.scores.clone(),
                 selected,

@@ -30,7 +30,7 @@ pub mod stats;
 use std::collections::BTreeMap;
 
 pub use input::{DetectionRow, ExperimentRow, ReportInput, SceneInput, StrategyInput};
-pub use load::LoadError;
+pub use load::{LoadError, Sources, SourcesError};
 pub use output::{WriteError, Written, write_report};
 pub use plot::PlotError;
 pub use stats::{ComparisonRow, IterationStat, Pick, comparison};
@@ -61,23 +61,30 @@ pub fn render(input: &ReportInput, opts: &ReportOptions) -> Result<Report, PlotE
     let comparison = stats::comparison(input);
     let its: Vec<(String, Vec<IterationStat>)> =
         comparison.iter().map(|r| (r.strategy.clone(), r.iterations.clone())).collect();
-    let mut sections = vec![page::Section {
-        id: "comparison".into(),
-        title: "Comparison".into(),
-        intro: vec![
-            "What each strategy bought with its budget (the table `tessera demo` prints). H_P/cost (distinct) sums \
-             the prediction entropy of every detection touching a labeled region once; H_P/cost (per region) sums \
-             the labeled regions' scores, which counts a detection once per region it touches and so favours \
-             whole scenes."
-                .into(),
-        ],
-        html: page::comparison_table(&comparison),
-        figures: vec![],
-    }];
-    sections.push(figures::selection(&hists)?);
-    sections.push(figures::per_iteration(input, &its)?);
-    let (views, view_files) = figures::views(input, &opts.views);
-    sections.push(views);
+    let mut sections = Vec::new();
+    if !input.strategies.is_empty() {
+        sections.push(page::Section {
+            id: "comparison".into(),
+            title: "Comparison".into(),
+            intro: vec![
+                "What each strategy bought with its budget (the table `tessera demo` prints). H_P/cost (distinct) \
+                 sums the prediction entropy of every detection touching a labeled region once; H_P/cost (per \
+                 region) sums the labeled regions' scores, which counts a detection once per region it touches \
+                 and so favours whole scenes."
+                    .into(),
+            ],
+            html: page::comparison_table(&comparison),
+            figures: vec![],
+        });
+        sections.push(figures::selection(&hists)?);
+        sections.push(figures::per_iteration(input, &its)?);
+    }
+    let mut view_files = Vec::new();
+    if !opts.views.is_empty() {
+        let (views, files) = figures::views(input, &opts.views);
+        sections.push(views);
+        view_files = files;
+    }
     if let Some(rows) = &input.experiment {
         sections.push(figures::experiment(rows)?);
     }
@@ -98,4 +105,51 @@ pub fn render(input: &ReportInput, opts: &ReportOptions) -> Result<Report, PlotE
     json.push('\n');
     files.insert("report.json".into(), json.into_bytes());
     Ok(Report { files, comparison })
+}
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The inputs are missing, inconsistent or unreadable.
+    #[error("reading the report's inputs: {0}")]
+    Sources(#[from] SourcesError),
+    /// A figure could not be drawn.
+    #[error("drawing the report: {0}")]
+    Plot(#[from] PlotError),
+    /// The output directory could not be written.
+    #[error("writing the report: {0}")]
+    Write(#[from] WriteError),
+}
+
+/// Loads what `sources` names, renders it under `title` (with `notes` and a line per input
+/// under it) and publishes it as the directory `out`.
+pub fn generate(
+    sources: &Sources,
+    title: &str,
+    mut notes: Vec<String>,
+    out: &std::path::Path,
+) -> Result<(Report, Written), ReportError> {
+    let (input, views) = load::input(sources)?;
+    notes.extend(describe(sources));
+    let opts = ReportOptions { title: title.to_owned(), notes, views };
+    let report = render(&input, &opts)?;
+    let written = write_report(&report.files, out)?;
+    Ok((report, written))
+}
+
+/// The inputs, as lines under the title.
+fn describe(s: &Sources) -> Vec<String> {
+    let list =
+        |ps: &[std::path::PathBuf]| ps.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    let mut notes = Vec::new();
+    if !s.data.is_empty() {
+        notes.push(format!("dataset: {}; ledgers: {}", list(&s.data), list(&s.ledgers)));
+    }
+    if let Some(t) = &s.truth {
+        notes.push(format!("ground truth: {}", t.display()));
+    }
+    if let Some(e) = &s.experiment {
+        notes.push(format!("experiment: {}", e.display()));
+    }
+    notes
 }

@@ -269,3 +269,58 @@ fn experiment_rows(b: &RecordBatch, out: &mut Vec<ExperimentRow>) -> Result<(), 
     }
     Ok(())
 }
+
+/// Where a report's inputs are, and which scenes its views show.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Sources {
+    /// Dataset directories (score tables; several are read as one pool).
+    pub data: Vec<PathBuf>,
+    /// Ledger directories, one per strategy.
+    pub ledgers: Vec<PathBuf>,
+    /// Ground-truth directory (the `labels` table), for the views.
+    pub truth: Option<PathBuf>,
+    /// An experiment's output directory (`results.parquet`).
+    pub experiment: Option<PathBuf>,
+    /// Most valuable scenes to view.
+    pub top_scenes: usize,
+    /// Random scenes to view.
+    pub random_scenes: usize,
+    /// Seed of the random scenes.
+    pub seed: u64,
+}
+
+/// Why the sources do not describe a report.
+#[derive(Debug, thiserror::Error)]
+pub enum SourcesError {
+    /// Neither ledgers nor an experiment: nothing to report.
+    #[error("nothing to report: give --data with at least one --ledger, or --experiment")]
+    Nothing,
+    /// Ledgers without the dataset they were selected from.
+    #[error("--ledger needs --data (the dataset the ledgers' regions were selected from)")]
+    LedgersWithoutData,
+    /// Reading failed.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+}
+
+/// Reads everything `sources` names: the input and the scenes the views show.
+pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::Pick)>), SourcesError> {
+    if sources.ledgers.is_empty() && sources.experiment.is_none() {
+        return Err(SourcesError::Nothing);
+    }
+    if !sources.ledgers.is_empty() && sources.data.is_empty() {
+        return Err(SourcesError::LedgersWithoutData);
+    }
+    let scenes = if sources.ledgers.is_empty() { BTreeMap::new() } else { pool(&sources.data)? };
+    let strategies = ledgers(&sources.ledgers, &scenes)?;
+    let experiment = sources.experiment.as_deref().map(experiment).transpose()?;
+    let mut input = crate::ReportInput { strategies, scenes, truth: None, experiment };
+    let views = crate::stats::sample_scenes(&input, sources.top_scenes, sources.random_scenes, sources.seed);
+    if let Some(dir) = &sources.truth
+        && !views.is_empty()
+    {
+        let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
+        input.truth = Some(truth(dir, &only)?);
+    }
+    Ok((input, views))
+}

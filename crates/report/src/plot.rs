@@ -69,7 +69,7 @@ pub struct Bars {
     pub colours: Vec<usize>,
 }
 
-/// Chart size in pixels.
+/// Chart size in pixels (a bar chart grows wider to fit its labels).
 pub const SIZE: (u32, u32) = (560, 330);
 
 fn draw_err(chart: &str) -> impl Fn(DrawingAreaErrorKind<std::io::Error>) -> PlotError + '_ {
@@ -88,9 +88,12 @@ fn check(chart: &str, series: &[String], values: &[Vec<f64>]) -> Result<(), Plot
 /// The bar chart as an SVG document.
 pub fn bars_svg(b: &Bars) -> Result<String, PlotError> {
     check(&b.title, &b.series, &b.values)?;
+    // Wide enough for every group's label side by side (about 5.5 px a character at 10 px).
+    let longest = b.groups.iter().map(|g| g.chars().count()).max().unwrap_or(0) as u32;
+    let width = SIZE.0.max(80 + b.groups.len() as u32 * (longest * 11 / 2 + 12));
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (width, SIZE.1)).into_drawing_area();
         draw_bars(&root, b).map_err(draw_err(&b.title))?;
         root.present().map_err(draw_err(&b.title))?;
     }
@@ -127,7 +130,7 @@ fn draw_bars(
         .draw()?;
     let label_font = ("sans-serif", 10).into_font();
     chart.draw_series(b.groups.iter().enumerate().map(|(g, label)| {
-        let width = label.chars().count() as i32 * 5;
+        let width = label.chars().count() as i32 * 11 / 2;
         EmptyElement::at((g as f64 + 0.5, 0.0))
             + Text::new(label.clone(), (-width / 2, 6), label_font.clone())
     }))?;

@@ -251,18 +251,20 @@ fn comparison_row(
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pick {
-    /// Among the most valuable by the selection.
-    Valuable,
+    /// Among the most valuable by this strategy's selection.
+    Valuable(String),
     /// Drawn at random (seeded) from the pool.
     Random,
 }
 
-/// The scenes the views show: the `top` whose labeled regions (by any strategy) have the
-/// largest summed score, then `random` others drawn from the pool with `seed`.
+/// The scenes the views show: for each strategy in turn, the `top` scenes whose regions it
+/// labeled score highest in sum (a scene already picked is skipped), then `random` other
+/// scenes drawn from the pool with `seed`.
 pub fn sample_scenes(input: &ReportInput, top: usize, random: usize, seed: u64) -> Vec<(u64, Pick)> {
-    let mut value: BTreeMap<u64, f64> = BTreeMap::new();
-    let mut seen = BTreeSet::new();
+    let mut out: Vec<(u64, Pick)> = Vec::new();
     for s in &input.strategies {
+        let mut value: BTreeMap<u64, f64> = BTreeMap::new();
+        let mut seen = BTreeSet::new();
         for e in &s.entries {
             let cell = e.region.row as usize * e.grid.cols() as usize + e.region.col as usize;
             if seen.insert((e.scene_id, cell))
@@ -271,10 +273,12 @@ pub fn sample_scenes(input: &ReportInput, top: usize, random: usize, seed: u64) 
                 *value.entry(e.scene_id).or_default() += f64::from(*v);
             }
         }
+        let mut ranked: Vec<(u64, f64)> = value.into_iter().collect();
+        ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+        let new: Vec<u64> =
+            ranked.iter().map(|r| r.0).filter(|id| !out.iter().any(|(o, _)| o == id)).take(top).collect();
+        out.extend(new.into_iter().map(|id| (id, Pick::Valuable(s.name.clone()))));
     }
-    let mut ranked: Vec<(u64, f64)> = value.into_iter().collect();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    let mut out: Vec<(u64, Pick)> = ranked.iter().take(top).map(|&(id, _)| (id, Pick::Valuable)).collect();
     let mut rest: Vec<u64> =
         input.scenes.keys().copied().filter(|id| !out.iter().any(|(o, _)| o == id)).collect();
     let k = random.min(rest.len());

@@ -135,7 +135,7 @@ fn sample_scenes_rank_by_selected_value_then_draw_with_the_seed() {
     let inp = input();
     // Scene 2's labeled region scores 3.0, scene 1's 1.5 + 1.0.
     let picks = sample_scenes(&inp, 1, 1, 7);
-    assert_eq!(picks[0], (2, Pick::Valuable));
+    assert_eq!(picks[0], (2, Pick::Valuable("fine".into())));
     assert_eq!(picks.len(), 2);
     assert_ne!(picks[1].0, 2);
     assert_eq!(picks, sample_scenes(&inp, 1, 1, 7), "seeded");
