@@ -59,6 +59,7 @@ enum Command {
     Demo(commands::demo::DemoArgs),
     Experiment(commands::experiment::ExperimentArgs),
     Export(commands::export::ExportArgs),
+    Report(commands::report::ReportArgs),
     Config(commands::config::ConfigArgs),
 }
 
@@ -97,6 +98,7 @@ fn dispatch(cli: Cli) -> Result<()> {
         Command::Demo(args) => commands::demo::run(args, &settings()?),
         Command::Experiment(args) => commands::experiment::run(args),
         Command::Export(args) => commands::export::run(args),
+        Command::Report(args) => commands::report::run(args),
         Command::Config(args) => commands::config::run(args, cli.config.as_deref()),
     }
 }

@@ -8,6 +8,7 @@ pub mod export;
 pub mod follow;
 pub mod labels;
 pub mod loop_cmd;
+pub mod report;
 pub mod schema;
 pub mod select;
 pub mod sim;

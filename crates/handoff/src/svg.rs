@@ -1,78 +1,89 @@
-//! The task image: a BEV SVG of one scene at the [`ImageFrame`]'s scale.
+//! The task image: a BEV SVG of one scene, drawn by `tessera-report`'s renderer
+//! ([`render_svg`]) at the [`ImageFrame`]'s scale with no margin or title, so the image is
+//! exactly the scene's extent and Label Studio's percent coordinates are the frame's.
 //!
-//! What the dataset has of a scene is drawn: the region grid, the requested regions
-//! outlined (and numbered `row,col`), and the model's detections as rotated boxes, coloured
-//! by class. The simulator writes no point cloud or map into the dataset, so there are none
-//! to draw; the scene key in the task says where the sensor data is.
+//! What the dataset has of a scene is drawn: the region grid, the requested regions shaded
+//! and outlined, and the model's detections as rotated boxes. The simulator writes no point
+//! cloud or map into the dataset, so there are none to draw; the scene key in the task says
+//! where the sensor data is.
 
-use std::fmt::Write as _;
-
-use tessera_core::{ActorClass, Grid};
 use tessera_labels::SceneRequest;
+use tessera_report::bev::{BevDetection, BevScene, BevStyle, render_svg};
 
 use crate::Detection;
 use crate::frame::ImageFrame;
 
-fn class_colour(c: ActorClass) -> &'static str {
-    match c.index() % 3 {
-        0 => "#4e79a7",
-        1 => "#e15759",
-        _ => "#59a14f",
+/// The style that makes the image the frame: `frame.ppm` pixels per metre, nothing around.
+pub fn style(frame: &ImageFrame) -> BevStyle {
+    BevStyle {
+        width_px: frame.width_px(),
+        margin_px: 0.0,
+        title_px: 0.0,
+        heat_map: false,
+        detections: true,
+        lidar_shading: false,
+        score_max: None,
     }
 }
 
 /// The SVG document of `scene` with `detections` drawn.
 pub fn scene_svg(frame: &ImageFrame, scene: &SceneRequest, detections: &[Detection]) -> String {
-    let (w, h) = (frame.width_px(), frame.height_px());
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        r##"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}"><rect width="{w}" height="{h}" fill="#1b1b1f"/>"##
-    );
-    let grid: &Grid = &scene.grid;
-    let shape = grid.shape();
-    s.push_str(r##"<g stroke="#3a3a44" stroke-width="1">"##);
-    for c in 0..=shape.cols() {
-        let x = w * c as f64 / shape.cols() as f64;
-        let _ = write!(s, r#"<line x1="{x:.2}" y1="0" x2="{x:.2}" y2="{h}"/>"#);
-    }
-    for r in 0..=shape.rows() {
-        let y = h * r as f64 / shape.rows() as f64;
-        let _ = write!(s, r#"<line x1="0" y1="{y:.2}" x2="{w}" y2="{y:.2}"/>"#);
-    }
-    s.push_str("</g>");
-    for q in &scene.regions {
-        let b = grid.bounds(q.region).expect("a requested region lies on its grid");
-        let [u0, v0] = frame.to_px(b.x_min, b.y_max);
-        let [u1, v1] = frame.to_px(b.x_max, b.y_min);
-        let _ = write!(
-            s,
-            r##"<rect x="{u0:.2}" y="{v0:.2}" width="{:.2}" height="{:.2}" fill="#f28e2b" fill-opacity="0.12" stroke="#f28e2b" stroke-width="3"/><text x="{:.2}" y="{:.2}" fill="#f28e2b" font-family="sans-serif" font-size="12">{},{}</text>"##,
-            u1 - u0,
-            v1 - v0,
-            u0 + 3.0,
-            v0 + 13.0,
-            q.region.row,
-            q.region.col
-        );
-    }
-    for d in detections {
-        let pts: Vec<String> = d
-            .bbox
-            .corners()
+    let bev = BevScene {
+        title: String::new(),
+        grid: scene.grid,
+        region_scores: Vec::new(),
+        selected: scene.regions.iter().map(|q| q.region).collect(),
+        actors: Vec::new(),
+        detections: detections
             .iter()
-            .map(|&[x, y]| {
-                let [u, v] = frame.to_px(x, y);
-                format!("{u:.2},{v:.2}")
-            })
-            .collect();
-        let _ = write!(
-            s,
-            r#"<polygon points="{}" fill="none" stroke="{}" stroke-width="2"/>"#,
-            pts.join(" "),
-            class_colour(d.class)
+            .map(|d| BevDetection { class: d.class.name().to_owned(), bbox: d.bbox, score: d.score })
+            .collect(),
+        sdv: None,
+    };
+    let mut svg = render_svg(&bev, &style(frame));
+    svg.push('\n');
+    svg
+}
+
+#[cfg(test)]
+mod tests {
+    use tessera_core::geometry::GridShape;
+    use tessera_core::{Extent, Grid, RegionId, RotatedBox};
+    use tessera_labels::RequestedRegion;
+
+    use super::*;
+    use crate::frame::PIXELS_PER_METRE;
+
+    #[test]
+    fn the_image_is_the_frame() {
+        let grid = Grid::new(Extent::new(-40.0, 60.0, -20.0, 30.0).unwrap(), GridShape::new(10, 20).unwrap());
+        let region = RegionId { row: 2, col: 3 };
+        let scene = SceneRequest {
+            scene_id: 1,
+            log_id: 0,
+            scene_key: None,
+            grid,
+            regions: vec![RequestedRegion { region, index: 43, est_cost: 1.0 }],
+        };
+        let frame = ImageFrame::of(grid.extent());
+        let det = Detection {
+            det_id: 0,
+            class: tessera_core::ActorClass::Vehicle,
+            score: 0.9,
+            bbox: RotatedBox::new(0.0, 0.0, 4.0, 2.0, 0.0).unwrap(),
+        };
+        let svg = scene_svg(&frame, &scene, &[det]);
+        // 100 m × 50 m at 8 px/m.
+        assert_eq!(PIXELS_PER_METRE, 8.0);
+        assert!(svg.contains(r#"width="800" height="400""#), "{}", &svg[..200]);
+        // The region (2, 3) (rows count up from y_min): x −25..−20, y −10..−5 → top-left
+        // pixel ((−25 + 40)·8, (30 − (−5))·8) = (120, 280), 40 × 40.
+        let [u, v] = frame.to_px(-25.0, -5.0);
+        assert_eq!([u, v], [120.0, 280.0]);
+        assert!(
+            svg.contains(r#"class="selected" x="120.00" y="280.00" width="40.00" height="40.00""#),
+            "{svg}"
         );
+        assert!(svg.contains(r#"class="detection""#));
     }
-    s.push_str("</svg>\n");
-    s
 }
