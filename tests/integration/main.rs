@@ -15,6 +15,7 @@ mod metrics;
 mod multi_data;
 mod pipeline;
 mod readme;
+mod report;
 mod scene_key;
 mod schema_cli;
 mod sim_cli;
