@@ -23,6 +23,7 @@ pub fn selection(hists: &[Histogram]) -> Result<Section, PlotError> {
                 values: h.series.iter().map(|s| s.per_cost.clone()).collect(),
                 stacked: false,
                 limits: vec![],
+                limited: None,
                 colours: vec![],
             };
             let counts: Vec<String> = h
@@ -67,7 +68,8 @@ pub fn per_iteration(
         values: vec![all.iter().map(|i| i.estimated).collect(), all.iter().map(|i| i.cost).collect()],
         stacked: false,
         limits: all.iter().map(|i| i.budget).collect(),
-        colours: vec![7, 0],
+        limited: Some(1),
+        colours: vec![6, 0],
     };
     let scenes = Bars {
         title: "scenes touched per iteration".into(),
@@ -78,6 +80,7 @@ pub fn per_iteration(
         values: vec![all.iter().map(|i| i.scenes as f64).collect()],
         stacked: false,
         limits: vec![],
+        limited: None,
         colours: vec![2],
     };
     let classes = class_names(input);
@@ -92,6 +95,7 @@ pub fn per_iteration(
         series: classes,
         stacked: true,
         limits: vec![],
+        limited: None,
         colours: vec![],
     };
     let budgets_known = all.iter().all(|i| i.budget.is_some());

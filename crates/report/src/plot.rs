@@ -62,9 +62,11 @@ pub struct Bars {
     pub values: Vec<Vec<f64>>,
     /// Stack the series instead of placing them side by side.
     pub stacked: bool,
-    /// Per group, a limit drawn as a black line (a budget); the part of a bar above it is
-    /// drawn red (an overshoot). Empty: none.
+    /// Per group, a limit drawn as a black line (a budget); the part of a bar of series
+    /// [`limited`](Self::limited) above it is drawn red (an overshoot). Empty: none.
     pub limits: Vec<Option<f64>>,
+    /// The series the limits apply to (`None`: every series).
+    pub limited: Option<usize>,
     /// Fixed series colours (by index into [`PALETTE`]); empty: series `i` gets colour `i`.
     pub colours: Vec<usize>,
 }
@@ -113,7 +115,7 @@ fn draw_bars(
         bar.max(b.limits.get(g).copied().flatten().unwrap_or(0.0))
     };
     let y_max = (0..n).map(top).fold(0.0, f64::max);
-    let y_max = if y_max > 0.0 { y_max * 1.15 } else { 1.0 };
+    let y_max = if y_max > 0.0 { y_max * 1.3 } else { 1.0 }; // headroom for the legend
     let mut chart = ChartBuilder::on(root)
         .caption(&b.title, ("sans-serif", 15))
         .margin(8)
@@ -148,7 +150,8 @@ fn draw_bars(
                 (g as f64 + 0.1 + s as f64 * w, g as f64 + 0.1 + (s as f64 + 0.9) * w, 0.0)
             };
             let y1 = y0 + v;
-            match b.limits.get(g).copied().flatten() {
+            let limit = b.limits.get(g).copied().flatten().filter(|_| b.limited.is_none_or(|l| l == s));
+            match limit {
                 Some(limit) if y1 > limit => {
                     rects.push(Rectangle::new([(x0, y0), (x1, limit.max(y0))], c.filled()));
                     rects.push(Rectangle::new([(x0, limit.max(y0)), (x1, y1)], red.filled()));
@@ -260,6 +263,7 @@ mod tests {
             values: vec![vec![1.0, 2.0, 3.0], vec![0.5, 0.0, 4.0]],
             stacked: false,
             limits: vec![],
+            limited: None,
             colours: vec![],
         }
     }
@@ -286,6 +290,9 @@ mod tests {
         // Only s1's bar in group b (2.0 > 1.5) overshoots: one extra rectangle, red.
         assert_eq!(fill_count(&svg, RGBColor(214, 39, 40)), 1);
         assert_eq!(fill_count(&svg, colour(0)), 4);
+        // Limited to series 2 (s2: 0.0 in group b), nothing is over.
+        let svg = bars_svg(&Bars { limited: Some(1), ..b }).unwrap();
+        assert_eq!(fill_count(&svg, RGBColor(214, 39, 40)), 0);
     }
 
     #[test]
