@@ -24,7 +24,7 @@ fn scene(actors: Vec<BevActor>) -> BevScene {
 }
 
 /// The `points` of every `<polygon class="…">` whose class starts with `class`.
-fn polygons<'a>(svg: &'a str, class: &str) -> Vec<Vec<[f64; 2]>> {
+fn polygons(svg: &str, class: &str) -> Vec<Vec<[f64; 2]>> {
     svg.split("<polygon class=\"")
         .skip(1)
         .filter(|p| p.starts_with(class))

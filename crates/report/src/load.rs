@@ -1,5 +1,5 @@
 //! The loading edge: reads the dataset, the ledgers (with their returned labels and batch
-//! summaries), the ground truth and an experiment's results into a [`ReportInput`].
+//! summaries), the ground truth and an experiment's results into a [`ReportInput`](crate::ReportInput).
 
 use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::{Path, PathBuf};

@@ -109,13 +109,21 @@ pub struct IterationStat {
 
 /// Each iteration of `s`, in order.
 pub fn iterations(s: &StrategyInput, classes: &[String]) -> Vec<IterationStat> {
-    let mut by_it: BTreeMap<u32, (BTreeSet<&str>, f64, f64, BTreeSet<u64>)> = BTreeMap::new();
+    /// One iteration's batches, estimate, true cost and scenes.
+    #[derive(Default)]
+    struct Acc<'a> {
+        batches: BTreeSet<&'a str>,
+        estimated: f64,
+        cost: f64,
+        scenes: BTreeSet<u64>,
+    }
+    let mut by_it: BTreeMap<u32, Acc<'_>> = BTreeMap::new();
     for e in &s.entries {
         let it = by_it.entry(e.iteration).or_default();
-        it.0.insert(&e.batch_id);
-        it.1 += e.est_cost;
-        it.2 += e.true_cost.unwrap_or(0.0);
-        it.3.insert(e.scene_id);
+        it.batches.insert(&e.batch_id);
+        it.estimated += e.est_cost;
+        it.cost += e.true_cost.unwrap_or(0.0);
+        it.scenes.insert(e.scene_id);
     }
     let iteration_of: HashMap<&str, u32> =
         s.entries.iter().map(|e| (e.batch_id.as_str(), e.iteration)).collect();
@@ -129,7 +137,7 @@ pub fn iterations(s: &StrategyInput, classes: &[String]) -> Vec<IterationStat> {
     }
     by_it
         .into_iter()
-        .map(|(iteration, (batches, estimated, cost, scenes))| {
+        .map(|(iteration, Acc { batches, estimated, cost, scenes })| {
             let budget = s.budgets.get(&iteration).copied();
             let actors_by_class = classes
                 .iter()
