@@ -29,7 +29,8 @@ use crate::args::{ReserveArgs, Settings, overshoot_note};
 ///
 /// Starts simulated workers and the aggregator as processes over iceoryx2 shared memory,
 /// then runs fine, coarse, random-regions and random-scenes with the same budget per
-/// iteration through the simulated oracle, and prints what each bought.
+/// iteration through the simulated oracle, prints what each bought, and writes the report
+/// (`tessera report`) to OUT/report/index.html.
 #[derive(Debug, Args)]
 pub struct DemoArgs {
     /// Scenes in the simulated pool.
