@@ -9,18 +9,22 @@ use std::process::Output;
 use crate::util::{python, repo_root, temp_dir, tessera, wait};
 
 fn check_page(report: &Path, ledgers: Option<&Path>) -> String {
+    let o = run_check(report, ledgers);
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "browser check failed:\n{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    stdout
+}
+
+fn run_check(report: &Path, ledgers: Option<&Path>) -> Output {
     let mut c = python();
     c.arg(repo_root().join("tests/readers/check_report.py")).arg(report);
     if let Some(l) = ledgers {
         c.arg("--ledgers").arg(l);
     }
-    let o = wait(
+    wait(
         c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap(),
         "check_report.py",
-    );
-    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(o.status.success(), "browser check failed:\n{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
-    stdout
+    )
 }
 
 fn report(args: &[&str]) -> Output {
@@ -133,6 +137,29 @@ fn issue_18_an_experiments_report_shows_table_1_and_its_learning_curves() {
     let straight = row.split('|').nth(2).unwrap().trim();
     assert!(html.contains(&format!("<td>random-scenes</td><td>{straight}</td>")), "{straight}");
     check_page(&out, None);
+
+    // The check fails on a blank figure, and on a page that asks the network for anything.
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    let (start, end) = (html.find("<figure class=\"plot\"").unwrap(), html.find("</figure>").unwrap());
+    let figure = &html[start..end];
+    let svg_at = figure.find("<svg").unwrap();
+    let blank = format!(
+        "{}<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"560\" height=\"330\"><rect width=\"560\" height=\"330\" fill=\"#fff\"/></svg>",
+        &figure[..svg_at]
+    );
+    let broken = [
+        ("blank (only", html.replacen(figure, &blank, 1)),
+        (
+            "requests other than the page",
+            html.replacen("</body>", "<img src=\"http://127.0.0.1:9/x.png\"></body>", 1),
+        ),
+    ];
+    for (problem, page) in broken {
+        std::fs::write(out.join("index.html"), page).unwrap();
+        let o = run_check(&out, None);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && stderr.contains(problem), "{problem}: {stderr}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

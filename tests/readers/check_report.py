@@ -40,8 +40,8 @@ def not_blank(png: bytes, what: str):
     colours = len(counts)
     white = sum(n for n, c in counts if c == (255, 255, 255))
     ink = 1.0 - white / (im.width * im.height)
-    assert colours >= 12, f"{what}: only {colours} colours"
-    assert ink >= 0.02, f"{what}: only {ink:.1%} non-white pixels"
+    assert colours >= 12, f"{what}: blank (only {colours} colours)"
+    assert ink >= 0.02, f"{what}: blank (only {ink:.1%} non-white pixels)"
     return colours, ink
 
 
@@ -78,8 +78,8 @@ def browser_checks(report: str, screenshot: str | None):
         if screenshot:
             page.screenshot(path=screenshot, full_page=False)
         ctx.close()
-    assert not errors, errors
     assert requests == [url], f"requests other than the page: {[r for r in requests if r != url]}"
+    assert not errors, errors
     print(f"browser: {len(ids)} figures present and not blank, no console error, no request checked")
 
 
