@@ -1,10 +1,12 @@
 //! Publishing the report's directory whole or not at all.
 //!
 //! Every file is written (and `fsync`ed) into a hidden sibling directory of `--out`, which is
-//! then renamed into place: a reader sees the old report or the new one, never a mixture. An
+//! then renamed into place: a reader finds the old report, the new one, or (for the instant
+//! between two renames when one is replaced) none — never a mixture or a partial one. An
 //! existing report with the very same files is left alone ([`Written::Unchanged`]); an
 //! existing report that differs is replaced (moved aside, the new one renamed in, the old one
-//! removed). A directory that is not a report (no `report.json`) and not empty is refused.
+//! removed). A directory that is not a report (no `report.json`) and not empty is refused. A
+//! run killed midway leaves only a hidden `.<name>.tmp-<pid>` sibling, never a visible report.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
