@@ -6,7 +6,8 @@
 //! existing report with the very same files is left alone ([`Written::Unchanged`]); an
 //! existing report that differs is replaced (moved aside, the new one renamed in, the old one
 //! removed). A directory that is not a report (no `report.json`) and not empty is refused. A
-//! run killed midway leaves only a hidden `.<name>.tmp-<pid>` sibling, never a visible report.
+//! run killed midway leaves only a hidden `.<name>.tmp-<pid>` sibling, never a visible report;
+//! the next run removes those of processes no longer alive.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -64,6 +65,22 @@ fn files_of(dir: &Path) -> Result<BTreeMap<String, Vec<u8>>, WriteError> {
     Ok(out)
 }
 
+/// Removes the hidden `.<name>.tmp-<pid>` / `.<name>.old-<pid>` siblings that killed runs left,
+/// those whose process is gone (`/proc/<pid>` missing).
+fn remove_stale(parent: &Path, name: &str) -> Result<(), WriteError> {
+    let prefixes = [format!(".{name}.tmp-"), format!(".{name}.old-")];
+    for entry in std::fs::read_dir(parent).map_err(io(parent))? {
+        let entry = entry.map_err(io(parent))?;
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = prefixes.iter().find_map(|p| file.strip_prefix(p.as_str())) else { continue };
+        if pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists() {
+            let path = entry.path();
+            std::fs::remove_dir_all(&path).map_err(io(&path))?;
+        }
+    }
+    Ok(())
+}
+
 /// Writes `files` as the directory `out`, whole or not at all.
 pub fn write_report(files: &BTreeMap<String, Vec<u8>>, out: &Path) -> Result<Written, WriteError> {
     let existed = out.exists();
@@ -83,6 +100,7 @@ pub fn write_report(files: &BTreeMap<String, Vec<u8>>, out: &Path) -> Result<Wri
     std::fs::create_dir_all(&parent).map_err(io(&parent))?;
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "report".into());
     let pid = std::process::id();
+    remove_stale(&parent, &name)?;
     let temp = parent.join(format!(".{name}.tmp-{pid}"));
     if temp.exists() {
         std::fs::remove_dir_all(&temp).map_err(io(&temp))?;
@@ -128,6 +146,24 @@ mod tests {
         // Nothing is left beside it.
         let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names, ["r"]);
+    }
+
+    #[test]
+    fn what_a_killed_run_left_is_removed_and_a_live_ones_kept() {
+        let dir = tessera_testkit::TempDir::new("report-out");
+        // PIDs above the kernel's maximum (4,194,304) are never alive.
+        let dead = dir.path().join(".r.tmp-4294967295");
+        let live = dir.path().join(format!(".r.tmp-{}", std::process::id()));
+        std::fs::create_dir_all(dead.join("plots")).unwrap();
+        std::fs::create_dir_all(&live).unwrap();
+        write_report(&files("one"), &dir.path().join("r")).unwrap();
+        assert!(!dead.exists());
+        // Our own PID's temp was reused and renamed into place.
+        assert!(!live.exists());
+        let other = dir.path().join(".r.tmp-1");
+        std::fs::create_dir_all(&other).unwrap();
+        write_report(&files("two"), &dir.path().join("r")).unwrap();
+        assert!(other.exists(), "PID 1 is alive: its directory is kept");
     }
 
     #[test]
