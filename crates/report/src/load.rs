@@ -79,8 +79,9 @@ pub enum LoadError {
     },
 }
 
-/// The pool of `data` (one model version): every scene's grid, region scores and detections.
-pub fn pool(data: &[PathBuf]) -> Result<BTreeMap<u64, SceneInput>, LoadError> {
+/// The pool of `data` (one model version): every scene's grid and region scores (no
+/// detections yet: [`detections`] adds those of the scenes drawn), and the model version.
+pub fn pool(data: &[PathBuf]) -> Result<(BTreeMap<u64, SceneInput>, String), LoadError> {
     let needs = Needs { scores: Some(Criterion::Prediction), embeddings: false };
     let pool = Pool::load_datasets(data, None, needs, &no_progress)?;
     let mut scenes = BTreeMap::new();
@@ -89,10 +90,21 @@ pub fn pool(data: &[PathBuf]) -> Result<BTreeMap<u64, SceneInput>, LoadError> {
         let scores = pool.scene_scores(s).map(<[f32]>::to_vec).unwrap_or_default();
         scenes.insert(id, SceneInput { grid, scores, detections: Vec::new() });
     }
+    Ok((scenes, pool.model_version().to_owned()))
+}
+
+/// Adds to `scenes` the detections (of `model`) of the scenes in `wanted`, each once however
+/// many datasets hold it.
+pub fn detections(
+    data: &[PathBuf],
+    model: &str,
+    scenes: &mut BTreeMap<u64, SceneInput>,
+    wanted: &BTreeSet<u64>,
+) -> Result<(), LoadError> {
     let mut seen = HashSet::new();
     for dir in data {
         for path in layout::parquet_files_recursive(&dir.join(layout::table_dir(Table::Detections)))? {
-            for (scene, det) in read_detections(&path, pool.model_version())? {
+            for (scene, det) in read_detections(&path, model, wanted)? {
                 if let Some(s) = scenes.get_mut(&scene)
                     && seen.insert((scene, det.det_id))
                 {
@@ -101,10 +113,14 @@ pub fn pool(data: &[PathBuf]) -> Result<BTreeMap<u64, SceneInput>, LoadError> {
             }
         }
     }
-    Ok(scenes)
+    Ok(())
 }
 
-fn read_detections(path: &Path, model: &str) -> Result<Vec<(u64, DetectionRow)>, LoadError> {
+fn read_detections(
+    path: &Path,
+    model: &str,
+    wanted: &BTreeSet<u64>,
+) -> Result<Vec<(u64, DetectionRow)>, LoadError> {
     Ok(read_rows(path, |c, out| {
         let (scene, mv, det) =
             (c.prim::<UInt64Type>("scene_id")?, c.string("model_version")?, c.prim::<UInt32Type>("det_id")?);
@@ -119,7 +135,7 @@ fn read_detections(path: &Path, model: &str) -> Result<Vec<(u64, DetectionRow)>,
             .collect::<Result<_, _>>()?;
         let cells = c.list("cells", true)?;
         for i in 0..c.len() {
-            if mv.value(i) != model {
+            if mv.value(i) != model || !wanted.contains(&scene.value(i)) {
                 continue;
             }
             let bbox = RotatedBox::new(
@@ -311,11 +327,17 @@ pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::
     if !sources.ledgers.is_empty() && sources.data.is_empty() {
         return Err(SourcesError::LedgersWithoutData);
     }
-    let scenes = if sources.ledgers.is_empty() { BTreeMap::new() } else { pool(&sources.data)? };
+    let (scenes, model) =
+        if sources.ledgers.is_empty() { (BTreeMap::new(), String::new()) } else { pool(&sources.data)? };
     let strategies = ledgers(&sources.ledgers, &scenes)?;
     let experiment = sources.experiment.as_deref().map(experiment).transpose()?;
     let mut input = crate::ReportInput { strategies, scenes, truth: None, experiment };
     let views = crate::stats::sample_scenes(&input, sources.top_scenes, sources.random_scenes, sources.seed);
+    // Detections only where they are drawn or counted: the labeled scenes and the views.
+    let mut wanted: BTreeSet<u64> =
+        input.strategies.iter().flat_map(|s| s.entries.iter().map(|e| e.scene_id)).collect();
+    wanted.extend(views.iter().map(|v| v.0));
+    detections(&sources.data, &model, &mut input.scenes, &wanted)?;
     if let Some(dir) = &sources.truth
         && !views.is_empty()
     {
