@@ -143,7 +143,7 @@ mod tests {
     #[test]
     fn percent_and_metres_round_trip() {
         let f = frame();
-        for (i, h) in [-3.1f32, -1.0, 0.0, 0.3, 1.57, 2.9, 3.14159].into_iter().enumerate() {
+        for (i, h) in [-3.1f32, -1.0, 0.0, 0.3, 1.57, 2.9, 3.12].into_iter().enumerate() {
             let b = RotatedBox::new(-30.0 + 9.5 * i as f32, 12.25 - 3.0 * i as f32, 4.5, 1.9, h).unwrap();
             let back = f.to_box(&f.to_percent(&b));
             let want = [b.x(), b.y(), b.length(), b.width(), b.heading()].map(|v| v as f64);

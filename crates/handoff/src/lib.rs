@@ -4,7 +4,7 @@
 //!
 //! A batch asks for *regions* of scenes; no labeling tool has a region-of-interest primitive,
 //! so each format carries the request its own way, and every export is read back into the
-//! same [`LabelRow`]s a labels file gives, then validated by
+//! same [`LabelRow`](tessera_store::LabelRow)s a labels file gives, then validated by
 //! [`tessera_labels::validate_rows`] — the checks of `tessera labels ingest` (a requested
 //! region, a box near it, every region answered, …), not a second set of rules.
 //!
