@@ -16,6 +16,7 @@ Usage: label_studio_roundtrip.py TASKS.json CONFIG.xml ANSWERS.parquet OUT
 """
 
 import copy
+import ctypes
 import json
 import math
 import os
@@ -59,7 +60,16 @@ def start_server(data_dir, port, token, log):
         }
     )
     cmd = [str(bin_dir / "label-studio"), "start", "--no-browser", "--host", "127.0.0.1", "--port", str(port)]
-    return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    return subprocess.Popen(
+        cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=die_with_parent
+    )
+
+
+def die_with_parent():
+    """The server gets SIGKILL when this script dies, however it dies (a watchdog's kill
+    included): Linux's PR_SET_PDEATHSIG. The `finally` below stops it in every other case."""
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
 def wait_healthy(proc, url):
