@@ -264,7 +264,21 @@ fn cvat_export_loads_in_datumaro_and_comes_back() {
     ok(&wait(spawn(c), "datumaro check"), "check_datumaro.py");
     let file = answered.join("annotations/default.json");
     let via = st.dir.join("ledger-cvat");
-    // Datumaro has no "frame done" flag: the regions with no cuboid are empty by the caller's word.
+    // Datumaro has no "frame done" flag: the regions with no cuboid are empty only by the
+    // caller's word; without it they are unanswered.
+    let empty = st
+        .direct
+        .entries
+        .iter()
+        .filter(|e| !st.direct.labels.iter().any(|l| l.scene_id == e.scene_id && l.region == Some(e.region)))
+        .count();
+    eprintln!("cvat: {empty} of {} requested regions are empty", st.direct.entries.len());
+    let o = ingest(&st.batch, &st.data, &file, Some("cvat"), &st.dir.join("l2"), &[]);
+    if empty > 0 {
+        refused(&o, &format!("{empty} of the batch's"), "cvat without --unlisted-empty");
+    } else {
+        ok(&o, "cvat with every region labeled");
+    }
     ok(&ingest(&st.batch, &st.data, &file, Some("cvat"), &via, &["--unlisted-empty"]), "ingest cvat");
     // Datumaro rounds cuboid numbers to 2 decimals (COORDINATE_ROUNDING_DIGITS).
     assert_same_ledger(&st.direct, &ledger(&via), "cvat", 0.0051);
