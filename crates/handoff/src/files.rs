@@ -128,3 +128,21 @@ pub fn write_export(out: &Path, files: &[OutFile]) -> Result<Written, WriteError
     }
     Ok(done)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_rerun_writes_nothing_and_other_contents_are_refused() {
+        let out = std::env::temp_dir().join(format!("tessera-handoff-write-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&out);
+        let file = |bytes: &[u8]| OutFile { path: "images/a.svg".into(), bytes: bytes.to_vec() };
+        assert_eq!(write_export(&out, &[file(b"one")]).unwrap(), Written { written: 1, unchanged: 0 });
+        assert_eq!(write_export(&out, &[file(b"one")]).unwrap(), Written { written: 0, unchanged: 1 });
+        let e = write_export(&out, &[file(b"two")]).unwrap_err();
+        assert!(matches!(&e, WriteError::Exists { path } if path.ends_with("images/a.svg")), "{e}");
+        assert_eq!(fs::read(out.join("images/a.svg")).unwrap(), b"one", "nothing was written");
+        let _ = fs::remove_dir_all(&out);
+    }
+}
