@@ -156,8 +156,8 @@ fn export(st: &Setup, format: &str) -> PathBuf {
 }
 
 /// The tool's ledger equals the direct one: the same rows and costs (the clock aside), and
-/// the same labels (region, track, class exactly; boxes through the tool's coordinates).
-/// The tools carry class and box only, not action, speed or trajectory; `tolerance` is what
+/// the same labels (region, track, class and action exactly; boxes through the tool's
+/// coordinates). The tools carry no speed, distance or trajectory; `tolerance` is what
 /// the tool's number format keeps (metres and radians).
 fn assert_same_ledger(direct: &LedgerState, tool: &LedgerState, what: &str, tolerance: f32) {
     let clockless = |s: &LedgerState| {
@@ -168,8 +168,9 @@ fn assert_same_ledger(direct: &LedgerState, tool: &LedgerState, what: &str, tole
     assert_eq!(clockless(tool), clockless(direct), "{what}: ledger rows");
     assert_eq!(tool.labels.len(), direct.labels.len(), "{what}: label count");
     for (t, d) in tool.labels.iter().zip(&direct.labels) {
-        let key =
-            |r: &tessera_store::LabelRow| (r.scene_id, r.region, r.track_id, r.class, r.batch_id.clone());
+        let key = |r: &tessera_store::LabelRow| {
+            (r.scene_id, r.region, r.track_id, r.class, r.action, r.batch_id.clone())
+        };
         assert_eq!(key(t), key(d), "{what}: label identity");
         let (a, b) = (t.bbox, d.bbox);
         let dh = (a.heading() - b.heading()).rem_euclid(std::f32::consts::TAU);

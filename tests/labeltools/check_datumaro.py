@@ -11,7 +11,7 @@ import sys
 import datumaro as dm
 from datumaro.components.annotation import AnnotationType, Cuboid3d
 
-from common import CLASS_NAMES, HEIGHTS, answer_rows, batch_rows
+from common import CLASS_NAMES, HEIGHTS, action_attributes, answer_rows, batch_rows
 
 
 def main():
@@ -64,7 +64,7 @@ def main():
                     scale=[r["length"], r["width"], h],
                     label=r["class"],
                     id=len(anns),
-                    attributes={"track": f"track-{track}"},
+                    attributes={"track": f"track-{track}", **action_attributes(r)},
                 )
             )
         answered.put(item.wrap(annotations=anns))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from segments.typing import PointcloudCuboidLabelAttributes, PointcloudSampleAttributes
 
-from common import HEIGHTS, CLASS_NAMES, answer_rows, batch_rows
+from common import CLASS_NAMES, HEIGHTS, action_attributes, answer_rows, batch_rows
 
 
 def same(ours, model):
@@ -62,7 +62,7 @@ def main():
                     "position": {"x": r["x"], "y": r["y"], "z": h / 2},
                     "dimensions": {"x": r["length"], "y": r["width"], "z": h},
                     "yaw": r["heading"],
-                    "attributes": {"track": f"track-{r['track_id']}"},
+                    "attributes": {"track": f"track-{r['track_id']}", **action_attributes(r)},
                 }
             )
         label = {"format_version": "0.2", "annotations": anns}

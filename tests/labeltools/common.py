@@ -6,6 +6,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 CLASS_NAMES = {0: "vehicle", 1: "pedestrian", 2: "cyclist"}
+ACTION_NAMES = {0: "stationary", 1: "straight", 2: "left", 3: "right", 4: "u_turn"}
 HEIGHTS = {"vehicle": 1.6, "pedestrian": 1.8, "cyclist": 1.7}
 
 
@@ -22,3 +23,8 @@ def batch_rows(jsonl):
 def answer_rows(parquet):
     """The oracle's rows: one per (actor, requested region it touches)."""
     return pq.read_table(parquet).to_pylist()
+
+
+def action_attributes(row):
+    """The `action` attribute of an actor, when the oracle gave one."""
+    return {} if row.get("action") is None else {"action": ACTION_NAMES[row["action"]]}

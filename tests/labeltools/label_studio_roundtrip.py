@@ -115,6 +115,7 @@ def oracle_by_scene(path):
 
 
 CLASS_NAMES = {0: "vehicle", 1: "pedestrian", 2: "cyclist"}
+ACTION_NAMES = {0: "stationary", 1: "straight", 2: "left", 3: "right", 4: "u_turn"}
 
 
 def results_for(task_data, actors):
@@ -123,18 +124,23 @@ def results_for(task_data, actors):
     for track, r in sorted(actors.items()):
         value = percent_rect(frame, r["x"], r["y"], r["length"], r["width"], r["heading"])
         value["rectanglelabels"] = [CLASS_NAMES[r["class"]]]
-        res.append(
-            {
-                "id": f"track-{track}",
-                "from_name": "label",
-                "to_name": "image",
-                "type": "rectanglelabels",
-                "original_width": round(frame["width_px"]),
-                "original_height": round(frame["height_px"]),
-                "image_rotation": 0,
-                "value": value,
-            }
-        )
+        box = {
+            "id": f"track-{track}",
+            "from_name": "label",
+            "to_name": "image",
+            "type": "rectanglelabels",
+            "original_width": round(frame["width_px"]),
+            "original_height": round(frame["height_px"]),
+            "image_rotation": 0,
+            "value": value,
+        }
+        res.append(box)
+        if r.get("action") is not None:
+            # The per-region action choice: the box's geometry, its id, from_name "action".
+            choice = dict(box, from_name="action", type="choices")
+            choice["value"] = {k: v for k, v in value.items() if k != "rectanglelabels"}
+            choice["value"]["choices"] = [ACTION_NAMES[r["action"]]]
+            res.append(choice)
     return res
 
 

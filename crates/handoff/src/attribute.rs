@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use tessera_core::{ActorClass, RegionId, RotatedBox};
+use tessera_core::{Action, ActorClass, RegionId, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest, validate_rows};
 use tessera_store::LabelRow;
 
@@ -27,8 +27,21 @@ pub struct SceneAnswer {
     /// Whether the annotators submitted it: then every region it covers that no actor came
     /// through is declared empty. An unsubmitted answer declares nothing.
     pub submitted: bool,
-    /// The actors drawn: (track id, class, box).
-    pub actors: Vec<(u64, ActorClass, RotatedBox)>,
+    /// The actors drawn.
+    pub actors: Vec<Actor>,
+}
+
+/// One object a tool returned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actor {
+    /// Track ([`track_of`] the tool's object id).
+    pub track_id: u64,
+    /// Class.
+    pub class: ActorClass,
+    /// Box.
+    pub bbox: RotatedBox,
+    /// The high-level action, when the annotator gave one.
+    pub action: Option<Action>,
 }
 
 /// A synthetic track id for a tool object id with no Tessera track: FNV-1a of the scene and
@@ -101,7 +114,7 @@ pub fn assemble(
             return Err(ImportError::SeveralAnswers { path: path.to_owned(), at, scene_id, count });
         }
         let mut through = vec![false; scene.regions.len()];
-        for &(track_id, class, bbox) in &a.actors {
+        for &Actor { track_id, class, bbox, action } in &a.actors {
             let regions = match a.region {
                 Some(r) => vec![r],
                 None => regions_of(scene, &bbox),
@@ -127,7 +140,7 @@ pub fn assemble(
                         track_id,
                         class,
                         bbox,
-                        action: None,
+                        action,
                         speed: None,
                         distance: None,
                         lidar_points: None,

@@ -6,7 +6,8 @@
 //! `scene_key`, `batch_id` and `regions`, `"row,col"` joined by `;`). Labels: the classes,
 //! then [`IGNORE`]. Each detection touching a requested region is a `cuboid_3d`
 //! pre-annotation (position `[x, y, h/2]`, rotation `[0, 0, heading]`, scale
-//! `[length, width, h]`, attribute `track` = `det-<id>`). CVAT has no region of interest,
+//! `[length, width, h]`, attribute `track` = `det-<id>`; an `action` attribute, one of the
+//! action names, comes back as the label's action). CVAT has no region of interest,
 //! so the area outside the requested regions is covered with `ignore` cuboids: per grid
 //! row, one per run of unrequested cells, [`IGNORE_HEIGHT_M`] tall.
 //!
@@ -23,9 +24,9 @@ use serde_json::{Value, json};
 use tessera_core::{ActorClass, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
-use crate::attribute::{SceneAnswer, assemble, track_of};
+use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
 use crate::label_studio::touches_request;
-use crate::{Detection, ImportError, OutFile, class_of, pretty};
+use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
 
 /// The label of the cuboids that cover what was not requested.
 pub const IGNORE: &str = "ignore";
@@ -189,7 +190,8 @@ pub fn import(
                 Some(t) => t.to_owned(),
                 None => format!("{}/{}", it["id"].as_str().unwrap_or(""), a["id"]),
             };
-            actors.push((track_of(scene_id, &id), class, bbox));
+            let action = action_of(path, at, a["attributes"]["action"].as_str())?;
+            actors.push(Actor { track_id: track_of(scene_id, &id), class, bbox, action });
         }
         answers.push(SceneAnswer {
             at,

@@ -11,7 +11,8 @@
 //! Back: the project's JSON export (`exportType=JSON`: a list of tasks with their
 //! `annotations`). A task's annotation that is not cancelled is its answer; its
 //! `rectanglelabels` results are the actors (class = the label, track = the result `id`,
-//! box = the rectangle through the frame of the batch's scene, not the task's copy); every
+//! box = the rectangle through the frame of the batch's scene, not the task's copy; action =
+//! the per-region `action` choice with the same result id, when given); every
 //! requested region none of them touches is declared empty. A task with no such annotation
 //! answers nothing (its regions stay unanswered); two are refused.
 
@@ -20,25 +21,29 @@ use std::path::Path;
 
 use base64::Engine as _;
 use serde_json::{Value, json};
-use tessera_core::{ActorClass, RotatedBox};
+use tessera_core::{Action, ActorClass, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
-use crate::attribute::{SceneAnswer, assemble, object_id, track_of};
+use crate::attribute::{Actor, SceneAnswer, assemble, object_id, track_of};
 use crate::frame::{ImageFrame, PercentRect};
 use crate::svg::scene_svg;
-use crate::{Detection, ImportError, OutFile, class_of, pretty};
+use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
 
 /// The control and object names of the labeling config.
 const FROM_NAME: &str = "label";
+/// The per-region action choice of the labeling config.
+const ACTION_NAME: &str = "action";
 const TO_NAME: &str = "image";
 
 /// The project's labeling interface: the BEV image, the region list, rotatable rectangles
 /// with one label per class.
 pub fn labeling_config() -> String {
+    let actions: String =
+        Action::ALL.iter().map(|a| format!("    <Choice value=\"{}\"/>\n", a.name())).collect();
     let labels: String =
         ActorClass::ALL.iter().map(|c| format!("    <Label value=\"{}\"/>\n", c.name())).collect();
     format!(
-        "<View>\n  <Header value=\"Scene $scene_id ($scene_key), batch $batch_id: box every actor with any part inside an orange region\"/>\n  <Text name=\"regions\" value=\"$regions_text\"/>\n  <Image name=\"{TO_NAME}\" value=\"$image\" zoom=\"true\"/>\n  <RectangleLabels name=\"{FROM_NAME}\" toName=\"{TO_NAME}\" canRotate=\"true\">\n{labels}  </RectangleLabels>\n</View>\n"
+        "<View>\n  <Header value=\"Scene $scene_id ($scene_key), batch $batch_id: box every actor with any part inside a shaded region\"/>\n  <Text name=\"regions\" value=\"$regions_text\"/>\n  <Image name=\"{TO_NAME}\" value=\"$image\" zoom=\"true\"/>\n  <RectangleLabels name=\"{FROM_NAME}\" toName=\"{TO_NAME}\" canRotate=\"true\">\n{labels}  </RectangleLabels>\n  <Choices name=\"{ACTION_NAME}\" toName=\"{TO_NAME}\" perRegion=\"true\" choice=\"single\">\n{actions}  </Choices>\n</View>\n"
     )
 }
 
@@ -128,10 +133,28 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
     files
 }
 
-/// An annotation result for an actor (what an annotator's box is exported as), for tests
-/// and tools that submit answers.
-pub fn actor_result(scene: &SceneRequest, track_id: u64, class: ActorClass, b: &RotatedBox) -> Value {
-    rectangle(&ImageFrame::of(scene.grid.extent()), &object_id(track_id), class, b)
+/// The annotation results for an actor (what an annotator's box, and its action choice, are
+/// exported as), for tests and tools that submit answers.
+pub fn actor_results(
+    scene: &SceneRequest,
+    track_id: u64,
+    class: ActorClass,
+    b: &RotatedBox,
+    action: Option<Action>,
+) -> Vec<Value> {
+    let frame = ImageFrame::of(scene.grid.extent());
+    let id = object_id(track_id);
+    let rect = rectangle(&frame, &id, class, b);
+    let mut out = vec![rect.clone()];
+    if let Some(a) = action {
+        let mut value = rect["value"].clone();
+        value.as_object_mut().expect("an object").remove("rectanglelabels");
+        value["choices"] = json!([a.name()]);
+        out.push(json!({"id": id, "from_name": ACTION_NAME, "to_name": TO_NAME, "type": "choices",
+                        "original_width": rect["original_width"], "original_height": rect["original_height"],
+                        "image_rotation": 0, "value": value}));
+    }
+    out
 }
 
 /// Reads a Label Studio JSON export (`text`, from `path`) as the answers to `request`.
@@ -169,8 +192,28 @@ pub fn import(
         let mut actors = Vec::new();
         if let (Some(a), Some(scene)) = (submitted.first(), request.scene(scene_id)) {
             let frame = ImageFrame::of(scene.grid.extent());
-            for r in a["result"].as_array().map_or(&[][..], |r| &r[..]) {
+            let results = a["result"].as_array().map_or(&[][..], |r| &r[..]);
+            // Boxes first, then the per-region action choices (same result id).
+            let (boxes, choices): (Vec<&Value>, Vec<&Value>) =
+                results.iter().partition(|r| r["type"] != "choices");
+            let mut ids = Vec::new();
+            for r in boxes {
+                ids.push(r["id"].as_str().unwrap_or("").to_owned());
                 actors.push(actor(path, at, scene_id, &frame, r)?);
+            }
+            for c in choices {
+                let id = c["id"].as_str().unwrap_or("");
+                let pos = ids.iter().position(|i| i == id).filter(|_| c["from_name"] == ACTION_NAME);
+                let Some(pos) = pos else {
+                    let problem = format!("choices result {id:?} ({}) belongs to no box", c["from_name"]);
+                    return Err(ImportError::Unsupported { path: path.to_owned(), at, problem });
+                };
+                let names = c["value"]["choices"].as_array().map_or(&[][..], |v| &v[..]);
+                let [name] = names else {
+                    let problem = format!("result {id:?} has {} actions; an actor has one", names.len());
+                    return Err(ImportError::Unsupported { path: path.to_owned(), at, problem });
+                };
+                actors[pos].action = action_of(path, at, name.as_str())?;
             }
         }
         answers.push(SceneAnswer {
@@ -191,7 +234,7 @@ fn actor(
     scene_id: u64,
     frame: &ImageFrame,
     r: &Value,
-) -> Result<(u64, ActorClass, RotatedBox), ImportError> {
+) -> Result<Actor, ImportError> {
     let id = r["id"].as_str().unwrap_or("");
     if r["type"] != "rectanglelabels" {
         let problem = format!(
@@ -218,5 +261,5 @@ fn actor(
         at,
         problem: format!("result {id:?}: {e}"),
     })?;
-    Ok((track_of(scene_id, id), class, bbox))
+    Ok(Actor { track_id: track_of(scene_id, id), class, bbox, action: None })
 }

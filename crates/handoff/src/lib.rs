@@ -35,7 +35,7 @@ pub mod label_studio;
 pub mod segments;
 pub mod svg;
 
-pub use attribute::{SceneAnswer, assemble, synthetic_track, track_of};
+pub use attribute::{Actor, SceneAnswer, assemble, synthetic_track, track_of};
 pub use error::ImportError;
 
 use tessera_core::{ActorClass, RotatedBox};
@@ -101,6 +101,26 @@ fn class_of(
         label: name.to_owned(),
         expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
     })
+}
+
+/// The action named `name` (`None` for an absent or empty attribute), or the error naming it.
+fn action_of(
+    path: &std::path::Path,
+    at: tessera_labels::Location,
+    name: Option<&str>,
+) -> Result<Option<tessera_core::Action>, ImportError> {
+    use tessera_core::Action;
+    match name {
+        None | Some("") => Ok(None),
+        Some(n) => Action::ALL.iter().copied().find(|a| a.name() == n).map(Some).ok_or_else(|| {
+            ImportError::UnknownLabel {
+                path: path.to_owned(),
+                at,
+                label: n.to_owned(),
+                expected: Action::ALL.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
+            }
+        }),
+    }
 }
 
 /// A JSON document as an export file's bytes (pretty, newline-terminated).

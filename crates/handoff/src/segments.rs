@@ -5,7 +5,8 @@
 //! region's rectangle, the one limiting box a sample has), `metadata` the scene, batch and
 //! region, `label` the detections touching the region as cuboid pre-annotations
 //! (`position` the centre, `dimensions` length × width × a class height, `yaw` the
-//! heading, object attribute `track`). Upload each with `add_sample(name, attributes,
+//! heading, object attribute `track`; an object attribute `action`, one of the action names,
+//! comes back as the label's action). Upload each with `add_sample(name, attributes,
 //! metadata)` and `add_label(uuid, "ground-truth", label, label_status="PRELABELED")`.
 //!
 //! Back: a release file (`dataset.samples[]`, each with `metadata` and
@@ -20,9 +21,9 @@ use serde_json::{Value, json};
 use tessera_core::{ActorClass, RegionId, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned};
 
-use crate::attribute::{SceneAnswer, assemble, track_of};
+use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
 use crate::cvat::class_height;
-use crate::{Detection, ImportError, OutFile, class_of, pretty};
+use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
 
 /// The label statuses that mean "annotated".
 pub const DONE: [&str; 3] = ["LABELED", "REVIEWED", "VERIFIED"];
@@ -131,7 +132,8 @@ pub fn import(
                 Some(t) => t.to_owned(),
                 None => format!("{}/{}", s["name"].as_str().unwrap_or(""), a["id"]),
             };
-            actors.push((track_of(scene_id, &id), class, bbox));
+            let action = action_of(path, at, a["attributes"]["action"].as_str())?;
+            actors.push(Actor { track_id: track_of(scene_id, &id), class, bbox, action });
         }
         answers.push(SceneAnswer {
             at,

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent, Grid, RegionId, RotatedBox};
+use tessera_core::{Action, ActorClass, Extent, Grid, RegionId, RotatedBox};
 use tessera_handoff::{ImportError, cvat, label_studio, segments};
 use tessera_labels::{IngestError, IngestOptions, Request, RequestedRegion, SceneRequest};
 
@@ -43,9 +43,9 @@ fn ls_export(tracks: &[u64]) -> Value {
     let scene = &req.scenes[0];
     let results: Vec<Value> = tracks
         .iter()
-        .map(|&t| {
+        .flat_map(|&t| {
             let (c, b) = actor(t);
-            label_studio::actor_result(scene, t, c, &b)
+            label_studio::actor_results(scene, t, c, &b, (t == 1).then_some(Action::Left))
         })
         .collect();
     json!([{"id": 1, "data": {"scene_id": 7, "batch_id": "b1"},
@@ -65,6 +65,7 @@ fn label_studio_answers_come_back_through_every_region_they_touch() {
     for row in &r.rows {
         let (c, want) = actor(row.track_id);
         assert_eq!(row.class, c);
+        assert_eq!(row.action, (row.track_id == 1).then_some(Action::Left), "the action choice comes back");
         let g = row.bbox;
         assert!((g.x() - want.x()).abs() < 1e-4 && (g.y() - want.y()).abs() < 1e-4, "{g:?} vs {want:?}");
         assert!((g.heading() - want.heading()).abs() < 1e-5, "{g:?} vs {want:?}");
@@ -93,6 +94,9 @@ fn label_studio_refusals_are_the_ingest_refusals() {
     let mut truck = ls_export(&[1]);
     truck[0]["annotations"][0]["result"][0]["value"]["rectanglelabels"] = json!(["truck"]);
     assert!(matches!(import_ls(&truck).unwrap_err(), ImportError::UnknownLabel { .. }));
+    let mut walking = ls_export(&[1]);
+    walking[0]["annotations"][0]["result"][1]["value"]["choices"] = json!(["walking"]);
+    assert!(matches!(import_ls(&walking).unwrap_err(), ImportError::UnknownLabel { .. }));
     let mut other = ls_export(&[1]);
     other[0]["data"]["batch_id"] = json!("b2");
     assert!(matches!(import_ls(&other).unwrap_err(), ImportError::Ingest(IngestError::WrongBatch { .. })));
