@@ -1,24 +1,103 @@
 //! Publishing one scene rendered by the simulator's message writer: what `tessera worker sim`
 //! (simulated outputs) and `tessera worker model` (the learned model's outputs in a simulated
-//! scene) both send.
+//! scene) both send, each with its scene key (`SimScene::scene_key`, a `sim://` URI).
+//!
+//! The simulator is deterministic (same seed and index, same bytes), so `worker sim` keeps
+//! no copy of a scene for a resend: [`SimSource`] renders it again. `worker model` keeps a
+//! copy (the model is the part that cannot be asked again cheaply).
+
+use std::sync::Arc;
 
 use anyhow::{Context, Result};
-use tessera_sim::{SimConfig, SimScene};
-use tessera_transport::ScenePublisher;
+use tessera_sim::{SimConfig, SimScene, Simulator};
+use tessera_transport::{Resend, SceneSource, ScenePublisher};
 
-/// Loans a sample for scene `i`, writes `scene` into it and sends it.
+/// Loans a sample for scene `i`, writes `scene` (with its scene key) into it and sends it;
+/// `how` tells the publisher how to produce it again for a resend.
+#[allow(clippy::too_many_arguments)] // the scene's identity, its rendering and its resend
 pub fn send_scene(
     publisher: &ScenePublisher,
     config: &SimConfig,
+    seed: u64,
     scene: &SimScene,
     worker_id: u32,
     model_version: &str,
     i: u64,
+    how: Resend,
 ) -> Result<()> {
     let dims = scene.message_dims(config)?;
     let meta = scene.message_meta(config, worker_id, 0, model_version);
-    let mut loaned = publisher.loan(&meta, dims).with_context(|| format!("scene {i}"))?;
+    let key = scene.scene_key(seed);
+    let mut loaned = publisher.loan_with_key(&meta, dims, &key).with_context(|| format!("scene {i}"))?;
     scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
-    loaned.finish().send().with_context(|| format!("sending scene {i}"))?;
+    loaned.finish().send_with(how).with_context(|| format!("sending scene {i}"))?;
     Ok(())
+}
+
+/// The simulator's scenes by index, rendered again for a resend exactly as [`send_scene`]
+/// rendered them the first time.
+#[derive(Debug)]
+pub struct SimSource {
+    sim: Arc<Simulator>,
+    worker_id: u32,
+    model_version: String,
+}
+
+impl SimSource {
+    /// The source of `sim`'s scenes as worker `worker_id` sends them under `model_version`.
+    pub fn new(sim: Arc<Simulator>, worker_id: u32, model_version: &str) -> Self {
+        Self { sim, worker_id, model_version: model_version.to_owned() }
+    }
+
+    /// How to resend scene `i`: ask this source again.
+    pub fn resend(self: &Arc<Self>, i: u64) -> Resend {
+        Resend::Source { source: Arc::clone(self) as Arc<dyn SceneSource>, key: i }
+    }
+}
+
+impl SceneSource for SimSource {
+    fn reproduce(&self, i: u64, payload: &mut [u8]) -> Result<(), String> {
+        let config = self.sim.config();
+        let scene = self.sim.scene(i);
+        let dims = scene.message_dims(config).map_err(|e| e.to_string())?;
+        let meta = scene.message_meta(config, self.worker_id, 0, &self.model_version);
+        let key = scene.scene_key(self.sim.seed());
+        let mut enc = tessera_message::SceneEncoder::with_key(payload, &meta, dims, &key)
+            .map_err(|e| format!("simulated scene {i}: {e}"))?;
+        scene.write_message(&mut enc).map_err(|e| format!("simulated scene {i}: {e}"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bytes `tessera sim` exports for scene `i` (an independent path: the export's own
+    /// renderer, into a fresh zeroed buffer).
+    fn exported(sim: &Simulator, i: u64) -> tessera_message::OwnedMessage {
+        let dir = tessera_testkit::TempDir::new("simsource");
+        let mut opts = tessera_sim::ExportOptions::labels(i..i + 1, &dir.0);
+        opts.predictions = true;
+        opts.model_version = "sim-v1".into();
+        tessera_sim::export(sim, &opts, &mut |_| {}).expect("export");
+        let path = dir.0.join("predictions").read_dir().unwrap().next().unwrap().unwrap().path();
+        let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+        let mut log = tessera_message::LogReader::new(file).unwrap();
+        log.next().expect("one record").expect("readable")
+    }
+
+    #[test]
+    fn a_scene_rendered_again_is_the_bytes_the_simulator_exports() {
+        let sim = Arc::new(Simulator::new(SimConfig::default(), 7).unwrap());
+        let source = SimSource::new(Arc::clone(&sim), 3, "sim-v1");
+        for i in [0, 5, 41] {
+            let want = exported(&sim, i);
+            // Zeroed and aligned, as a loan is.
+            let mut again = tessera_message::OwnedMessage::zeroed(want.payload().len());
+            source.reproduce(i, again.payload_mut()).unwrap();
+            assert_eq!(again.payload(), want.payload(), "scene {i}");
+            let key = sim.scene(i).scene_key(7);
+            assert!(key.as_str().starts_with("sim://seed-7/"), "{key}");
+        }
+    }
 }

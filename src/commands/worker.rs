@@ -149,18 +149,26 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
     match args.kind {
         WorkerKind::Sim { range, pool } => {
             let scenes = range.range()?;
-            let sim = pool.simulator()?;
+            let sim = std::sync::Arc::new(pool.simulator()?);
             let model_version = &pool.model_version;
+            // Deterministic: a resend renders the scene again instead of keeping a copy.
+            let source = std::sync::Arc::new(crate::publish::SimSource::new(
+                sim.clone(),
+                args.worker_id,
+                model_version,
+            ));
             let mut progress = ProgressBar::new("scenes", range.scenes);
             for (n, i) in scenes.clone().enumerate() {
                 let started = std::time::Instant::now(); // h-metrics
                 crate::publish::send_scene(
                     &publisher,
                     sim.config(),
+                    sim.seed(),
                     &sim.scene(i),
                     args.worker_id,
                     model_version,
                     i,
+                    source.resend(i),
                 )?;
                 metrics.sent(started.elapsed()); // h-metrics
                 if let Some((unacked, _bytes)) = publisher.unacked() {

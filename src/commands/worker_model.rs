@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use tessera_learn::{LEARNED_MODEL_VERSION, checkpoint, learned_scene};
-use tessera_transport::ScenePublisher;
+use tessera_transport::{Resend, ScenePublisher};
 
 use crate::args::SceneRange;
 use crate::progress::ProgressBar;
@@ -49,7 +49,16 @@ pub fn publish(publisher: &ScenePublisher, worker_id: u32, args: ModelArgs) -> R
     let mut progress = ProgressBar::new("scenes", args.range.scenes);
     for (n, i) in scenes.clone().enumerate() {
         let scene = learned_scene(&model, &sim.scene(i)).with_context(|| format!("predicting scene {i}"))?;
-        crate::publish::send_scene(publisher, sim.config(), &scene, worker_id, &args.model_version, i)?;
+        crate::publish::send_scene(
+            publisher,
+            sim.config(),
+            args.seed,
+            &scene,
+            worker_id,
+            &args.model_version,
+            i,
+            Resend::Copy, // the model's outputs: kept, not computed again
+        )?;
         progress.update(n as u64 + 1);
     }
     progress.finish();

@@ -1,8 +1,9 @@
 //! The publisher's side of commit acknowledgements: keep, resend, wait.
 //!
-//! With [`crate::AckConfig::enabled`], [`crate::FilledScene::send`] copies each scene into the
-//! publisher's buffer of unacknowledged scenes before sending it, and every send reads the acknowledgements
-//! that arrived (non-blocking) and resends what is due:
+//! With [`crate::AckConfig::enabled`], [`crate::FilledScene::send_with`] keeps each scene in the
+//! publisher's buffer of unacknowledged scenes before sending it — a copy, or a reference to
+//! produce it again ([`crate::resend`]) —, and every send reads the acknowledgements that
+//! arrived (non-blocking) and resends what is due:
 //!
 //! * everything delivered to an earlier aggregator instance, as soon as a heartbeat of a new
 //!   one arrives (a killed aggregator's uncommitted scenes are gone; its committed ones come
@@ -24,6 +25,7 @@ use crate::ack::{AckService, decode, open_service, subscribe};
 use crate::config::{AckConfig, TransportConfig, event_ids};
 use crate::error::{AckError, OpenError, SendError};
 use crate::publisher::{FilledScene, ScenePublisher, SendReport};
+use crate::resend::{ReproduceError, Resend};
 use crate::service::{Ipc, Opened, WireHeader};
 use crate::unacked::{AckCounts, Unacked};
 
@@ -152,7 +154,7 @@ impl ScenePublisher {
         let start = Instant::now();
         loop {
             let mut st = self.ack_state();
-            self.pump(&mut st);
+            self.pump(&mut st).map_err(|(scene_id, source)| AckError::Reproduce { scene_id, source })?;
             if st.unacked.is_empty() || start.elapsed() >= timeout {
                 break;
             }
@@ -191,47 +193,46 @@ impl ScenePublisher {
         }
     }
 
-    /// Reads acknowledgements and resends what is due (see the module docs).
-    fn pump(&self, st: &mut AckState) {
+    /// Reads acknowledgements and resends what is due (see the module docs). Fails only if a
+    /// scene kept by reference cannot be produced again (its scene id and why); other
+    /// failures are logged and the scenes stay due.
+    fn pump(&self, st: &mut AckState) -> Result<(), (u64, ReproduceError)> {
         st.read();
         let now = Instant::now();
         let resend = st.config.resend_interval();
         if !st.unacked.any_due(now, resend) {
-            return;
+            return Ok(());
         }
         for id in st.unacked.due(now, resend) {
             if st.link_down && self.subscribers() == 0 {
-                return;
+                return Ok(());
             }
             match self.resend(st, id) {
                 Ok(true) => st.resent += 1,
-                Ok(false) => return, // no aggregator took it: try again later
-                Err(e) => {
+                Ok(false) => return Ok(()), // no aggregator took it: try again later
+                Err(Resent::Send(e)) => {
                     tracing::warn!(worker = self.worker_id(), "{e}");
-                    return;
+                    return Ok(());
                 }
+                Err(Resent::Reproduce(scene_id, e)) => return Err((scene_id, e)),
             }
             st.read();
         }
+        Ok(())
     }
 
-    /// Sends buffered entry `id` again under a new sequence number; false if no aggregator
-    /// took it (it stays due).
-    fn resend(&self, st: &mut AckState, id: u64) -> Result<bool, SendError> {
-        let Some((header, payload)) = st.unacked.get(id) else { return Ok(true) };
+    /// Sends buffered entry `id` again under a new sequence number, its payload produced
+    /// again as it was kept; false if no aggregator took it (it stays due).
+    fn resend(&self, st: &mut AckState, id: u64) -> Result<bool, Resent> {
+        let Some((header, held)) = st.unacked.get(id) else { return Ok(true) };
         let mut header = *header;
         header.worker_id = self.worker_id();
-        let mut sample = self.loan_uninit(header.scene_id, payload.len())?;
-        let dst = sample.payload_mut();
-        // SAFETY: `dst` is the loan's `payload.len()` bytes of shared memory, disjoint from the
-        // buffer's heap copy; after the copy every byte is initialised.
-        let mut sample = unsafe {
-            std::ptr::copy_nonoverlapping(payload.as_ptr(), dst.as_mut_ptr().cast::<u8>(), payload.len());
-            sample.assume_init()
-        };
+        let len = Self::announced_len(&header);
+        let mut sample = self.loan_zeroed(header.scene_id, len).map_err(|e| Resent::Send(e.into()))?;
+        held.fill(sample.payload_mut()).map_err(|e| Resent::Reproduce(header.scene_id, e))?;
         *sample.user_header_mut() = WireHeader(header);
         let filled = FilledScene { publisher: self, sample };
-        self.delivered(st, id, filled.deliver(true))
+        self.delivered(st, id, filled.deliver(true)).map_err(Resent::Send)
     }
 
     /// Records the outcome of delivering entry `id`: `Ok(true)` delivered, `Ok(false)` no
@@ -257,17 +258,29 @@ impl ScenePublisher {
     }
 }
 
+/// Why a resend failed.
+enum Resent {
+    /// The delivery (or its loan) failed: the scene stays due.
+    Send(SendError),
+    /// The scene (this id) could not be produced again.
+    Reproduce(u64, ReproduceError),
+}
+
 impl FilledScene<'_> {
-    /// [`FilledScene::send`] with acknowledgements on.
-    pub(crate) fn send_acked(self) -> Result<SendReport, SendError> {
+    /// [`FilledScene::send_with`] with acknowledgements on.
+    pub(crate) fn send_acked(self, how: Resend) -> Result<SendReport, SendError> {
         let p = self.publisher;
         let header = *self.header();
         let start = Instant::now();
         let mut st = p.ack_state();
-        let len = self.payload().len();
+        let copied = match how {
+            Resend::Copy => self.payload().len(),
+            Resend::Log(_) | Resend::Source { .. } => 0,
+        };
+        let reproduce = |(scene_id, source)| SendError::Reproduce { scene_id, source };
         loop {
-            p.pump(&mut st);
-            if st.unacked.fits(len) {
+            p.pump(&mut st).map_err(reproduce)?;
+            if st.unacked.fits(copied) {
                 break;
             }
             if start.elapsed() >= st.config.timeout() {
@@ -288,7 +301,7 @@ impl FilledScene<'_> {
             }
             p.wait_a_little(&mut st);
         }
-        let id = st.unacked.insert(&header, self.payload());
+        let id = st.unacked.insert(&header, self.payload(), how);
         let buffered = SendReport {
             scene_id: header.scene_id,
             sequence: p.next_sequence(),
@@ -307,7 +320,7 @@ impl FilledScene<'_> {
         if st.unacked.bytes() * 2 > st.unacked.limit() {
             p.request_commit(&mut st, REQUEST_WHILE_SENDING);
         }
-        p.pump(&mut st);
+        p.pump(&mut st).map_err(reproduce)?;
         Ok(match (outcome, report) {
             (true, Some(mut r)) => {
                 r.waited = start.elapsed();

@@ -245,6 +245,16 @@ pub enum SendError {
     /// Resending a buffered scene could not loan a sample.
     #[error("resending a buffered scene: {0}")]
     Resend(#[from] LoanError),
+    /// A buffered scene kept by reference could not be produced again for a resend (its log
+    /// changed, or could not be read): it is not sent as something else.
+    #[error("resending scene {scene_id}: {source}")]
+    Reproduce {
+        /// The scene.
+        scene_id: u64,
+        /// Why.
+        #[source]
+        source: crate::resend::ReproduceError,
+    },
 }
 
 /// [`crate::ScenePublisher::wait_acked`] failed.
@@ -272,6 +282,16 @@ pub enum AckError {
         /// How long it waited.
         waited: Duration,
     },
+    /// A scene kept by reference had to be resent and could not be produced again (its log
+    /// changed, or could not be read): it stays unacknowledged.
+    #[error("resending scene {scene_id}: {source}")]
+    Reproduce {
+        /// The scene.
+        scene_id: u64,
+        /// Why.
+        #[source]
+        source: crate::resend::ReproduceError,
+    },
 }
 
 fn list(what: &str, scenes: &[crate::SceneRef]) -> String {
@@ -294,13 +314,17 @@ impl ErrorDomain for AckError {
         match self {
             AckError::Disabled => Domain::User,
             AckError::Incomplete { .. } => Domain::External,
+            AckError::Reproduce { source, .. } => source.domain(),
         }
     }
 }
 
 impl ErrorDomain for SendError {
     fn domain(&self) -> Domain {
-        Domain::External
+        match self {
+            SendError::Reproduce { source, .. } => source.domain(),
+            _ => Domain::External,
+        }
     }
 }
 

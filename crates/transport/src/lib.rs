@@ -35,7 +35,8 @@
 //! worker, after each durable commit, which of its scenes are committed ([`ack`], a second,
 //! lossy service); the publisher keeps every scene until then, bounded in bytes, resends
 //! what a killed aggregator lost, and [`ScenePublisher::wait_acked`] waits for the last one
-//! ([`acked`]).
+//! ([`acked`]). It keeps a *reference* to produce a scene again (a log record, a simulator's
+//! seeded index) where the worker can, and a copy only where it cannot ([`resend`]).
 //!
 //! A worker that replays prediction logs instead of running a model is part of the transport
 //! too ([`replay`]): it reads each record straight into its loan and knows which failures
@@ -48,6 +49,7 @@ mod error;
 pub mod publisher;
 mod read_loan;
 pub mod replay;
+pub mod resend;
 mod sequence;
 mod service;
 mod subscriber;
@@ -66,4 +68,5 @@ pub use read_loan::ReadLoanError;
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
 pub use service::{Ipc, termination_requested};
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};
-pub use unacked::{AckCounts, SceneRef};
+pub use resend::{ReproduceError, Resend, SceneSource};
+pub use unacked::{AckCounts, SceneRef, UNACKED_ENTRY_BYTES};

@@ -40,11 +40,13 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use tessera_message::{
-    DecodeError, Layout, PredictionHeader, SceneDims, SceneEncoder, SceneMeta, decode, header_for,
+    DecodeError, Layout, PredictionHeader, SceneDims, SceneEncoder, SceneKey, SceneMeta, decode,
+    header_with_key,
 };
 
 use crate::config::{TransportConfig, event_ids};
 use crate::error::{LoanError, OpenError, SendError};
+use crate::resend::Resend;
 use crate::service::{Ipc, Opened, WireHeader, fail, open};
 
 /// Retries of a blocked send before each further retry sleeps [`BACKPRESSURE_PAUSE`].
@@ -104,7 +106,11 @@ pub struct LoanedScene<'a> {
     sample: SampleMut<Ipc, [u8], WireHeader>,
     meta: &'a SceneMeta,
     dims: SceneDims,
+    key: &'a SceneKey,
 }
+
+/// The key of a scene loaned without one.
+static NO_KEY: SceneKey = SceneKey::none();
 
 /// A loaned sample for an already-encoded message ([`ScenePublisher::loan_read`]): write
 /// the bytes through [`LoanedBytes::payload_mut`], then [`LoanedBytes::finish`] validates
@@ -220,14 +226,25 @@ impl ScenePublisher {
     /// and sequence number into the header: `meta.worker_id` and `meta.sequence` are
     /// ignored. The payload starts zeroed, so the padding between sections is defined.
     pub fn loan<'a>(&'a self, meta: &'a SceneMeta, dims: SceneDims) -> Result<LoanedScene<'a>, LoanError> {
+        self.loan_with_key(meta, dims, &NO_KEY)
+    }
+
+    /// [`Self::loan`] for a scene carrying `key` (a URI back to its sensor data, written
+    /// into the message's last section: `Layout::with_key`).
+    pub fn loan_with_key<'a>(
+        &'a self,
+        meta: &'a SceneMeta,
+        dims: SceneDims,
+        key: &'a SceneKey,
+    ) -> Result<LoanedScene<'a>, LoanError> {
         let scene_id = meta.scene_id.0;
-        let need = Layout::of(&dims).payload_len;
+        let need = Layout::with_key(&dims, key.len()).payload_len;
         self.check_size(scene_id, need)?;
-        header_for(meta, &dims).map_err(|source| LoanError::Encode { scene_id, source })?;
+        header_with_key(meta, &dims, key).map_err(|source| LoanError::Encode { scene_id, source })?;
         let sample = self.loan_zeroed(scene_id, need)?;
-        let mut loaned = LoanedScene { publisher: self, sample, meta, dims };
+        let mut loaned = LoanedScene { publisher: self, sample, meta, dims, key };
         // The encoder checks size and alignment once here, so `encoder()` cannot fail later.
-        SceneEncoder::new(loaned.sample.payload_mut(), meta, dims)
+        SceneEncoder::with_key(loaned.sample.payload_mut(), meta, dims, key)
             .map_err(|source| LoanError::Encode { scene_id, source })?;
         Ok(loaned)
     }
@@ -263,7 +280,7 @@ impl ScenePublisher {
     }
 
     /// A loan of `len` payload bytes, zeroed (so the padding between sections is defined).
-    fn loan_zeroed(&self, scene_id: u64, len: usize) -> Result<SampleMut<Ipc, [u8], WireHeader>, LoanError> {
+    pub(crate) fn loan_zeroed(&self, scene_id: u64, len: usize) -> Result<SampleMut<Ipc, [u8], WireHeader>, LoanError> {
         let mut sample = self.loan_uninit(scene_id, len)?;
         let bytes = sample.payload_mut();
         // SAFETY: `bytes` is the loaned slice of `len` elements; writing zero bytes over it
@@ -335,8 +352,8 @@ impl<'a> LoanedScene<'a> {
     /// `set_detection()`, `detections_bytes_mut()`, `det_embeddings_mut()`,
     /// `scene_embedding_mut()`. Call it as often as convenient; it allocates nothing.
     pub fn encoder(&mut self) -> SceneEncoder<'_> {
-        SceneEncoder::new(self.sample.payload_mut(), self.meta, self.dims)
-            .expect("size, alignment and model version were checked by ScenePublisher::loan")
+        SceneEncoder::with_key(self.sample.payload_mut(), self.meta, self.dims, self.key)
+            .expect("size, alignment, model version and key were checked by ScenePublisher::loan")
     }
 
     /// Writes the header; the scene can now be sent.
@@ -391,8 +408,17 @@ impl FilledScene<'_> {
     /// ([`SendReport::buffered`]) and goes out when one appears. See
     /// [`ScenePublisher::wait_acked`].
     pub fn send(self) -> Result<SendReport, SendError> {
+        self.send_with(Resend::Copy)
+    }
+
+    /// [`Self::send`], telling the buffer of unacknowledged scenes how to produce this scene
+    /// again if it must be resent: a copy ([`Resend::Copy`], what `send` does), or a
+    /// reference — the log record it was read from, a deterministic source and its key —
+    /// that costs no copy of the payload ([`crate::resend`]). With acknowledgements off,
+    /// `how` is not used.
+    pub fn send_with(self, how: Resend) -> Result<SendReport, SendError> {
         if self.publisher.acks.is_some() {
-            return self.send_acked();
+            return self.send_acked(how);
         }
         self.deliver(false)
     }

@@ -2,7 +2,9 @@
 //! model (`tessera worker replay`).
 //!
 //! Each record is read straight into its loaned sample ([`ScenePublisher::loan_read`]: one
-//! copy from the page cache, no zeroing), validated, then sent. A record that cannot be read
+//! copy from the page cache, no zeroing), validated, then sent; with acknowledgements on, the
+//! publisher keeps a reference to the record (not a copy) to read it again for a resend
+//! ([`crate::resend`]). A record that cannot be read
 //! (a torn tail, a bad length) ends its log — the rest of that file is skipped, reported
 //! through [`ReplayEvent::Skipped`] — and a record that does not decode is refused
 //! ([`ReplayEvent::Refused`]); both are the input's fault, so the replay goes on. A loan, a
@@ -18,6 +20,7 @@ use tessera_message::{DecodeError, LogError, LogReader, PredictionHeader};
 use crate::error::{LoanError, SendError};
 use crate::publisher::{LoanedBytes, ScenePublisher};
 use crate::read_loan::ReadLoanError;
+use crate::resend::{LogFile, Resend};
 
 /// The read buffer of a log: the headers come through it, the payloads are read past it.
 const READ_BUFFER: usize = 16 << 10;
@@ -201,7 +204,10 @@ pub fn replay_file(
     on: &mut dyn FnMut(ReplayEvent<'_>),
 ) -> Result<ReplayReport, ReplayError> {
     let mut report = ReplayReport { logs: 1, ..ReplayReport::default() };
-    let file = File::open(path).map_err(|source| ReplayError::Open { path: path.to_owned(), source })?;
+    let open = |source| ReplayError::Open { path: path.to_owned(), source };
+    let file = File::open(path).map_err(open)?;
+    // The same open file, for resends by reference (no copy of any payload is kept).
+    let again = LogFile::new(path, file.try_clone().map_err(open)?).map_err(open)?;
     let mut log = LogReader::new(BufReader::with_capacity(READ_BUFFER, file))
         .map_err(|source| ReplayError::LogHeader { path: path.to_owned(), source })?;
     loop {
@@ -214,6 +220,7 @@ pub fn replay_file(
             }
         };
         let scene_id = header.scene_id;
+        let record = again.record(log.offset(), &header);
         let loan = match loan_payload(publisher, &mut log, &header) {
             Ok(loan) => loan,
             Err(RecordError::Read(ReadLoanError::Loan(source))) => {
@@ -233,7 +240,7 @@ pub fn replay_file(
             }
             Err(source) => return Err(ReplayError::Finish { scene_id, source }),
         };
-        filled.send().map_err(|source| ReplayError::Send { scene_id, source })?;
+        filled.send_with(Resend::Log(record)).map_err(|source| ReplayError::Send { scene_id, source })?;
         report.sent += 1;
     }
     Ok(report)

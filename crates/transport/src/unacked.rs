@@ -1,9 +1,11 @@
 //! A publisher's scenes sent but not yet acknowledged (pure: no I/O, no clock of its own).
 //!
-//! Each entry holds a copy of the scene's header and payload — the one form every worker can
-//! resend, a PyTorch worker included (it cannot produce a scene again from a key). The buffer
-//! is bounded in bytes (header + payload of every entry); [`Unacked::fits`] says whether one
-//! more scene fits, and the publisher waits for acknowledgements until it does.
+//! Each entry holds the scene's header and what it takes to produce its payload again
+//! ([`crate::resend`]): a reference (a log record, a source's key) where the worker can, a copy
+//! of the payload where it cannot (a PyTorch model). The buffer is bounded in the bytes it
+//! really holds: per entry its header and bookkeeping ([`UNACKED_ENTRY_BYTES`]), plus the payload
+//! when it is a copy; [`Unacked::fits`] says whether one more scene fits, and the publisher
+//! waits for acknowledgements until it does.
 //!
 //! A resent scene is byte-identical but takes a **new sequence number**, so that each
 //! publisher's numbers stay consecutive and the aggregator's sequence tracker sees neither a
@@ -16,6 +18,11 @@ use std::time::{Duration, Instant};
 use tessera_message::{HEADER_SIZE, PredictionHeader};
 
 use crate::ack::{AckEntry, AckStatus};
+use crate::resend::{Held, Resend};
+
+/// Bytes an entry costs besides a copied payload: its header, its bookkeeping and its index,
+/// rounded up (what a reference-held scene weighs in the bound).
+pub const UNACKED_ENTRY_BYTES: usize = HEADER_SIZE + 192;
 
 /// A scene the publisher reports on: its id and the sequence numbers it was sent under.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -39,7 +46,7 @@ impl std::fmt::Display for SceneRef {
 #[derive(Debug)]
 struct Entry {
     header: PredictionHeader,
-    payload: Vec<u8>,
+    held: Held,
     sequences: Vec<u64>,
     /// When it was last delivered (`None`: it must be sent, or sent again).
     last_sent: Option<Instant>,
@@ -94,13 +101,14 @@ impl Unacked {
         }
     }
 
-    fn cost(payload_len: usize) -> usize {
-        payload_len + HEADER_SIZE
+    fn cost(copied: usize) -> usize {
+        copied + UNACKED_ENTRY_BYTES
     }
 
-    /// Whether a scene of `payload_len` bytes fits now (always when the buffer is empty).
-    pub fn fits(&self, payload_len: usize) -> bool {
-        self.entries.is_empty() || self.bytes + Self::cost(payload_len) <= self.limit
+    /// Whether a scene whose payload is kept as `copied` bytes (0 for a reference) fits now
+    /// (always when the buffer is empty).
+    pub fn fits(&self, copied: usize) -> bool {
+        self.entries.is_empty() || self.bytes + Self::cost(copied) <= self.limit
     }
 
     /// Bytes held.
@@ -133,17 +141,24 @@ impl Unacked {
         &self.refused
     }
 
-    /// Keeps a copy of a scene, not yet delivered; returns its entry id.
-    pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8]) -> u64 {
-        let mut copy = self.spare.pop().unwrap_or_default();
-        self.spare_bytes -= copy.capacity();
-        copy.clear();
-        copy.extend_from_slice(payload);
-        self.bytes += Self::cost(payload.len());
+    /// Keeps a scene, not yet delivered, as `how` says (a copy of `payload`, or a
+    /// reference); returns its entry id.
+    pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8], how: Resend) -> u64 {
+        let held = match how {
+            Resend::Copy => {
+                let mut copy = self.spare.pop().unwrap_or_default();
+                self.spare_bytes -= copy.capacity();
+                copy.clear();
+                copy.extend_from_slice(payload);
+                Held::Copy(copy)
+            }
+            Resend::Log(record) => Held::Log(record),
+            Resend::Source { source, key } => Held::Source(source, key),
+        };
+        self.bytes += Self::cost(held.bytes());
         let id = self.next_id;
         self.next_id += 1;
-        let entry =
-            Entry { header: *header, payload: copy, sequences: Vec::new(), last_sent: None, instance: 0 };
+        let entry = Entry { header: *header, held, sequences: Vec::new(), last_sent: None, instance: 0 };
         self.entries.insert(id, entry);
         id
     }
@@ -158,9 +173,9 @@ impl Unacked {
         }
     }
 
-    /// The header and payload of entry `id`, to send again.
-    pub fn get(&self, id: u64) -> Option<(&PredictionHeader, &[u8])> {
-        self.entries.get(&id).map(|e| (&e.header, e.payload.as_slice()))
+    /// The header of entry `id` and what produces its payload, to send it again.
+    pub fn get(&self, id: u64) -> Option<(&PredictionHeader, &Held)> {
+        self.entries.get(&id).map(|e| (&e.header, &e.held))
     }
 
     /// Applies an acknowledgement of this publisher's scenes; returns how many it settled.
@@ -172,7 +187,7 @@ impl Unacked {
             for other in &e.sequences {
                 self.by_sequence.remove(other);
             }
-            self.bytes -= Self::cost(e.payload.len());
+            self.bytes -= Self::cost(e.held.bytes());
             match a.status {
                 AckStatus::Committed => self.counts.committed += 1,
                 AckStatus::Duplicate => self.counts.duplicates += 1,
@@ -183,9 +198,11 @@ impl Unacked {
                     }
                 }
             }
-            if self.bytes + self.spare_bytes + e.payload.capacity() <= self.limit {
-                self.spare_bytes += e.payload.capacity();
-                self.spare.push(e.payload);
+            if let Held::Copy(payload) = e.held
+                && self.bytes + self.spare_bytes + payload.capacity() <= self.limit
+            {
+                self.spare_bytes += payload.capacity();
+                self.spare.push(payload);
             }
             settled += 1;
         }
@@ -248,27 +265,51 @@ mod tests {
     }
 
     #[test]
-    fn the_bound_counts_header_and_payload_and_always_admits_one_scene() {
-        let mut u = Unacked::new(2 * (100 + HEADER_SIZE));
+    fn the_bound_counts_what_is_held_and_always_admits_one_scene() {
+        let mut u = Unacked::new(2 * (100 + UNACKED_ENTRY_BYTES));
         assert!(u.fits(10_000), "an empty buffer takes any scene");
-        u.insert(&header(1), &[1; 100]);
+        u.insert(&header(1), &[1; 100], Resend::Copy);
         assert!(u.fits(100));
         assert!(!u.fits(101));
-        u.insert(&header(2), &[2; 100]);
-        assert_eq!((u.len(), u.bytes()), (2, 2 * (100 + HEADER_SIZE)));
-        assert!(!u.fits(1));
+        u.insert(&header(2), &[2; 100], Resend::Copy);
+        assert_eq!((u.len(), u.bytes()), (2, 2 * (100 + UNACKED_ENTRY_BYTES)));
+        assert!(!u.fits(0), "not even a reference fits a full buffer");
+        // A scene kept by reference weighs its entry alone, however large its payload.
+        let mut r = Unacked::new(3 * UNACKED_ENTRY_BYTES);
+        let source: std::sync::Arc<dyn crate::resend::SceneSource> = std::sync::Arc::new(Fixed);
+        for key in 0..3 {
+            assert!(r.fits(0));
+            r.insert(&header(key), &[0; 100_000], Resend::Source { source: source.clone(), key });
+        }
+        assert_eq!((r.len(), r.bytes()), (3, 3 * UNACKED_ENTRY_BYTES));
+        assert!(!r.fits(0));
+        let (_, held) = r.get(1).expect("entry 1");
+        let mut out = vec![0; 4];
+        held.fill(&mut out).unwrap();
+        assert_eq!(out, [1, 1, 1, 1], "the source was asked for key 1");
+    }
+
+    /// A source that fills a payload with its key.
+    #[derive(Debug)]
+    struct Fixed;
+
+    impl crate::resend::SceneSource for Fixed {
+        fn reproduce(&self, key: u64, payload: &mut [u8]) -> Result<(), String> {
+            payload.fill(key as u8);
+            Ok(())
+        }
     }
 
     #[test]
     fn an_ack_of_any_sequence_a_scene_was_sent_under_settles_it_once() {
         let t0 = Instant::now();
         let mut u = Unacked::new(1 << 20);
-        let a = u.insert(&header(10), &[0; 8]);
-        let b = u.insert(&header(11), &[0; 8]);
+        let a = u.insert(&header(10), &[0; 8], Resend::Copy);
+        let b = u.insert(&header(11), &[0; 8], Resend::Copy);
         u.sent(a, 0, t0, 7);
         u.sent(b, 1, t0, 7);
         u.sent(a, 2, t0, 9); // resent to instance 9 under a new number
-        assert_eq!(u.get(a).map(|(h, p)| (h.scene_id, p.len())), Some((10, 8)));
+        assert_eq!(u.get(a).map(|(h, p)| (h.scene_id, p.bytes())), Some((10, 8)));
         assert_eq!(u.ack(&ack(AckStatus::Committed, 0, 1)), 1, "the first copy's ack settles it");
         assert_eq!(u.ack(&ack(AckStatus::Duplicate, 2, 1)), 0, "the resend's ack finds nothing left");
         assert_eq!(u.ack(&ack(AckStatus::Refused, 1, 5)), 1);
@@ -283,7 +324,7 @@ mod tests {
         let t0 = Instant::now();
         let resend = Duration::from_secs(10);
         let mut u = Unacked::new(1 << 20);
-        let ids: Vec<u64> = (0..4).map(|i| u.insert(&header(i), &[0; 4])).collect();
+        let ids: Vec<u64> = (0..4).map(|i| u.insert(&header(i), &[0; 4], Resend::Copy)).collect();
         u.sent(ids[0], 0, t0, 0); // before any heartbeat
         u.sent(ids[1], 1, t0, 5);
         u.sent(ids[2], 2, t0, 6);
