@@ -10,10 +10,10 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use tessera_sim::{SimConfig, SimScene, Simulator};
-use tessera_transport::{Resend, SceneSource, ScenePublisher};
+use tessera_transport::{Resend, ScenePublisher, SceneSource, SendReport};
 
 /// Loans a sample for scene `i`, writes `scene` (with its scene key) into it and sends it;
-/// `how` tells the publisher how to produce it again for a resend.
+/// `how` tells the publisher how to produce it again for a resend. Returns what the send did.
 #[allow(clippy::too_many_arguments)] // the scene's identity, its rendering and its resend
 pub fn send_scene(
     publisher: &ScenePublisher,
@@ -24,14 +24,13 @@ pub fn send_scene(
     model_version: &str,
     i: u64,
     how: Resend,
-) -> Result<()> {
+) -> Result<SendReport> {
     let dims = scene.message_dims(config)?;
     let meta = scene.message_meta(config, worker_id, 0, model_version);
     let key = scene.scene_key(seed);
     let mut loaned = publisher.loan_with_key(&meta, dims, &key).with_context(|| format!("scene {i}"))?;
     scene.write_message(&mut loaned.encoder()).with_context(|| format!("scene {i}"))?;
-    loaned.finish().send_with(how).with_context(|| format!("sending scene {i}"))?;
-    Ok(())
+    loaned.finish().send_with(how).with_context(|| format!("sending scene {i}"))
 }
 
 /// The simulator's scenes by index, rendered again for a resend exactly as [`send_scene`]
@@ -72,26 +71,14 @@ impl SceneSource for SimSource {
 mod tests {
     use super::*;
 
-    /// The bytes `tessera sim` exports for scene `i` (an independent path: the export's own
-    /// renderer, into a fresh zeroed buffer).
-    fn exported(sim: &Simulator, i: u64) -> tessera_message::OwnedMessage {
-        let dir = tessera_testkit::TempDir::new("simsource");
-        let mut opts = tessera_sim::ExportOptions::labels(i..i + 1, &dir.0);
-        opts.predictions = true;
-        opts.model_version = "sim-v1".into();
-        tessera_sim::export(sim, &opts, &mut |_| {}).expect("export");
-        let path = dir.0.join("predictions").read_dir().unwrap().next().unwrap().unwrap().path();
-        let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
-        let mut log = tessera_message::LogReader::new(file).unwrap();
-        log.next().expect("one record").expect("readable")
-    }
-
     #[test]
     fn a_scene_rendered_again_is_the_bytes_the_simulator_exports() {
         let sim = Arc::new(Simulator::new(SimConfig::default(), 7).unwrap());
         let source = SimSource::new(Arc::clone(&sim), 3, "sim-v1");
         for i in [0, 5, 41] {
-            let want = exported(&sim, i);
+            // The bytes `tessera sim --predictions` writes for it (the export's own renderer,
+            // into a fresh buffer: an independent path).
+            let want = tessera_sim::encode_scene(&sim, &sim.scene(i), 3, 0, "sim-v1").unwrap();
             // Zeroed and aligned, as a loan is.
             let mut again = tessera_message::OwnedMessage::zeroed(want.payload().len());
             source.reproduce(i, again.payload_mut()).unwrap();

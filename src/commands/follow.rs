@@ -53,11 +53,11 @@ pub fn follow(
         };
         let mut skipped = Vec::new();
         let sent = replay_file(publisher, &log.path, &mut |event| match event {
+            ReplayEvent::Sent { waited, .. } => metrics.sent(waited),
             ReplayEvent::Skipped { at, error, .. } => skipped.push(format!("record at byte {at}: {error}")),
             ReplayEvent::Refused { error, .. } => skipped.push(error.to_string()),
         })
         .with_context(|| format!("publishing {}", log.path.display()))?;
-        metrics.sent_unmeasured(sent.sent);
         let published = std::time::Instant::now();
         // Validated whole before publishing: only a log changed since then gets here.
         let mut problem =

@@ -9,8 +9,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use tessera_transport::ScenePublisher;
+use tessera_observe::WorkerMetrics;
 use tessera_transport::replay::{ReplayEvent, replay_dir};
+use tessera_transport::{AckError, ScenePublisher, termination_requested};
 
 use crate::args::{SceneRange, SimPool};
 use crate::progress::ProgressBar;
@@ -159,8 +160,7 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
             ));
             let mut progress = ProgressBar::new("scenes", range.scenes);
             for (n, i) in scenes.clone().enumerate() {
-                let started = std::time::Instant::now(); // h-metrics
-                crate::publish::send_scene(
+                let report = crate::publish::send_scene(
                     &publisher,
                     sim.config(),
                     sim.seed(),
@@ -170,19 +170,24 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
                     i,
                     source.resend(i),
                 )?;
-                metrics.sent(started.elapsed()); // h-metrics
-                if let Some((unacked, _bytes)) = publisher.unacked() {
-                    metrics.set_unacked(unacked as u64);
-                }
+                metrics.sent(report.waited); // h-metrics
+                feed_acks(&publisher, &metrics);
                 progress.update(n as u64 + 1);
             }
             progress.finish();
-            eprintln!(
-                "worker {}: published simulated scenes {}..{}",
-                args.worker_id, scenes.start, scenes.end
-            );
+            if crate::cli::json_logs() {
+                tracing::info!(target: "tessera::worker", worker = args.worker_id, first = scenes.start,
+                    end = scenes.end, "published simulated scenes");
+            } else {
+                eprintln!(
+                    "worker {}: published simulated scenes {}..{}",
+                    args.worker_id, scenes.start, scenes.end
+                );
+            }
         }
-        WorkerKind::Model(m) => crate::commands::worker_model::publish(&publisher, args.worker_id, m)?,
+        WorkerKind::Model(m) => {
+            crate::commands::worker_model::publish(&publisher, args.worker_id, m, &metrics)?
+        }
         WorkerKind::Replay { dir, follow: true, poll_interval, poll_only, checkpoint, quarantine } => {
             if !transport.acks.enabled {
                 anyhow::bail!(
@@ -205,40 +210,102 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
                 &metrics,
             );
         }
-        WorkerKind::Replay { dir, .. } => replay(&publisher, &dir)?,
+        WorkerKind::Replay { dir, .. } => replay(&publisher, &dir, &metrics)?,
     }
     if transport.acks.enabled {
-        wait_acked(&publisher, args.worker_id, ack_timeout)?;
+        wait_acked(&publisher, args.worker_id, ack_timeout, &metrics)?;
     }
     Ok(())
 }
 
-/// Waits until every scene sent is acknowledged as committed.
-fn wait_acked(publisher: &ScenePublisher, worker_id: u32, timeout: Duration) -> Result<()> {
-    let report = publisher.wait_acked(timeout).with_context(|| format!("worker {worker_id}"))?;
+/// Longest single wait for acknowledgements: the metrics are fed, and SIGTERM seen, once per step.
+const ACK_STEP: Duration = Duration::from_secs(1);
+
+/// Feeds the acknowledging publisher's numbers (unacknowledged scenes, the oldest one's wait)
+/// to the worker's metrics; nothing with acknowledgements off.
+pub fn feed_acks(publisher: &ScenePublisher, metrics: &WorkerMetrics) {
+    if let (Some((unacked, _bytes)), Some(lag)) = (publisher.unacked(), publisher.ack_lag()) {
+        metrics.set_unacked(unacked as u64);
+        metrics.set_ack_lag(lag);
+    }
+}
+
+/// Waits until every scene sent is acknowledged as committed, in steps of [`ACK_STEP`] that
+/// feed the metrics; SIGTERM/SIGINT ends the wait with the error naming what is unacknowledged.
+fn wait_acked(
+    publisher: &ScenePublisher,
+    worker_id: u32,
+    timeout: Duration,
+    metrics: &WorkerMetrics,
+) -> Result<()> {
+    let start = std::time::Instant::now();
+    let report = loop {
+        feed_acks(publisher, metrics);
+        let step = ACK_STEP.min(timeout.saturating_sub(start.elapsed()));
+        match publisher.wait_acked(step) {
+            Ok(report) => break report,
+            Err(AckError::Incomplete { unacked, first_unacked, refused, first_refused, .. }) => {
+                let stop = termination_requested();
+                if unacked > 0 && !stop && start.elapsed() < timeout {
+                    continue;
+                }
+                feed_acks(publisher, metrics);
+                let waited = start.elapsed();
+                let e = AckError::Incomplete { unacked, first_unacked, refused, first_refused, waited };
+                let why = if stop { ": stopped by a signal" } else { "" };
+                return Err(e).with_context(|| format!("worker {worker_id}{why}"));
+            }
+            Err(e) => return Err(e).with_context(|| format!("worker {worker_id}")),
+        }
+    };
+    feed_acks(publisher, metrics);
     let c = report.counts;
-    eprintln!(
-        "worker {worker_id}: every scene acknowledged: {} committed, {} already committed (duplicates), \
-         {} resent, {} aggregator instance(s)",
-        c.committed, c.duplicates, report.resent, report.instances
-    );
+    if crate::cli::json_logs() {
+        tracing::info!(target: "tessera::worker", worker = worker_id, committed = c.committed,
+            duplicates = c.duplicates, resent = report.resent, instances = report.instances,
+            "every scene acknowledged");
+    } else {
+        eprintln!(
+            "worker {worker_id}: every scene acknowledged: {} committed, {} already committed (duplicates), \
+             {} resent, {} aggregator instance(s)",
+            c.committed, c.duplicates, report.resent, report.instances
+        );
+    }
     Ok(())
 }
 
-/// Replays the logs of `dir`, reporting what it skips on stderr.
-fn replay(publisher: &ScenePublisher, dir: &Path) -> Result<()> {
+/// Replays the logs of `dir`, counting what it sends in `metrics` and reporting what it
+/// skips on stderr.
+fn replay(publisher: &ScenePublisher, dir: &Path, metrics: &WorkerMetrics) -> Result<()> {
+    let json = crate::cli::json_logs();
     let report = replay_dir(publisher, dir, &mut |event| match event {
+        ReplayEvent::Sent { waited, .. } => {
+            metrics.sent(waited);
+            feed_acks(publisher, metrics);
+        }
+        ReplayEvent::Skipped { path, at, error } if json => {
+            tracing::warn!(target: "tessera::worker", path = %path.display(), at, error = %error,
+                "record unreadable; continuing with the next file")
+        }
         ReplayEvent::Skipped { path, at, error } => {
             eprintln!(
                 "worker: {}: record at byte {at}: {error}; continuing with the next file",
                 path.display()
             )
         }
+        ReplayEvent::Refused { path, error } if json => {
+            tracing::warn!(target: "tessera::worker", path = %path.display(), error = %error, "record refused; skipped")
+        }
         ReplayEvent::Refused { path, error } => eprintln!("worker: {}: {error}; skipped", path.display()),
     })?;
-    eprintln!(
-        "worker: replayed {} scenes from {} logs ({} refused)",
-        report.sent, report.logs, report.refused
-    );
+    if json {
+        tracing::info!(target: "tessera::worker", sent = report.sent, logs = report.logs,
+            refused = report.refused, "replayed");
+    } else {
+        eprintln!(
+            "worker: replayed {} scenes from {} logs ({} refused)",
+            report.sent, report.logs, report.refused
+        );
+    }
     Ok(())
 }

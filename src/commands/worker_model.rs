@@ -34,7 +34,13 @@ pub struct ModelArgs {
 }
 
 /// Publishes scenes `first..first+N` with the learned model's outputs.
-pub fn publish(publisher: &ScenePublisher, worker_id: u32, args: ModelArgs) -> Result<()> {
+/// `metrics` counts the scenes sent and shows the unacknowledged ones.
+pub fn publish(
+    publisher: &ScenePublisher,
+    worker_id: u32,
+    args: ModelArgs,
+    metrics: &tessera_observe::WorkerMetrics,
+) -> Result<()> {
     let model = checkpoint::load(&args.checkpoint)?;
     let config = match &args.config {
         Some(p) => {
@@ -49,7 +55,7 @@ pub fn publish(publisher: &ScenePublisher, worker_id: u32, args: ModelArgs) -> R
     let mut progress = ProgressBar::new("scenes", args.range.scenes);
     for (n, i) in scenes.clone().enumerate() {
         let scene = learned_scene(&model, &sim.scene(i)).with_context(|| format!("predicting scene {i}"))?;
-        crate::publish::send_scene(
+        let report = crate::publish::send_scene(
             publisher,
             sim.config(),
             args.seed,
@@ -59,14 +65,21 @@ pub fn publish(publisher: &ScenePublisher, worker_id: u32, args: ModelArgs) -> R
             i,
             Resend::Copy, // the model's outputs: kept, not computed again
         )?;
+        metrics.sent(report.waited);
+        crate::commands::worker::feed_acks(publisher, metrics);
         progress.update(n as u64 + 1);
     }
     progress.finish();
-    eprintln!(
-        "worker {worker_id}: published scenes {}..{} with the learned model {} (detections simulated)",
-        scenes.start,
-        scenes.end,
-        args.checkpoint.display()
-    );
+    if crate::cli::json_logs() {
+        tracing::info!(target: "tessera::worker", worker = worker_id, first = scenes.start, end = scenes.end,
+            checkpoint = %args.checkpoint.display(), "published scenes with the learned model (detections simulated)");
+    } else {
+        eprintln!(
+            "worker {worker_id}: published scenes {}..{} with the learned model {} (detections simulated)",
+            scenes.start,
+            scenes.end,
+            args.checkpoint.display()
+        );
+    }
     Ok(())
 }

@@ -487,3 +487,110 @@ fn issue_16_a_full_disk_is_unready_but_healthy() {
     assert!(!status.success(), "{}", log.join("\n"));
     assert!(log.iter().any(|l| l.contains("5 accepted scenes were not committed")), "{}", log.join("\n"));
 }
+
+/// One-shot `worker replay` feeds its metrics as `worker sim` and `--follow` do: while the
+/// aggregator cannot commit (the first regions file of the partition is `/dev/full`), the
+/// worker's scrape shows every scene sent and unacknowledged, one send measured per scene, and
+/// an acknowledgement lag that grows; SIGTERM then ends its wait non-zero, naming them.
+#[test]
+fn issue_16_a_one_shot_replay_worker_counts_its_scenes_and_their_acknowledgements() {
+    let dir = temp_dir("metrics-replay");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("sim.json");
+    let config_text = r#"{"anchor_rows": 20, "anchor_cols": 20}"#;
+    std::fs::write(&config, config_text).unwrap();
+    let sim = dir.join("sim");
+    let o = tessera()
+        .args(["sim", "--scenes", "4", "--seed", "9", "--predictions", "--out", sim.to_str().unwrap()])
+        .args(["--config", config.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (out, svc) = (dir.join("dataset"), service("replay"));
+    let mut agg = aggregator(&out, &svc, &[]);
+    let base = agg.endpoint();
+    scrape_until(&base, "the aggregator becomes ready", |s| s.code("/readyz") == 200);
+    // The scenes' partition: the simulator's model version and the UTC date of scene 0.
+    let first = tessera_sim::Simulator::new(serde_json::from_str(config_text).unwrap(), 9).unwrap().scene(0);
+    let partition = out.join(format!(
+        "regions/model={}/date={}",
+        tessera_sim::SIM_MODEL_VERSION,
+        tessera_core::time::utc_date(first.timestamp_us)
+    ));
+    std::fs::create_dir_all(&partition).unwrap();
+    std::os::unix::fs::symlink("/dev/full", partition.join(".inprogress-c00000000.parquet.tmp")).unwrap();
+    let mut worker = Running::spawn(
+        tessera().args(["worker", "replay", "--data", sim.join("predictions").to_str().unwrap()]).args([
+            "--service",
+            &svc,
+            "--worker-id",
+            "6",
+            "--metrics-addr",
+            "127.0.0.1:0",
+        ]),
+    );
+    let wbase = worker.endpoint();
+    let w = [("worker", "6")];
+    let s = scrape_until(&wbase, "every scene sent and unacknowledged", |s| {
+        s.get("tessera_worker_scenes_sent_total", &w) == 4.0
+            && s.find("tessera_worker_unacked_scenes", &w) == Some(4.0)
+    });
+    assert_eq!(s.get("tessera_worker_send_seconds_count", &w), 4.0, "one measured send per scene");
+    let lag = s.get("tessera_worker_ack_lag_seconds", &w);
+    let later = scrape_until(&wbase, "the acknowledgement lag grows", |s| {
+        s.get("tessera_worker_ack_lag_seconds", &w) >= lag + 1.0
+    });
+    assert_eq!(later.get("tessera_worker_unacked_scenes", &w), 4.0);
+    assert_eq!(later.get("tessera_worker_scenes_sent_total", &w), 4.0, "nothing is sent twice");
+    let (status, log) = worker.terminate();
+    assert!(!status.success(), "{}", log.join("\n"));
+    let text = log.join("\n");
+    assert!(text.contains("worker 6: stopped by a signal: 4 scene(s) unacknowledged"), "{text}");
+    let (status, log) = agg.terminate();
+    assert!(!status.success(), "{}", log.join("\n"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Under `--log-format json` a worker's progress and summary lines are events with fields
+/// too (the numbers of the text lines), never plain text.
+#[test]
+fn issue_16_worker_progress_is_structured_under_json_logs() {
+    let dir = temp_dir("metrics-worker-json");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("sim.json");
+    std::fs::write(&config, r#"{"anchor_rows": 8, "anchor_cols": 8}"#).unwrap();
+    let svc = service("wjson");
+    let agg = aggregator(&dir.join("dataset"), &svc, &["--expect", "20"]);
+    let worker = Running::spawn(
+        tessera()
+            .args(["worker", "sim", "--service", &svc, "--worker-id", "2", "--log-format", "json"])
+            .args(["--scenes", "20", "--seed", "4", "--config", config.to_str().unwrap()]),
+    );
+    let (status, log) = worker.wait();
+    assert!(status.success(), "{}", log.join("\n"));
+    let events: Vec<Value> = log
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .collect();
+    let progress: Vec<&Value> = events.iter().filter(|e| e["fields"]["message"] == "progress").collect();
+    // A line at the first scene and at every tenth of the 20: 1, 2, 4, ..., 20.
+    let done: Vec<u64> = progress.iter().map(|e| e["fields"]["done"].as_u64().unwrap()).collect();
+    assert_eq!(done, [1, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20], "{log:?}");
+    for e in &progress {
+        assert_eq!((&e["fields"]["what"], &e["fields"]["total"]), (&"scenes".into(), &20.into()), "{e}");
+        let d = e["fields"]["done"].as_f64().unwrap();
+        assert_eq!(e["fields"]["percent"].as_f64().unwrap(), d * 5.0, "{e}");
+        assert!(e["fields"]["per_s"].as_f64().unwrap() >= 0.0, "{e}");
+    }
+    let published: Vec<&Value> =
+        events.iter().filter(|e| e["fields"]["message"] == "published simulated scenes").collect();
+    assert_eq!(published.len(), 1, "{log:?}");
+    assert_eq!((&published[0]["fields"]["first"], &published[0]["fields"]["end"]), (&0.into(), &20.into()));
+    let acked: Vec<&Value> =
+        events.iter().filter(|e| e["fields"]["message"] == "every scene acknowledged").collect();
+    assert_eq!(acked.len(), 1, "{log:?}");
+    assert_eq!(acked[0]["fields"]["committed"], 20);
+    let (status, log) = agg.wait();
+    assert!(status.success(), "{}", log.join("\n"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -64,7 +64,7 @@ fn batches_of(path: &Path) -> Vec<RecordBatch> {
 
 /// `(scene_id, scene_key)` of every row of the Parquet file `path`, or of the files under the
 /// directory `path` (`None`: null; the column must exist).
-fn keys_under(path: &Path) -> Vec<(u64, Option<String>)> {
+pub(crate) fn keys_under(path: &Path) -> Vec<(u64, Option<String>)> {
     let mut out = Vec::new();
     let files = if path.is_dir() { parquet_files_under(path) } else { vec![path.to_owned()] };
     assert!(!files.is_empty(), "no Parquet files at {}", path.display());

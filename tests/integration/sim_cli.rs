@@ -3,13 +3,14 @@
 
 use std::fs::File;
 use std::path::Path;
+use std::process::Stdio;
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use tessera_message::{LogReader, decode};
 use tessera_sim::{SimConfig, Simulator};
 use tessera_store::LabelRow;
 
-use crate::util::{run, temp_dir};
+use crate::util::{run, temp_dir, tessera, wait};
 
 fn labels(dir: &Path) -> Vec<LabelRow> {
     let mut files: Vec<_> = std::fs::read_dir(dir.join("labels"))
@@ -104,4 +105,36 @@ fn bad_simulator_input_is_named() {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(err.contains("colour") && err.contains("cfg.json"), "{err}");
     std::fs::remove_dir_all(&out).unwrap();
+}
+
+/// Issue 16 (worker leftovers): `tessera worker sim` sends each scene's key
+/// (`SimScene::scene_key`), and the scenes table keeps it.
+#[test]
+fn issue_16_worker_sim_sends_the_scene_keys_the_scenes_table_keeps() {
+    let dir = temp_dir("sim-worker-keys");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("sim.json");
+    std::fs::write(&config, r#"{"anchor_rows": 8, "anchor_cols": 8}"#).unwrap();
+    let (data, svc) = (dir.join("dataset"), format!("its{}wkeys", std::process::id()));
+    let agg = tessera()
+        .args(["aggregate", "--out", data.to_str().unwrap(), "--service", &svc])
+        .args(["--expect", "30", "--roll-scenes", "64"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let worker = tessera()
+        .args(["worker", "sim", "--service", &svc, "--first", "10", "--scenes", "30", "--seed", "5"])
+        .args(["--config", config.to_str().unwrap()])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for (child, what) in [(worker, "worker sim"), (agg, "aggregator")] {
+        let o = wait(child, what);
+        assert!(o.status.success(), "{what}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    // Closed form: seed 5, 25 scenes per log (the simulator's default), scene id = index.
+    let expected: Vec<(u64, Option<String>)> =
+        (10..40).map(|i| (i, Some(format!("sim://seed-5/log-{}/scene-{i}", i / 25)))).collect();
+    assert_eq!(crate::scene_key::keys_under(&data.join("scenes")), expected);
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -143,6 +143,13 @@ impl ScenePublisher {
         Some((st.unacked.len(), st.unacked.bytes()))
     }
 
+    /// How long the oldest unacknowledged scene has waited for its acknowledgement since it
+    /// was sent (zero when none waits); `None` with acknowledgements off. Acknowledgements
+    /// are read only by sends and [`Self::wait_acked`].
+    pub fn ack_lag(&self) -> Option<Duration> {
+        Some(self.acks.as_ref()?.borrow().unacked.oldest_wait(Instant::now()))
+    }
+
     /// Waits until every scene this publisher sent is acknowledged as durable, reading
     /// acknowledgements, resending what is due and asking the aggregator to commit early.
     /// Fails after `timeout` naming the unacknowledged scenes, or, once all are settled,

@@ -65,8 +65,8 @@ pub use config::{
 pub use error::{AckError, LoanError, OpenError, ReceiveError, SendError, Source, TransportConfigError};
 pub use publisher::{FilledScene, LoanedBytes, LoanedScene, ScenePublisher, SendReport};
 pub use read_loan::ReadLoanError;
+pub use resend::{ReproduceError, Resend, SceneSource};
 pub use sequence::{SequenceCounts, SequenceEvent, SequenceTracker};
 pub use service::{Ipc, termination_requested};
 pub use subscriber::{ReceivedScene, RunOutcome, SceneEvent, SceneSubscriber, SubscriberStats};
-pub use resend::{ReproduceError, Resend, SceneSource};
 pub use unacked::{AckCounts, SceneRef, UNACKED_ENTRY_BYTES};

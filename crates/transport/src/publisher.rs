@@ -280,7 +280,11 @@ impl ScenePublisher {
     }
 
     /// A loan of `len` payload bytes, zeroed (so the padding between sections is defined).
-    pub(crate) fn loan_zeroed(&self, scene_id: u64, len: usize) -> Result<SampleMut<Ipc, [u8], WireHeader>, LoanError> {
+    pub(crate) fn loan_zeroed(
+        &self,
+        scene_id: u64,
+        len: usize,
+    ) -> Result<SampleMut<Ipc, [u8], WireHeader>, LoanError> {
         let mut sample = self.loan_uninit(scene_id, len)?;
         let bytes = sample.payload_mut();
         // SAFETY: `bytes` is the loaned slice of `len` elements; writing zero bytes over it

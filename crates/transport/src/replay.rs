@@ -56,9 +56,17 @@ pub fn loan_payload<'p>(
     log.read_payload_with(|input| publisher.loan_read(header, input).map_err(RecordError::Read))
 }
 
-/// Something the replay skipped; it carries on after each.
+/// What the replay did with a record: sent it, or skipped it (it carries on after each).
 #[derive(Debug)]
 pub enum ReplayEvent<'a> {
+    /// A record was sent (or, with acknowledgements, kept to be sent when an aggregator is
+    /// there).
+    Sent {
+        /// The scene.
+        scene_id: u64,
+        /// How long the send took ([`crate::SendReport::waited`]).
+        waited: std::time::Duration,
+    },
     /// The record at byte `at` of the log could not be read: the rest of the log is skipped.
     Skipped {
         /// The log.
@@ -180,7 +188,7 @@ pub fn logs_in(dir: &Path) -> Result<Vec<PathBuf>, ReplayError> {
 }
 
 /// Publishes every record of the prediction logs of `dir` ([`logs_in`]) through
-/// `publisher`, telling `on` what it skips (see the [module docs](self)).
+/// `publisher`, telling `on` what it sends and what it skips (see the [module docs](self)).
 pub fn replay_dir(
     publisher: &ScenePublisher,
     dir: &Path,
@@ -197,7 +205,7 @@ pub fn replay_dir(
 }
 
 /// Publishes every record of the prediction log at `path` through `publisher`, telling `on`
-/// what it skips (see the [module docs](self)).
+/// what it sends and what it skips (see the [module docs](self)).
 pub fn replay_file(
     publisher: &ScenePublisher,
     path: &Path,
@@ -240,8 +248,10 @@ pub fn replay_file(
             }
             Err(source) => return Err(ReplayError::Finish { scene_id, source }),
         };
-        filled.send_with(Resend::Log(record)).map_err(|source| ReplayError::Send { scene_id, source })?;
+        let sent =
+            filled.send_with(Resend::Log(record)).map_err(|source| ReplayError::Send { scene_id, source })?;
         report.sent += 1;
+        on(ReplayEvent::Sent { scene_id, waited: sent.waited });
     }
     Ok(report)
 }

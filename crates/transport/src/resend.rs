@@ -121,7 +121,12 @@ impl LogRecord {
         if now != log.identity {
             return Err(changed(format!(
                 "size {} -> {} bytes, modification time {}.{:09} -> {}.{:09}",
-                log.identity.len, now.len, log.identity.mtime.0, log.identity.mtime.1, now.mtime.0, now.mtime.1
+                log.identity.len,
+                now.len,
+                log.identity.mtime.0,
+                log.identity.mtime.1,
+                now.mtime.0,
+                now.mtime.1
             )));
         }
         let mut header = [0u8; HEADER_SIZE];

@@ -48,6 +48,8 @@ struct Entry {
     header: PredictionHeader,
     held: Held,
     sequences: Vec<u64>,
+    /// When it was kept (its acknowledgement lag is counted from there).
+    kept: Instant,
     /// When it was last delivered (`None`: it must be sent, or sent again).
     last_sent: Option<Instant>,
     /// The aggregator instance known when it was last delivered (0: none known yet).
@@ -158,7 +160,14 @@ impl Unacked {
         self.bytes += Self::cost(held.bytes());
         let id = self.next_id;
         self.next_id += 1;
-        let entry = Entry { header: *header, held, sequences: Vec::new(), last_sent: None, instance: 0 };
+        let entry = Entry {
+            header: *header,
+            held,
+            sequences: Vec::new(),
+            kept: Instant::now(),
+            last_sent: None,
+            instance: 0,
+        };
         self.entries.insert(id, entry);
         id
     }
@@ -238,6 +247,12 @@ impl Unacked {
     /// Whether some entry is due now (see [`Self::due`]), cheaply.
     pub fn any_due(&self, now: Instant, resend: Duration) -> bool {
         self.entries.values().any(|e| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
+    }
+
+    /// How long the oldest unsettled scene has waited for its acknowledgement (zero when
+    /// none waits).
+    pub fn oldest_wait(&self, now: Instant) -> Duration {
+        self.entries.values().next().map_or(Duration::ZERO, |e| now.saturating_duration_since(e.kept))
     }
 
     /// The first `n` unsettled scenes, oldest first.
@@ -336,5 +351,8 @@ mod tests {
         assert_eq!(u.due(t0 + resend, resend), ids, "after the interval, everything unacknowledged");
         assert_eq!(u.first(2).iter().map(|s| s.scene_id).collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(u.first(1)[0].to_string(), "scene 0 (sequence 0)");
+        let later = Instant::now() + resend;
+        assert!(u.oldest_wait(later) >= resend, "the oldest entry was kept before `later - resend`");
+        assert_eq!(Unacked::new(1).oldest_wait(later), Duration::ZERO, "none waits");
     }
 }
