@@ -43,8 +43,9 @@ pub struct WorkerArgs {
     /// unacknowledged scenes. Default: `transport.acks.timeout_ms` (120 s).
     #[arg(long, global = true)]
     ack_timeout: Option<f64>,
-    /// Bytes of scenes kept until acknowledged (header + payload each); sending waits when
-    /// they are reached. Default: `transport.acks.unacked_bytes` (512 MiB).
+    /// Bytes of scenes kept until acknowledged (600 per scene, plus the payload of each one
+    /// kept as a copy: `worker model`'s; `sim` and `replay` keep a reference); sending waits
+    /// when they are reached. Default: `transport.acks.unacked_bytes` (512 MiB).
     #[arg(long, global = true)]
     unacked_bytes: Option<usize>,
     /// Seconds a single delivery waits for an aggregator (its buffer full, or none there).

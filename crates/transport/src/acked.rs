@@ -207,8 +207,8 @@ impl ScenePublisher {
         st.read();
         let now = Instant::now();
         let resend = st.config.resend_interval();
-        if !st.unacked.any_due(now, resend) {
-            return Ok(());
+        if !st.unacked.any_due(now, resend) || st.link_down && self.subscribers() == 0 {
+            return Ok(()); // (checked first: listing what is due costs a pass over it)
         }
         for id in st.unacked.due(now, resend) {
             if st.link_down && self.subscribers() == 0 {

@@ -78,10 +78,11 @@ pub struct AckConfig {
     /// when an aggregator (re)appears, and [`crate::ScenePublisher::wait_acked`] waits for
     /// them. Default `false` in the library.
     pub enabled: bool,
-    /// A publisher's buffer of scenes sent but not acknowledged, in bytes (header + payload
-    /// of each), default 512 MiB (about 1,090 standard scenes). When it is full, sending
-    /// waits for acknowledgements (back-pressure, never loss); past half of it the publisher
-    /// asks the aggregator to commit early.
+    /// A publisher's buffer of scenes sent but not acknowledged, in the bytes it holds
+    /// ([`crate::UNACKED_ENTRY_BYTES`] per scene, plus the payload of each scene kept as a copy:
+    /// see [`crate::resend`]), default 512 MiB (about 1,090 copied standard scenes). When it
+    /// is full, sending waits for acknowledgements (back-pressure, never loss); past half of
+    /// it the publisher asks the aggregator to commit early.
     pub unacked_bytes: usize,
     /// A scene still unacknowledged this long after its last send is sent again (an
     /// acknowledgement lost to the ack service's overflow), in milliseconds, default 60,000.

@@ -12,17 +12,19 @@
 //! gap nor a repeat. An entry remembers every number it was sent under: an acknowledgement of
 //! any of them (a late one for an earlier copy included) settles it.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::time::{Duration, Instant};
 
-use tessera_message::{HEADER_SIZE, PredictionHeader};
+use tessera_message::PredictionHeader;
 
 use crate::ack::{AckEntry, AckStatus};
 use crate::resend::{Held, Resend};
 
-/// Bytes an entry costs besides a copied payload: its header, its bookkeeping and its index,
-/// rounded up (what a reference-held scene weighs in the bound).
-pub const UNACKED_ENTRY_BYTES: usize = HEADER_SIZE + 192;
+/// Bytes an entry of the buffer of unacknowledged scenes costs besides a copied payload: the
+/// entry itself (its header, its reference or the copy's handle, its times) and 128 bytes for
+/// its list of sequence numbers and its nodes in the buffer's three indexes. A scene kept by
+/// reference weighs this much in the bound.
+pub const UNACKED_ENTRY_BYTES: usize = size_of::<Entry>() + 128;
 
 /// A scene the publisher reports on: its id and the sequence numbers it was sent under.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -75,6 +77,12 @@ const REFUSED_KEPT: usize = 64;
 pub(crate) struct Unacked {
     entries: BTreeMap<u64, Entry>,
     by_sequence: HashMap<u64, u64>,
+    /// Entries to send (or send again) now: never delivered, delivered to a previous
+    /// aggregator instance, or unacknowledged past the resend interval.
+    unsent: BTreeSet<u64>,
+    /// No delivered entry outside `unsent` was delivered before this (a lower bound): until
+    /// `resend` after it, no scan for timed-out entries is needed. `None`: none delivered.
+    scan_after: Option<Instant>,
     bytes: usize,
     limit: usize,
     next_id: u64,
@@ -93,6 +101,8 @@ impl Unacked {
         Self {
             entries: BTreeMap::new(),
             by_sequence: HashMap::new(),
+            unsent: BTreeSet::new(),
+            scan_after: None,
             bytes: 0,
             limit,
             next_id: 0,
@@ -169,6 +179,7 @@ impl Unacked {
             instance: 0,
         };
         self.entries.insert(id, entry);
+        self.unsent.insert(id);
         id
     }
 
@@ -179,6 +190,8 @@ impl Unacked {
             e.last_sent = Some(now);
             e.instance = instance;
             self.by_sequence.insert(sequence, id);
+            self.unsent.remove(&id);
+            self.scan_after.get_or_insert(now);
         }
     }
 
@@ -193,6 +206,7 @@ impl Unacked {
         for s in a.first_sequence..a.first_sequence.saturating_add(u64::from(a.count)) {
             let Some(id) = self.by_sequence.remove(&s) else { continue };
             let Some(e) = self.entries.remove(&id) else { continue };
+            self.unsent.remove(&id);
             for other in &e.sequences {
                 self.by_sequence.remove(other);
             }
@@ -225,28 +239,41 @@ impl Unacked {
     /// acknowledged with the scene). Returns how many became due.
     pub fn new_instance(&mut self, instance: u64) -> usize {
         let mut n = 0;
-        for e in self.entries.values_mut() {
+        for (&id, e) in self.entries.iter_mut() {
             if e.last_sent.is_some() && e.instance != instance {
                 e.last_sent = None;
+                self.unsent.insert(id);
                 n += 1;
             }
         }
         n
     }
 
-    /// Entries to send now, oldest first: never delivered, or delivered more than `resend`
-    /// ago without an acknowledgement.
-    pub fn due(&self, now: Instant, resend: Duration) -> Vec<u64> {
-        self.entries
-            .iter()
-            .filter(|(_, e)| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
-            .map(|(&id, _)| id)
-            .collect()
+    /// Entries to send now, oldest first: never delivered, delivered to a previous instance,
+    /// or delivered more than `resend` ago without an acknowledgement (these are found by a
+    /// scan of the buffer, at most once per eighth of `resend`: so a lost acknowledgement's
+    /// scene is resent within 1.125 × `resend`, and a send costs no scan).
+    pub fn due(&mut self, now: Instant, resend: Duration) -> Vec<u64> {
+        if self.scan_after.is_some_and(|t| now.saturating_duration_since(t) >= resend) {
+            let mut earliest: Option<Instant> = None;
+            for (&id, e) in self.entries.iter_mut() {
+                let Some(t) = e.last_sent else { continue };
+                if now.saturating_duration_since(t) >= resend {
+                    e.last_sent = None;
+                    self.unsent.insert(id);
+                } else {
+                    earliest = Some(earliest.map_or(t, |x| x.min(t)));
+                }
+            }
+            let no_sooner = now.checked_sub(resend - resend / 8).unwrap_or(now);
+            self.scan_after = earliest.map(|t| t.max(no_sooner));
+        }
+        self.unsent.iter().copied().collect()
     }
 
-    /// Whether some entry is due now (see [`Self::due`]), cheaply.
+    /// Whether some entry is due now (see [`Self::due`]), in constant time.
     pub fn any_due(&self, now: Instant, resend: Duration) -> bool {
-        self.entries.values().any(|e| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
+        !self.unsent.is_empty() || self.scan_after.is_some_and(|t| now.saturating_duration_since(t) >= resend)
     }
 
     /// How long the oldest unsettled scene has waited for its acknowledgement (zero when
@@ -335,6 +362,34 @@ mod tests {
     }
 
     #[test]
+    fn a_lost_acknowledgement_is_found_after_the_interval_by_a_scan_at_most_every_eighth_of_it() {
+        let (t0, resend) = (Instant::now(), Duration::from_secs(10));
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut u = Unacked::new(1 << 20);
+        let ids: Vec<u64> = (0..3).map(|i| u.insert(&header(i), &[0; 4], Resend::Copy)).collect();
+        assert_eq!(u.due(t0, resend), ids, "never delivered: due at once");
+        u.sent(ids[0], 0, at(0), 1);
+        u.sent(ids[1], 1, at(100), 1);
+        u.sent(ids[2], 2, at(5_000), 1);
+        assert!(!u.any_due(at(9_999), resend));
+        assert!(u.any_due(at(10_000), resend));
+        assert_eq!(u.due(at(10_000), resend), vec![ids[0]], "only the first timed out");
+        u.sent(ids[0], 3, at(10_000), 1);
+        // The second timed out at 10.1 s, but the scan at 10 s allows the next one only at
+        // 11.25 s (an eighth of the interval later).
+        assert!(!u.any_due(at(11_249), resend));
+        assert!(u.any_due(at(11_250), resend));
+        assert_eq!(u.due(at(11_250), resend), vec![ids[1]]);
+        u.sent(ids[1], 4, at(11_250), 1);
+        // Next: the third, sent at 5 s (later than the no-sooner bound of 12.5 s - 10 s).
+        assert!(!u.any_due(at(14_999), resend));
+        assert_eq!(u.due(at(15_000), resend), vec![ids[2]]);
+        u.sent(ids[2], 5, at(15_000), 1);
+        assert_eq!(u.ack(&ack(AckStatus::Committed, 3, 3)), 3);
+        assert!(u.due(at(60_000), resend).is_empty() && !u.any_due(at(60_000), resend));
+    }
+
+    #[test]
     fn a_new_instance_makes_what_others_may_have_held_due_and_the_interval_the_rest() {
         let t0 = Instant::now();
         let resend = Duration::from_secs(10);
@@ -351,6 +406,7 @@ mod tests {
         assert_eq!(u.due(t0 + resend, resend), ids, "after the interval, everything unacknowledged");
         assert_eq!(u.first(2).iter().map(|s| s.scene_id).collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(u.first(1)[0].to_string(), "scene 0 (sequence 0)");
+        assert!(UNACKED_ENTRY_BYTES > 2 * tessera_message::HEADER_SIZE, "the header and a log record's");
         let later = Instant::now() + resend;
         assert!(u.oldest_wait(later) >= resend, "the oldest entry was kept before `later - resend`");
         assert_eq!(Unacked::new(1).oldest_wait(later), Duration::ZERO, "none waits");

@@ -92,7 +92,10 @@ fn a_scene_kept_by_reference_is_resent_byte_identical_and_a_changed_log_is_an_er
     f.set_modified(SystemTime::now() + Duration::from_secs(5)).unwrap();
     drop(f);
     match heartbeats(&config, &p, 13) {
-        Err(AckError::Reproduce { scene_id, source: ReproduceError::Changed { path: named, offset, .. } }) => {
+        Err(AckError::Reproduce {
+            scene_id,
+            source: ReproduceError::Changed { path: named, offset, .. },
+        }) => {
             assert_eq!((scene_id, named, offset), (msgs[0].header.scene_id, path.clone(), 16));
         }
         other => panic!("expected a changed log, got {other:?}"),
