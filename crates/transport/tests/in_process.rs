@@ -327,8 +327,9 @@ fn replay_dir_sends_refuses_and_skips_as_documented() {
     let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
     let p = ScenePublisher::open(&config, 4).unwrap();
     events(&mut sub, 0, 1);
-    let (mut refused, mut skipped) = (Vec::new(), Vec::new());
+    let (mut refused, mut skipped, mut sent) = (Vec::new(), Vec::new(), Vec::new());
     let report = replay::replay_dir(&p, &dir, &mut |event| match event {
+        replay::ReplayEvent::Sent { scene_id, .. } => sent.push(scene_id),
         replay::ReplayEvent::Refused { path, error } => refused.push((path.to_owned(), error.scene_id)),
         replay::ReplayEvent::Skipped { path, error, .. } => {
             assert!(matches!(error, replay::RecordError::Read(ReadLoanError::Read { .. })), "{error}");
@@ -339,6 +340,7 @@ fn replay_dir_sends_refuses_and_skips_as_documented() {
     assert_eq!(report, replay::ReplayReport { sent: 3, refused: 1, logs: 2 });
     assert_eq!(refused, vec![(dir.join("a.tpl"), msg(1).header.scene_id)]);
     assert_eq!(skipped, vec![torn.clone()]);
+    assert_eq!(sent, [0, 2, 3].map(|i| msg(i).header.scene_id), "each sent scene is told");
     let got: Vec<u64> = events(&mut sub, 3, 50)
         .iter()
         .filter_map(|e| if let SceneEvent::Scene(s) = e { Some(s.header().scene_id) } else { None })
@@ -412,7 +414,10 @@ fn issue_15_1_replay_rewrites_worker_id_and_sequence() {
     let mut sub = SceneSubscriber::open(&config, "agg").unwrap();
     let p = ScenePublisher::open(&config, 4).unwrap();
     events(&mut sub, 0, 1);
-    let report = replay::replay_dir(&p, &dir, &mut |e| panic!("nothing to skip: {e:?}")).unwrap();
+    let report = replay::replay_dir(&p, &dir, &mut |e| {
+        assert!(matches!(e, replay::ReplayEvent::Sent { .. }), "nothing to skip: {e:?}")
+    })
+    .unwrap();
     assert_eq!(report.sent, 3);
     let got: Vec<_> = events(&mut sub, 3, 50)
         .into_iter()
