@@ -234,7 +234,7 @@ impl ScenePublisher {
         let Some((header, held)) = st.unacked.get(id) else { return Ok(true) };
         let mut header = *header;
         header.worker_id = self.worker_id();
-        let len = Self::announced_len(&header);
+        let len = held.payload_len(&header);
         let mut sample = self.loan_zeroed(header.scene_id, len).map_err(|e| Resent::Send(e.into()))?;
         held.fill(sample.payload_mut()).map_err(|e| Resent::Reproduce(header.scene_id, e))?;
         *sample.user_header_mut() = WireHeader(header);

@@ -212,7 +212,15 @@ impl Held {
         }
     }
 
-    /// Writes the payload into `out` (its length); `out` is zeroed for a source.
+    /// The payload's length: the copy's, else what the scene's `header` announces.
+    pub(crate) fn payload_len(&self, header: &PredictionHeader) -> usize {
+        match self {
+            Held::Copy(v) => v.len(),
+            Held::Log(_) | Held::Source(..) => usize::try_from(header.payload_len).unwrap_or(usize::MAX),
+        }
+    }
+
+    /// Writes the payload into `out` (of [`Self::payload_len`]); `out` is zeroed for a source.
     pub(crate) fn fill(&self, out: &mut [u8]) -> Result<(), ReproduceError> {
         match self {
             Held::Copy(v) => {
