@@ -11,11 +11,11 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Child, Output, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::pipeline::scene_counts;
-use crate::util::{python, repo_root, temp_dir, tessera};
+use crate::util::{python, repo_root, temp_dir, tessera, wait_until};
 
 fn env_u64(name: &str, default: u64) -> u64 {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
@@ -69,21 +69,6 @@ fn python_worker(svc: &str, scenes: u64, ack_timeout: u64) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("python worker starts")
-}
-
-/// Waits for `child` until `deadline` (a watchdog: killed and failed after it).
-fn wait_until(mut child: Child, what: &str, deadline: Instant) -> Output {
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let out = child.wait_with_output().unwrap();
-            panic!("watchdog: {what} did not finish; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// What a kill run measured.

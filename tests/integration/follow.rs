@@ -8,12 +8,12 @@ use std::fs::File;
 use std::io::{BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use tessera_message::{LogReader, LogWriter, OwnedMessage};
 
 use crate::pipeline::scene_counts;
-use crate::util::{WATCHDOG, temp_dir, tessera, wait};
+use crate::util::{poll_until, temp_dir, tessera, wait};
 
 const LOGS: usize = 6;
 const PER_LOG: usize = 10;
@@ -72,14 +72,6 @@ fn checkpointed(watched: &Path) -> Vec<String> {
     v["logs"].as_object().unwrap().keys().cloned().collect()
 }
 
-fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !done() {
-        assert!(start.elapsed() < WATCHDOG, "watchdog: {what}");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
 /// Kills every process it holds when dropped: a failing test leaves no follower running.
 struct Reaper(Vec<u32>);
 
@@ -130,14 +122,14 @@ fn issue_16_follow_commits_every_scene_once_across_kills_and_quarantines_a_torn_
     let worker = reaper.hold(follower(&watched, &svc));
     deliver(&logs[0], &watched);
     deliver(&logs[1], &watched);
-    wait_for("logs 0 and 1 checkpointed", || checkpointed(&watched).len() == 2);
+    poll_until("logs 0 and 1 checkpointed", || checkpointed(&watched).len() == 2);
 
     // kill -9 of the worker between logs; new logs arrive while it is down.
     let first_run = kill9(worker);
     deliver(&logs[2], &watched);
     deliver(&logs[3], &watched);
     let worker = reaper.hold(follower(&watched, &svc));
-    wait_for("logs 2 and 3 checkpointed", || checkpointed(&watched).len() == 4);
+    poll_until("logs 2 and 3 checkpointed", || checkpointed(&watched).len() == 4);
 
     // kill -9 of the aggregator: what it held uncommitted (everything: it never rolls) is
     // gone; the worker keeps log 4 unacknowledged and re-sends it to the next aggregator.
@@ -146,7 +138,7 @@ fn issue_16_follow_commits_every_scene_once_across_kills_and_quarantines_a_torn_
     std::thread::sleep(Duration::from_millis(800));
     assert_eq!(checkpointed(&watched).len(), 4, "nothing is checkpointed without an aggregator");
     let agg = reaper.hold(aggregator(&out, &svc));
-    wait_for("log 4 checkpointed", || checkpointed(&watched).len() == 5);
+    poll_until("log 4 checkpointed", || checkpointed(&watched).len() == 5);
 
     // A torn log (its writer crashed, and something renamed it anyway) and the last good one.
     let torn = watched.join("log-4b-torn.tpl");
@@ -155,7 +147,7 @@ fn issue_16_follow_commits_every_scene_once_across_kills_and_quarantines_a_torn_
     std::fs::rename(staging.join("torn"), &torn).unwrap();
     deliver(&logs[5], &watched);
     let quarantine = watched.join(".tessera-follow/quarantine");
-    wait_for("log 5 checkpointed and the torn log quarantined", || {
+    poll_until("log 5 checkpointed and the torn log quarantined", || {
         checkpointed(&watched).len() == LOGS && quarantine.join("log-4b-torn.tpl.reason.json").exists()
     });
     let reason: serde_json::Value =

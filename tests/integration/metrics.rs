@@ -19,7 +19,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use tessera_testkit::parquet_files_under;
 
-use crate::util::{WATCHDOG, python, repo_root, temp_dir, tessera};
+use crate::util::{WATCHDOG, exit_status, python, repo_root, temp_dir, tessera};
 
 fn service(name: &str) -> String {
     format!("mx{}{name}", std::process::id())
@@ -193,17 +193,7 @@ impl Running {
     }
 
     fn wait(mut self) -> (std::process::ExitStatus, Vec<String>) {
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if start.elapsed() > WATCHDOG {
-                let _ = self.child.kill();
-                panic!("watchdog: the process did not stop; stderr:\n{}", self.log.join("\n"));
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = exit_status(&mut self.child, "the process");
         let rest: Vec<String> = self.lines.iter().collect(); // the reader ends with the pipe
         self.log.extend(rest);
         (status, self.log)

@@ -9,7 +9,6 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{UInt32Type, UInt64Type};
@@ -18,10 +17,7 @@ use serde_json::Value;
 use tessera_testkit::parquet_files_under;
 use tessera_transport::{SceneSubscriber, TransportConfig};
 
-use crate::util::{python, repo_root, temp_dir, tessera};
-
-/// A watchdog against hangs, not a performance bound.
-const WATCHDOG: Duration = Duration::from_secs(240);
+use crate::util::{WATCHDOG, exit_status, python, repo_root, temp_dir, tessera, wait};
 
 fn service(name: &str) -> String {
     format!("tp{}{name}", std::process::id())
@@ -36,20 +32,6 @@ fn transport_md() -> String {
 }
 
 const EXAMPLE: &str = "schemas/examples/minimal_publisher.py";
-
-/// Waits for `child` under the watchdog (killing it and failing if it does not finish).
-fn finish(mut child: Child, what: &str) -> Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > WATCHDOG {
-            let _ = child.kill();
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(start.elapsed() <= WATCHDOG, "watchdog: {what} did not finish: {}", text(&out));
-    out
-}
 
 fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
@@ -131,17 +113,7 @@ impl Running {
     /// SIGTERM, then its exit status and the rest of its stderr.
     fn terminate(mut self) -> (std::process::ExitStatus, String) {
         sigterm(&self.child);
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            if start.elapsed() > WATCHDOG {
-                let _ = self.child.kill();
-                panic!("watchdog: the aggregator did not stop after SIGTERM");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = exit_status(&mut self.child, "the aggregator after SIGTERM");
         self.reader.join().unwrap();
         (status, self.lines.try_iter().collect::<Vec<_>>().join("\n"))
     }
@@ -181,7 +153,7 @@ fn issue_15_1_the_example_publisher_from_schemas_gets_every_scene_committed() {
             a.ready();
             (a, example_publisher(&svc, scenes, 7, &dir))
         };
-        let p = finish(publisher, "example publisher");
+        let p = wait(publisher, "example publisher");
         assert!(p.status.success(), "round {round}: the example publisher failed:\n{}", text(&p));
         assert!(text(&p).contains(&format!("sent {scenes} scenes")), "{}", text(&p));
         let (status, log) = agg.terminate();
@@ -417,7 +389,7 @@ fn issue_15_12_a_second_aggregator_says_another_one_holds_the_service() {
     let svc = service("second");
     let _first = SceneSubscriber::open(&TransportConfig::for_service(&svc), "first-aggregator").unwrap();
     let dir = temp_dir("transport-protocol-second");
-    let out = finish(aggregator(&dir.join("dataset"), &svc), "second aggregator");
+    let out = wait(aggregator(&dir.join("dataset"), &svc), "second aggregator");
     let log = text(&out);
     assert_eq!(out.status.code(), Some(3), "{log}");
     assert!(log.contains("another aggregator is subscribed"), "{log}");

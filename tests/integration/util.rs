@@ -8,18 +8,47 @@ use std::time::{Duration, Instant};
 pub const WATCHDOG: Duration = Duration::from_secs(240);
 
 /// Waits for a child under the [`WATCHDOG`]; panics (after killing it) if it does not finish.
-pub fn wait(mut child: Child, what: &str) -> Output {
-    let start = Instant::now();
+pub fn wait(child: Child, what: &str) -> Output {
+    wait_until(child, what, Instant::now() + WATCHDOG)
+}
+
+/// Waits for a child until `deadline`; panics (after killing it) if it does not finish by then.
+pub fn wait_until(mut child: Child, what: &str, deadline: Instant) -> Output {
     loop {
         if child.try_wait().unwrap().is_some() {
             return child.wait_with_output().unwrap();
         }
-        if start.elapsed() > WATCHDOG {
+        if Instant::now() > deadline {
             let _ = child.kill();
             let out = child.wait_with_output().unwrap();
             panic!("watchdog: {what} did not finish; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Waits for a child's exit status under the [`WATCHDOG`] (its output stays unread); panics
+/// (after killing it) if it does not finish.
+pub fn exit_status(child: &mut Child, what: &str) -> std::process::ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            panic!("watchdog: {what} did not finish");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Polls `done` every 50 ms until it holds; panics after the [`WATCHDOG`].
+pub fn poll_until(what: &str, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < WATCHDOG, "watchdog: {what}");
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
