@@ -18,8 +18,10 @@
 //!   only (no detections), beside numpy's anchor part on one core.
 //!
 //! `cargo bench --bench pipeline`. Environment: `TESSERA_BENCH_SCENES` (default 4000, a
-//! multiple of 2000 so the 1000-scene logs split evenly), `TESSERA_PYTHON` (default
-//! `<repo>/.venv/bin/python`), `TESSERA_BENCH_TIMEOUT_S` (watchdog per run, default 300).
+//! multiple of 2000 so the 1000-scene logs split evenly), `TESSERA_BENCH_RUNS` (end-to-end
+//! runs with and without acknowledgements, interleaved, default 3: more on a noisy machine),
+//! `TESSERA_PYTHON` (default `<repo>/.venv/bin/python`), `TESSERA_BENCH_TIMEOUT_S` (watchdog per
+//! run, default 300).
 
 #![allow(clippy::print_stdout)] // A harness-less bench reports on stdout.
 
@@ -42,6 +44,7 @@ use tessera_message::{LogReader, OwnedMessage, decode};
 use tessera_score::{SceneScores, Scorer};
 use tessera_testkit::TempDir;
 
+/// Runs of each measurement, median taken (`TESSERA_BENCH_RUNS` for the end-to-end pairs).
 const RUNS: usize = 3;
 /// Maps compared and timed against numpy.
 const PEER_MAPS: usize = 500;
@@ -174,6 +177,7 @@ fn main() -> Result<()> {
     // `cargo bench` passes `--bench`; a filter argument is accepted and ignored.
     let n: usize = env_or("TESSERA_BENCH_SCENES", 4000);
     let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 300));
+    let e2e_runs: usize = env_or("TESSERA_BENCH_RUNS", RUNS).max(1);
     let root = TempDir::new("pipeline");
     let root_path = root.0.clone();
 
@@ -214,7 +218,7 @@ fn main() -> Result<()> {
     // Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
     // second until every scene is durable and every worker knows it (see `E2e::durable_secs`).
     let (mut acks_on, mut acks_off) = (Vec::new(), Vec::new());
-    for run in 0..RUNS {
+    for run in 0..e2e_runs {
         let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
         acks_off.push(n as f64 / off.durable_secs);
         let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
@@ -302,7 +306,7 @@ fn main() -> Result<()> {
         100.0 * (1.0 - on_m / off_m)
     );
     println!();
-    println!("| CPU per scene (median of {RUNS} runs) | ms | vs scoring alone |");
+    println!("| CPU per scene (median of {e2e_runs} runs) | ms | vs scoring alone |");
     println!("|---|---:|---:|");
     println!("| scoring alone (decode + score_into) | {alone_cpu_m:.3} | 1.00 |");
     println!(

@@ -14,8 +14,11 @@
 //! A send that finds no aggregator keeps the scene and returns [`crate::SendReport::buffered`];
 //! later sends do not wait for one while none is there, so the worker keeps producing until
 //! its buffer is full, then waits (bounded by [`crate::AckConfig::timeout_ms`]). Past half of
-//! its buffer, and while it waits, the publisher asks the aggregator to commit early
-//! (`event_ids::COMMIT_REQUESTED`), so the buffer drains at the pace of commits, not of rolls.
+//! its buffer, and while it waits for room, the publisher asks the aggregator to commit early
+//! (`event_ids::COMMIT_REQUESTED`), so the buffer drains at the pace of commits, not of rolls;
+//! [`ScenePublisher::wait_acked`] asks once the oldest unacknowledged scene has waited 1 s (5 s
+//! while other publishers are on the service), then at most every 500 ms: the aggregator
+//! usually commits soon anyway, and each commit costs files and fsyncs.
 
 use std::time::{Duration, Instant};
 
@@ -31,8 +34,21 @@ use crate::unacked::{AckCounts, Unacked};
 
 /// Commit requests while sending past half of the buffer, at most one per this.
 const REQUEST_WHILE_SENDING: Duration = Duration::from_millis(200);
-/// Commit requests while waiting (full buffer, `wait_acked`), at most one per this.
+/// Commit requests while a send waits for room in a full buffer, at most one per this.
 const REQUEST_WHILE_WAITING: Duration = Duration::from_millis(100);
+/// `wait_acked` asks for a commit once the oldest unacknowledged scene has waited this long
+/// (while this is the pipeline's only publisher), and then at most every
+/// [`IDLE_REQUEST_EVERY`]. Not at once: a commit is a set of files and fsyncs, and the
+/// aggregator usually commits soon anyway; a worker that asked every 100 ms once it had sent
+/// everything, while the other worker still sent, made the aggregator commit every 100 ms
+/// (measured: 3–5 extra commits in a 4,000-scene pipeline bench run).
+const IDLE_REQUEST_AGE: Duration = Duration::from_secs(1);
+/// [`IDLE_REQUEST_AGE`] while other publishers are on the service: their scenes fill the
+/// aggregator's rolls (or they end and ask), so this worker's wait is short without a commit
+/// of its own, which would cut every partition the others are filling.
+const IDLE_REQUEST_AGE_SHARED: Duration = Duration::from_secs(5);
+/// Commit requests of `wait_acked`, at most one per this.
+const IDLE_REQUEST_EVERY: Duration = Duration::from_millis(500);
 /// Sleep between polls of the acknowledgement service while waiting.
 const POLL: Duration = Duration::from_millis(2);
 /// Dead-node cleanups while waiting, at most one per this.
@@ -165,6 +181,7 @@ impl ScenePublisher {
             if st.unacked.is_empty() || start.elapsed() >= timeout {
                 break;
             }
+            self.request_when_idle(&mut st);
             self.wait_a_little(&mut st);
         }
         let st = self.ack_state();
@@ -182,10 +199,21 @@ impl ScenePublisher {
         Ok(AckReport { counts, resent: st.resent, instances: st.instances, waited })
     }
 
-    /// One step of waiting: ask for a commit (rate-limited), clean up dead nodes now and
-    /// then, sleep a poll interval.
+    /// `wait_acked`'s commit requests: once the oldest unacknowledged scene has waited
+    /// [`IDLE_REQUEST_AGE`] ([`IDLE_REQUEST_AGE_SHARED`] while other publishers are on the
+    /// service), at most every [`IDLE_REQUEST_EVERY`].
+    fn request_when_idle(&self, st: &mut AckState) {
+        let age = match self.publishers() {
+            0 | 1 => IDLE_REQUEST_AGE,
+            _ => IDLE_REQUEST_AGE_SHARED,
+        };
+        if st.unacked.oldest_wait(Instant::now()) >= age {
+            self.request_commit(st, IDLE_REQUEST_EVERY);
+        }
+    }
+
+    /// One step of waiting: clean up dead nodes now and then, sleep a poll interval.
     fn wait_a_little(&self, st: &mut AckState) {
-        self.request_commit(st, REQUEST_WHILE_WAITING);
         if st.last_cleanup.elapsed() >= CLEANUP_EVERY {
             self.cleanup_dead_nodes();
             st.last_cleanup = Instant::now();
@@ -306,6 +334,7 @@ impl FilledScene<'_> {
                         .join(", "),
                 });
             }
+            p.request_commit(&mut st, REQUEST_WHILE_WAITING);
             p.wait_a_little(&mut st);
         }
         let id = st.unacked.insert(&header, self.payload(), how);

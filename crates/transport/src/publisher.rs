@@ -217,6 +217,11 @@ impl ScenePublisher {
         self.opened.pubsub.dynamic_config().number_of_subscribers()
     }
 
+    /// Publishers the service has now, this one included (dead ones count until cleaned up).
+    pub fn publishers(&self) -> usize {
+        self.opened.pubsub.dynamic_config().number_of_publishers()
+    }
+
     /// Removes the resources of dead processes; returns how many nodes were cleaned up.
     pub fn cleanup_dead_nodes(&self) -> usize {
         self.opened.node.try_cleanup_dead_nodes().cleanups as usize
