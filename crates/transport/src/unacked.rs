@@ -25,6 +25,8 @@ use crate::resend::{Held, Resend};
 /// its list of sequence numbers and its nodes in the buffer's three indexes. A scene kept by
 /// reference weighs this much in the bound.
 pub const UNACKED_ENTRY_BYTES: usize = size_of::<Entry>() + 128;
+// The entry holds the sent header and, for a log record, the header as read.
+const _: () = assert!(UNACKED_ENTRY_BYTES > 2 * tessera_message::HEADER_SIZE);
 
 /// A scene the publisher reports on: its id and the sequence numbers it was sent under.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -406,7 +408,6 @@ mod tests {
         assert_eq!(u.due(t0 + resend, resend), ids, "after the interval, everything unacknowledged");
         assert_eq!(u.first(2).iter().map(|s| s.scene_id).collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(u.first(1)[0].to_string(), "scene 0 (sequence 0)");
-        assert!(UNACKED_ENTRY_BYTES > 2 * tessera_message::HEADER_SIZE, "the header and a log record's");
         let later = Instant::now() + resend;
         assert!(u.oldest_wait(later) >= resend, "the oldest entry was kept before `later - resend`");
         assert_eq!(Unacked::new(1).oldest_wait(later), Duration::ZERO, "none waits");
