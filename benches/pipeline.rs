@@ -9,7 +9,8 @@
 //! * End to end: `tessera aggregate --expect N` is started and, once it prints its first
 //!   status line (its subscriber is up), the clock starts and both workers are spawned; the
 //!   clock stops when the aggregator exits. Three runs, median.
-//! * Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
+//! * Commit acknowledgements on (the default) and off, interleaved run by run (off first in
+//!   even runs, on first in odd ones, so that a drifting load favours neither): scenes per
 //!   second until every scene is durable and every worker could exit knowing it — the last
 //!   worker's exit with acknowledgements, the aggregator's without (`E2e::durable_secs`).
 //! * Scoring alone: the same messages read from the logs into memory, then
@@ -219,9 +220,16 @@ fn main() -> Result<()> {
     // second until every scene is durable and every worker knows it (see `E2e::durable_secs`).
     let (mut acks_on, mut acks_off) = (Vec::new(), Vec::new());
     for run in 0..e2e_runs {
-        let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
+        // Off first in even runs, on first in odd ones: a load that rises or falls during the
+        // bench (other jobs on the cores) then favours neither.
+        let (off, m) = if run % 2 == 0 {
+            let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
+            (off, e2e_run(&root_path, &halves, n, run, timeout, true)?)
+        } else {
+            let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
+            (e2e_run(&root_path, &halves, n, run, timeout, false)?, m)
+        };
         acks_off.push(n as f64 / off.durable_secs);
-        let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
         acks_on.push(n as f64 / m.durable_secs);
         println!(
             "run {run}: durable and known {:>7.0} scenes/s with acknowledgements, {:>7.0} without",
