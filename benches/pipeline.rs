@@ -9,7 +9,8 @@
 //! * End to end: `tessera aggregate --expect N` is started and, once it prints its first
 //!   status line (its subscriber is up), the clock starts and both workers are spawned; the
 //!   clock stops when the aggregator exits. Three runs, median.
-//! * Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
+//! * Commit acknowledgements on (the default) and off, interleaved run by run (off first in
+//!   even runs, on first in odd ones, so that a drifting load favours neither): scenes per
 //!   second until every scene is durable and every worker could exit knowing it — the last
 //!   worker's exit with acknowledgements, the aggregator's without (`E2e::durable_secs`).
 //! * Scoring alone: the same messages read from the logs into memory, then
@@ -18,8 +19,10 @@
 //!   only (no detections), beside numpy's anchor part on one core.
 //!
 //! `cargo bench --bench pipeline`. Environment: `TESSERA_BENCH_SCENES` (default 4000, a
-//! multiple of 2000 so the 1000-scene logs split evenly), `TESSERA_PYTHON` (default
-//! `<repo>/.venv/bin/python`), `TESSERA_BENCH_TIMEOUT_S` (watchdog per run, default 300).
+//! multiple of 2000 so the 1000-scene logs split evenly), `TESSERA_BENCH_RUNS` (end-to-end
+//! runs with and without acknowledgements, interleaved, default 3: more on a noisy machine),
+//! `TESSERA_PYTHON` (default `<repo>/.venv/bin/python`), `TESSERA_BENCH_TIMEOUT_S` (watchdog per
+//! run, default 300).
 
 #![allow(clippy::print_stdout)] // A harness-less bench reports on stdout.
 
@@ -42,6 +45,7 @@ use tessera_message::{LogReader, OwnedMessage, decode};
 use tessera_score::{SceneScores, Scorer};
 use tessera_testkit::TempDir;
 
+/// Runs of each measurement, median taken (`TESSERA_BENCH_RUNS` for the end-to-end pairs).
 const RUNS: usize = 3;
 /// Maps compared and timed against numpy.
 const PEER_MAPS: usize = 500;
@@ -174,6 +178,7 @@ fn main() -> Result<()> {
     // `cargo bench` passes `--bench`; a filter argument is accepted and ignored.
     let n: usize = env_or("TESSERA_BENCH_SCENES", 4000);
     let timeout = Duration::from_secs(env_or("TESSERA_BENCH_TIMEOUT_S", 300));
+    let e2e_runs: usize = env_or("TESSERA_BENCH_RUNS", RUNS).max(1);
     let root = TempDir::new("pipeline");
     let root_path = root.0.clone();
 
@@ -214,10 +219,17 @@ fn main() -> Result<()> {
     // Commit acknowledgements on (the default) and off, interleaved run by run: scenes per
     // second until every scene is durable and every worker knows it (see `E2e::durable_secs`).
     let (mut acks_on, mut acks_off) = (Vec::new(), Vec::new());
-    for run in 0..RUNS {
-        let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
+    for run in 0..e2e_runs {
+        // Off first in even runs, on first in odd ones: a load that rises or falls during the
+        // bench (other jobs on the cores) then favours neither.
+        let (off, m) = if run % 2 == 0 {
+            let off = e2e_run(&root_path, &halves, n, run, timeout, false)?;
+            (off, e2e_run(&root_path, &halves, n, run, timeout, true)?)
+        } else {
+            let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
+            (e2e_run(&root_path, &halves, n, run, timeout, false)?, m)
+        };
         acks_off.push(n as f64 / off.durable_secs);
-        let m = e2e_run(&root_path, &halves, n, run, timeout, true)?;
         acks_on.push(n as f64 / m.durable_secs);
         println!(
             "run {run}: durable and known {:>7.0} scenes/s with acknowledgements, {:>7.0} without",
@@ -302,7 +314,7 @@ fn main() -> Result<()> {
         100.0 * (1.0 - on_m / off_m)
     );
     println!();
-    println!("| CPU per scene (median of {RUNS} runs) | ms | vs scoring alone |");
+    println!("| CPU per scene (median of {e2e_runs} runs) | ms | vs scoring alone |");
     println!("|---|---:|---:|");
     println!("| scoring alone (decode + score_into) | {alone_cpu_m:.3} | 1.00 |");
     println!(

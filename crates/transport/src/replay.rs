@@ -2,7 +2,9 @@
 //! model (`tessera worker replay`).
 //!
 //! Each record is read straight into its loaned sample ([`ScenePublisher::loan_read`]: one
-//! copy from the page cache, no zeroing), validated, then sent. A record that cannot be read
+//! copy from the page cache, no zeroing), validated, then sent; with acknowledgements on, the
+//! publisher keeps a reference to the record (not a copy) to read it again for a resend
+//! ([`crate::resend`]). A record that cannot be read
 //! (a torn tail, a bad length) ends its log — the rest of that file is skipped, reported
 //! through [`ReplayEvent::Skipped`] — and a record that does not decode is refused
 //! ([`ReplayEvent::Refused`]); both are the input's fault, so the replay goes on. A loan, a
@@ -18,6 +20,7 @@ use tessera_message::{DecodeError, LogError, LogReader, PredictionHeader};
 use crate::error::{LoanError, SendError};
 use crate::publisher::{LoanedBytes, ScenePublisher};
 use crate::read_loan::ReadLoanError;
+use crate::resend::{LogFile, Resend};
 
 /// The read buffer of a log: the headers come through it, the payloads are read past it.
 const READ_BUFFER: usize = 16 << 10;
@@ -53,9 +56,17 @@ pub fn loan_payload<'p>(
     log.read_payload_with(|input| publisher.loan_read(header, input).map_err(RecordError::Read))
 }
 
-/// Something the replay skipped; it carries on after each.
+/// What the replay did with a record: sent it, or skipped it (it carries on after each).
 #[derive(Debug)]
 pub enum ReplayEvent<'a> {
+    /// A record was sent (or, with acknowledgements, kept to be sent when an aggregator is
+    /// there).
+    Sent {
+        /// The scene.
+        scene_id: u64,
+        /// How long the send took ([`crate::SendReport::waited`]).
+        waited: std::time::Duration,
+    },
     /// The record at byte `at` of the log could not be read: the rest of the log is skipped.
     Skipped {
         /// The log.
@@ -177,7 +188,7 @@ pub fn logs_in(dir: &Path) -> Result<Vec<PathBuf>, ReplayError> {
 }
 
 /// Publishes every record of the prediction logs of `dir` ([`logs_in`]) through
-/// `publisher`, telling `on` what it skips (see the [module docs](self)).
+/// `publisher`, telling `on` what it sends and what it skips (see the [module docs](self)).
 pub fn replay_dir(
     publisher: &ScenePublisher,
     dir: &Path,
@@ -194,14 +205,17 @@ pub fn replay_dir(
 }
 
 /// Publishes every record of the prediction log at `path` through `publisher`, telling `on`
-/// what it skips (see the [module docs](self)).
+/// what it sends and what it skips (see the [module docs](self)).
 pub fn replay_file(
     publisher: &ScenePublisher,
     path: &Path,
     on: &mut dyn FnMut(ReplayEvent<'_>),
 ) -> Result<ReplayReport, ReplayError> {
     let mut report = ReplayReport { logs: 1, ..ReplayReport::default() };
-    let file = File::open(path).map_err(|source| ReplayError::Open { path: path.to_owned(), source })?;
+    let open = |source| ReplayError::Open { path: path.to_owned(), source };
+    let file = File::open(path).map_err(open)?;
+    // The same open file, for resends by reference (no copy of any payload is kept).
+    let again = LogFile::new(path, file.try_clone().map_err(open)?).map_err(open)?;
     let mut log = LogReader::new(BufReader::with_capacity(READ_BUFFER, file))
         .map_err(|source| ReplayError::LogHeader { path: path.to_owned(), source })?;
     loop {
@@ -214,6 +228,7 @@ pub fn replay_file(
             }
         };
         let scene_id = header.scene_id;
+        let record = again.record(log.offset(), &header);
         let loan = match loan_payload(publisher, &mut log, &header) {
             Ok(loan) => loan,
             Err(RecordError::Read(ReadLoanError::Loan(source))) => {
@@ -233,8 +248,10 @@ pub fn replay_file(
             }
             Err(source) => return Err(ReplayError::Finish { scene_id, source }),
         };
-        filled.send().map_err(|source| ReplayError::Send { scene_id, source })?;
+        let sent =
+            filled.send_with(Resend::Log(record)).map_err(|source| ReplayError::Send { scene_id, source })?;
         report.sent += 1;
+        on(ReplayEvent::Sent { scene_id, waited: sent.waited });
     }
     Ok(report)
 }

@@ -1,21 +1,32 @@
 //! A publisher's scenes sent but not yet acknowledged (pure: no I/O, no clock of its own).
 //!
-//! Each entry holds a copy of the scene's header and payload — the one form every worker can
-//! resend, a PyTorch worker included (it cannot produce a scene again from a key). The buffer
-//! is bounded in bytes (header + payload of every entry); [`Unacked::fits`] says whether one
-//! more scene fits, and the publisher waits for acknowledgements until it does.
+//! Each entry holds the scene's header and what it takes to produce its payload again
+//! ([`crate::resend`]): a reference (a log record, a source's key) where the worker can, a copy
+//! of the payload where it cannot (a PyTorch model). The buffer is bounded in the bytes it
+//! really holds: per entry its header and bookkeeping ([`UNACKED_ENTRY_BYTES`]), plus the payload
+//! when it is a copy; [`Unacked::fits`] says whether one more scene fits, and the publisher
+//! waits for acknowledgements until it does.
 //!
 //! A resent scene is byte-identical but takes a **new sequence number**, so that each
 //! publisher's numbers stay consecutive and the aggregator's sequence tracker sees neither a
 //! gap nor a repeat. An entry remembers every number it was sent under: an acknowledgement of
 //! any of them (a late one for an earlier copy included) settles it.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::time::{Duration, Instant};
 
-use tessera_message::{HEADER_SIZE, PredictionHeader};
+use tessera_message::PredictionHeader;
 
 use crate::ack::{AckEntry, AckStatus};
+use crate::resend::{Held, Resend};
+
+/// Bytes an entry of the buffer of unacknowledged scenes costs besides a copied payload: the
+/// entry itself (its header, its reference or the copy's handle, its times) and 128 bytes for
+/// its list of sequence numbers and its nodes in the buffer's three indexes. A scene kept by
+/// reference weighs this much in the bound.
+pub const UNACKED_ENTRY_BYTES: usize = size_of::<Entry>() + 128;
+// The entry holds the sent header and, for a log record, the header as read.
+const _: () = assert!(UNACKED_ENTRY_BYTES > 2 * tessera_message::HEADER_SIZE);
 
 /// A scene the publisher reports on: its id and the sequence numbers it was sent under.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -39,8 +50,10 @@ impl std::fmt::Display for SceneRef {
 #[derive(Debug)]
 struct Entry {
     header: PredictionHeader,
-    payload: Vec<u8>,
+    held: Held,
     sequences: Vec<u64>,
+    /// When it was kept (its acknowledgement lag is counted from there).
+    kept: Instant,
     /// When it was last delivered (`None`: it must be sent, or sent again).
     last_sent: Option<Instant>,
     /// The aggregator instance known when it was last delivered (0: none known yet).
@@ -66,6 +79,12 @@ const REFUSED_KEPT: usize = 64;
 pub(crate) struct Unacked {
     entries: BTreeMap<u64, Entry>,
     by_sequence: HashMap<u64, u64>,
+    /// Entries to send (or send again) now: never delivered, delivered to a previous
+    /// aggregator instance, or unacknowledged past the resend interval.
+    unsent: BTreeSet<u64>,
+    /// No delivered entry outside `unsent` was delivered before this (a lower bound): until
+    /// `resend` after it, no scan for timed-out entries is needed. `None`: none delivered.
+    scan_after: Option<Instant>,
     bytes: usize,
     limit: usize,
     next_id: u64,
@@ -84,6 +103,8 @@ impl Unacked {
         Self {
             entries: BTreeMap::new(),
             by_sequence: HashMap::new(),
+            unsent: BTreeSet::new(),
+            scan_after: None,
             bytes: 0,
             limit,
             next_id: 0,
@@ -94,13 +115,14 @@ impl Unacked {
         }
     }
 
-    fn cost(payload_len: usize) -> usize {
-        payload_len + HEADER_SIZE
+    fn cost(copied: usize) -> usize {
+        copied + UNACKED_ENTRY_BYTES
     }
 
-    /// Whether a scene of `payload_len` bytes fits now (always when the buffer is empty).
-    pub fn fits(&self, payload_len: usize) -> bool {
-        self.entries.is_empty() || self.bytes + Self::cost(payload_len) <= self.limit
+    /// Whether a scene whose payload is kept as `copied` bytes (0 for a reference) fits now
+    /// (always when the buffer is empty).
+    pub fn fits(&self, copied: usize) -> bool {
+        self.entries.is_empty() || self.bytes + Self::cost(copied) <= self.limit
     }
 
     /// Bytes held.
@@ -133,18 +155,33 @@ impl Unacked {
         &self.refused
     }
 
-    /// Keeps a copy of a scene, not yet delivered; returns its entry id.
-    pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8]) -> u64 {
-        let mut copy = self.spare.pop().unwrap_or_default();
-        self.spare_bytes -= copy.capacity();
-        copy.clear();
-        copy.extend_from_slice(payload);
-        self.bytes += Self::cost(payload.len());
+    /// Keeps a scene, not yet delivered, as `how` says (a copy of `payload`, or a
+    /// reference); returns its entry id.
+    pub fn insert(&mut self, header: &PredictionHeader, payload: &[u8], how: Resend) -> u64 {
+        let held = match how {
+            Resend::Copy => {
+                let mut copy = self.spare.pop().unwrap_or_default();
+                self.spare_bytes -= copy.capacity();
+                copy.clear();
+                copy.extend_from_slice(payload);
+                Held::Copy(copy)
+            }
+            Resend::Log(record) => Held::Log(record),
+            Resend::Source { source, key } => Held::Source(source, key),
+        };
+        self.bytes += Self::cost(held.bytes());
         let id = self.next_id;
         self.next_id += 1;
-        let entry =
-            Entry { header: *header, payload: copy, sequences: Vec::new(), last_sent: None, instance: 0 };
+        let entry = Entry {
+            header: *header,
+            held,
+            sequences: Vec::new(),
+            kept: Instant::now(),
+            last_sent: None,
+            instance: 0,
+        };
         self.entries.insert(id, entry);
+        self.unsent.insert(id);
         id
     }
 
@@ -155,12 +192,14 @@ impl Unacked {
             e.last_sent = Some(now);
             e.instance = instance;
             self.by_sequence.insert(sequence, id);
+            self.unsent.remove(&id);
+            self.scan_after.get_or_insert(now);
         }
     }
 
-    /// The header and payload of entry `id`, to send again.
-    pub fn get(&self, id: u64) -> Option<(&PredictionHeader, &[u8])> {
-        self.entries.get(&id).map(|e| (&e.header, e.payload.as_slice()))
+    /// The header of entry `id` and what produces its payload, to send it again.
+    pub fn get(&self, id: u64) -> Option<(&PredictionHeader, &Held)> {
+        self.entries.get(&id).map(|e| (&e.header, &e.held))
     }
 
     /// Applies an acknowledgement of this publisher's scenes; returns how many it settled.
@@ -169,10 +208,11 @@ impl Unacked {
         for s in a.first_sequence..a.first_sequence.saturating_add(u64::from(a.count)) {
             let Some(id) = self.by_sequence.remove(&s) else { continue };
             let Some(e) = self.entries.remove(&id) else { continue };
+            self.unsent.remove(&id);
             for other in &e.sequences {
                 self.by_sequence.remove(other);
             }
-            self.bytes -= Self::cost(e.payload.len());
+            self.bytes -= Self::cost(e.held.bytes());
             match a.status {
                 AckStatus::Committed => self.counts.committed += 1,
                 AckStatus::Duplicate => self.counts.duplicates += 1,
@@ -183,9 +223,11 @@ impl Unacked {
                     }
                 }
             }
-            if self.bytes + self.spare_bytes + e.payload.capacity() <= self.limit {
-                self.spare_bytes += e.payload.capacity();
-                self.spare.push(e.payload);
+            if let Held::Copy(payload) = e.held
+                && self.bytes + self.spare_bytes + payload.capacity() <= self.limit
+            {
+                self.spare_bytes += payload.capacity();
+                self.spare.push(payload);
             }
             settled += 1;
         }
@@ -199,28 +241,47 @@ impl Unacked {
     /// acknowledged with the scene). Returns how many became due.
     pub fn new_instance(&mut self, instance: u64) -> usize {
         let mut n = 0;
-        for e in self.entries.values_mut() {
+        for (&id, e) in self.entries.iter_mut() {
             if e.last_sent.is_some() && e.instance != instance {
                 e.last_sent = None;
+                self.unsent.insert(id);
                 n += 1;
             }
         }
         n
     }
 
-    /// Entries to send now, oldest first: never delivered, or delivered more than `resend`
-    /// ago without an acknowledgement.
-    pub fn due(&self, now: Instant, resend: Duration) -> Vec<u64> {
-        self.entries
-            .iter()
-            .filter(|(_, e)| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
-            .map(|(&id, _)| id)
-            .collect()
+    /// Entries to send now, oldest first: never delivered, delivered to a previous instance,
+    /// or delivered more than `resend` ago without an acknowledgement (these are found by a
+    /// scan of the buffer, at most once per eighth of `resend`: so a lost acknowledgement's
+    /// scene is resent within 1.125 × `resend`, and a send costs no scan).
+    pub fn due(&mut self, now: Instant, resend: Duration) -> Vec<u64> {
+        if self.scan_after.is_some_and(|t| now.saturating_duration_since(t) >= resend) {
+            let mut earliest: Option<Instant> = None;
+            for (&id, e) in self.entries.iter_mut() {
+                let Some(t) = e.last_sent else { continue };
+                if now.saturating_duration_since(t) >= resend {
+                    e.last_sent = None;
+                    self.unsent.insert(id);
+                } else {
+                    earliest = Some(earliest.map_or(t, |x| x.min(t)));
+                }
+            }
+            let no_sooner = now.checked_sub(resend - resend / 8).unwrap_or(now);
+            self.scan_after = earliest.map(|t| t.max(no_sooner));
+        }
+        self.unsent.iter().copied().collect()
     }
 
-    /// Whether some entry is due now (see [`Self::due`]), cheaply.
+    /// Whether some entry is due now (see [`Self::due`]), in constant time.
     pub fn any_due(&self, now: Instant, resend: Duration) -> bool {
-        self.entries.values().any(|e| e.last_sent.is_none_or(|t| now.duration_since(t) >= resend))
+        !self.unsent.is_empty() || self.scan_after.is_some_and(|t| now.saturating_duration_since(t) >= resend)
+    }
+
+    /// How long the oldest unsettled scene has waited for its acknowledgement (zero when
+    /// none waits).
+    pub fn oldest_wait(&self, now: Instant) -> Duration {
+        self.entries.values().next().map_or(Duration::ZERO, |e| now.saturating_duration_since(e.kept))
     }
 
     /// The first `n` unsettled scenes, oldest first.
@@ -248,27 +309,51 @@ mod tests {
     }
 
     #[test]
-    fn the_bound_counts_header_and_payload_and_always_admits_one_scene() {
-        let mut u = Unacked::new(2 * (100 + HEADER_SIZE));
+    fn the_bound_counts_what_is_held_and_always_admits_one_scene() {
+        let mut u = Unacked::new(2 * (100 + UNACKED_ENTRY_BYTES));
         assert!(u.fits(10_000), "an empty buffer takes any scene");
-        u.insert(&header(1), &[1; 100]);
+        u.insert(&header(1), &[1; 100], Resend::Copy);
         assert!(u.fits(100));
         assert!(!u.fits(101));
-        u.insert(&header(2), &[2; 100]);
-        assert_eq!((u.len(), u.bytes()), (2, 2 * (100 + HEADER_SIZE)));
-        assert!(!u.fits(1));
+        u.insert(&header(2), &[2; 100], Resend::Copy);
+        assert_eq!((u.len(), u.bytes()), (2, 2 * (100 + UNACKED_ENTRY_BYTES)));
+        assert!(!u.fits(0), "not even a reference fits a full buffer");
+        // A scene kept by reference weighs its entry alone, however large its payload.
+        let mut r = Unacked::new(3 * UNACKED_ENTRY_BYTES);
+        let source: std::sync::Arc<dyn crate::resend::SceneSource> = std::sync::Arc::new(Fixed);
+        for key in 0..3 {
+            assert!(r.fits(0));
+            r.insert(&header(key), &[0; 100_000], Resend::Source { source: source.clone(), key });
+        }
+        assert_eq!((r.len(), r.bytes()), (3, 3 * UNACKED_ENTRY_BYTES));
+        assert!(!r.fits(0));
+        let (_, held) = r.get(1).expect("entry 1");
+        let mut out = vec![0; 4];
+        held.fill(&mut out).unwrap();
+        assert_eq!(out, [1, 1, 1, 1], "the source was asked for key 1");
+    }
+
+    /// A source that fills a payload with its key.
+    #[derive(Debug)]
+    struct Fixed;
+
+    impl crate::resend::SceneSource for Fixed {
+        fn reproduce(&self, key: u64, payload: &mut [u8]) -> Result<(), String> {
+            payload.fill(key as u8);
+            Ok(())
+        }
     }
 
     #[test]
     fn an_ack_of_any_sequence_a_scene_was_sent_under_settles_it_once() {
         let t0 = Instant::now();
         let mut u = Unacked::new(1 << 20);
-        let a = u.insert(&header(10), &[0; 8]);
-        let b = u.insert(&header(11), &[0; 8]);
+        let a = u.insert(&header(10), &[0; 8], Resend::Copy);
+        let b = u.insert(&header(11), &[0; 8], Resend::Copy);
         u.sent(a, 0, t0, 7);
         u.sent(b, 1, t0, 7);
         u.sent(a, 2, t0, 9); // resent to instance 9 under a new number
-        assert_eq!(u.get(a).map(|(h, p)| (h.scene_id, p.len())), Some((10, 8)));
+        assert_eq!(u.get(a).map(|(h, p)| (h.scene_id, p.bytes())), Some((10, 8)));
         assert_eq!(u.ack(&ack(AckStatus::Committed, 0, 1)), 1, "the first copy's ack settles it");
         assert_eq!(u.ack(&ack(AckStatus::Duplicate, 2, 1)), 0, "the resend's ack finds nothing left");
         assert_eq!(u.ack(&ack(AckStatus::Refused, 1, 5)), 1);
@@ -279,11 +364,39 @@ mod tests {
     }
 
     #[test]
+    fn a_lost_acknowledgement_is_found_after_the_interval_by_a_scan_at_most_every_eighth_of_it() {
+        let (t0, resend) = (Instant::now(), Duration::from_secs(10));
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        let mut u = Unacked::new(1 << 20);
+        let ids: Vec<u64> = (0..3).map(|i| u.insert(&header(i), &[0; 4], Resend::Copy)).collect();
+        assert_eq!(u.due(t0, resend), ids, "never delivered: due at once");
+        u.sent(ids[0], 0, at(0), 1);
+        u.sent(ids[1], 1, at(100), 1);
+        u.sent(ids[2], 2, at(5_000), 1);
+        assert!(!u.any_due(at(9_999), resend));
+        assert!(u.any_due(at(10_000), resend));
+        assert_eq!(u.due(at(10_000), resend), vec![ids[0]], "only the first timed out");
+        u.sent(ids[0], 3, at(10_000), 1);
+        // The second timed out at 10.1 s, but the scan at 10 s allows the next one only at
+        // 11.25 s (an eighth of the interval later).
+        assert!(!u.any_due(at(11_249), resend));
+        assert!(u.any_due(at(11_250), resend));
+        assert_eq!(u.due(at(11_250), resend), vec![ids[1]]);
+        u.sent(ids[1], 4, at(11_250), 1);
+        // Next: the third, sent at 5 s (later than the no-sooner bound of 12.5 s - 10 s).
+        assert!(!u.any_due(at(14_999), resend));
+        assert_eq!(u.due(at(15_000), resend), vec![ids[2]]);
+        u.sent(ids[2], 5, at(15_000), 1);
+        assert_eq!(u.ack(&ack(AckStatus::Committed, 3, 3)), 3);
+        assert!(u.due(at(60_000), resend).is_empty() && !u.any_due(at(60_000), resend));
+    }
+
+    #[test]
     fn a_new_instance_makes_what_others_may_have_held_due_and_the_interval_the_rest() {
         let t0 = Instant::now();
         let resend = Duration::from_secs(10);
         let mut u = Unacked::new(1 << 20);
-        let ids: Vec<u64> = (0..4).map(|i| u.insert(&header(i), &[0; 4])).collect();
+        let ids: Vec<u64> = (0..4).map(|i| u.insert(&header(i), &[0; 4], Resend::Copy)).collect();
         u.sent(ids[0], 0, t0, 0); // before any heartbeat
         u.sent(ids[1], 1, t0, 5);
         u.sent(ids[2], 2, t0, 6);
@@ -295,5 +408,8 @@ mod tests {
         assert_eq!(u.due(t0 + resend, resend), ids, "after the interval, everything unacknowledged");
         assert_eq!(u.first(2).iter().map(|s| s.scene_id).collect::<Vec<_>>(), vec![0, 1]);
         assert_eq!(u.first(1)[0].to_string(), "scene 0 (sequence 0)");
+        let later = Instant::now() + resend;
+        assert!(u.oldest_wait(later) >= resend, "the oldest entry was kept before `later - resend`");
+        assert_eq!(Unacked::new(1).oldest_wait(later), Duration::ZERO, "none waits");
     }
 }
