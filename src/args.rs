@@ -65,7 +65,8 @@ pub fn load_config(flag: Option<&Path>) -> Result<Settings> {
 }
 
 /// The cost model: the JSON file of `--cost-model` (replacing the whole `[cost]` section),
-/// else the configuration's `[cost]`.
+/// else the configuration's `[cost]`; its class weights (keyed by name) resolved against
+/// `[classes] names`.
 pub fn load_cost_model(path: Option<&PathBuf>, config: &Config) -> Result<CostModel> {
     let model = match path {
         Some(p) => {
@@ -75,8 +76,8 @@ pub fn load_cost_model(path: Option<&PathBuf>, config: &Config) -> Result<CostMo
         }
         None => config.cost,
     };
-    model.validate().context("invalid cost model")?;
-    Ok(model)
+    let model: CostModel = model;
+    model.resolve(&config.classes()?).context("invalid cost model")
 }
 
 /// Which scenes of the seeded pool: `first..first + scenes`.

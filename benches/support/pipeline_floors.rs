@@ -78,7 +78,7 @@ pub fn encode(msgs: &[OwnedMessage]) -> Result<Encode> {
             scorer.score_into(v, s)?;
         }
         let t = Instant::now();
-        let mut builder = ScoreTablesBuilder::new();
+        let mut builder = ScoreTablesBuilder::new(Default::default());
         for (v, s) in views.iter().zip(&scores) {
             builder.push(&ScoredScene::of(v, s));
         }

@@ -184,6 +184,7 @@ pub fn run(args: AggregateArgs, cfg: &Config) -> Result<()> {
     }
     transport.acks.enabled = !args.no_acks;
     let mut dataset = DatasetConfig::new(&out);
+    dataset.classes = cfg.classes().context("classes.names in the configuration")?;
     dataset.roll_scenes = args.roll_scenes.unwrap_or(cfg.aggregate.roll_scenes).max(1);
     dataset.roll_age = seconds("--roll-secs", args.roll_secs.unwrap_or(cfg.aggregate.roll_secs))?;
     dataset.max_pending_scenes = args.max_pending.unwrap_or(cfg.aggregate.max_pending).max(1);

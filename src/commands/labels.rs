@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use tessera_config::Config;
+use tessera_core::ClassVocabulary;
 use tessera_labels::{
     EMPTY_REGIONS_KEY, GroundTruth, IngestOptions, LedgerDir, Recorded, Request, empty_regions_value,
     from_answer, oracle_answer, read_returned,
@@ -78,8 +79,9 @@ enum LabelsCommand {
     },
 }
 
-/// The request of a batch file, with scene extents from the datasets it was selected from.
-fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
+/// The request of a batch file, with scene extents from the datasets it was selected from,
+/// and the datasets' class vocabulary.
+fn request(batch: &Path, data: &[PathBuf]) -> Result<(Request, ClassVocabulary)> {
     let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
     let pool =
@@ -87,20 +89,20 @@ fn request(batch: &Path, data: &[PathBuf]) -> Result<Request> {
             let names: Vec<String> = data.iter().map(|d| d.display().to_string()).collect();
             format!("reading the dataset {}", names.join(", "))
         })?;
-    Ok(Request::from_batch(&batch, |id| pool.extent_of(id))?)
+    Ok((Request::from_batch(&batch, |id| pool.extent_of(id))?, *pool.classes()))
 }
 
 /// Runs `tessera oracle`.
 pub fn run_oracle(args: OracleArgs) -> Result<()> {
-    let request = request(&args.batch, &args.data)?;
+    let (request, classes) = request(&args.batch, &args.data)?;
     let ids = request.scenes.iter().map(|s| s.scene_id).collect();
-    let truth = GroundTruth::read_dir(&args.truth, Some(&ids))?;
+    let truth = GroundTruth::read_dir(&args.truth, Some(&ids), &classes)?;
     let answer = oracle_answer(&request, &truth)?;
-    let mut builder = LabelsBuilder::new();
+    let mut builder = LabelsBuilder::new(classes);
     answer.rows.iter().for_each(|r| builder.push(r));
     // The oracle answers every requested region: one it returned nothing through is empty,
     // and the file says so (`tessera labels ingest` refuses silence).
-    let answered = from_answer(&answer, &request)?;
+    let answered = from_answer(&answer, &request, &classes)?;
     let metadata = [(EMPTY_REGIONS_KEY.to_owned(), empty_regions_value(&answered.empty_regions))].into();
     let mut file =
         ParquetFile::create_with_metadata(Table::Labels, &args.out, WriteOptions::default(), metadata)?;
@@ -125,14 +127,16 @@ pub fn run(args: LabelsArgs, cfg: &Config) -> Result<()> {
             if !(region_margin.is_finite() && region_margin >= 0.0) {
                 anyhow::bail!("--region-margin must be a finite number of metres >= 0, got {region_margin}");
             }
-            let request = request(&batch, &data)?;
-            let options = IngestOptions { region_margin_m: region_margin, unlisted_empty };
+            let (request, classes) = request(&batch, &data)?;
+            cfg.classes()?.agree("the configuration ([classes] names)", &classes, "the dataset")?;
+            let options = IngestOptions { region_margin_m: region_margin, unlisted_empty, classes };
             let returned = read_returned(&labels, &request, &options)?;
             for field in &returned.ignored_fields {
                 eprintln!("labels: ignored unknown field {field:?} in {}", labels.display());
             }
             let cost_model = load_cost_model(cost_model.as_ref(), cfg)?;
             let (dir, cleaned) = LedgerDir::open(&ledger)?;
+            let dir = dir.with_classes(classes);
             if cleaned > 0 {
                 eprintln!("labels: removed {cleaned} leftovers of an interrupted ingest");
             }

@@ -63,8 +63,10 @@ pub fn run(args: LoopArgs, cfg: &Config) -> Result<()> {
     let reserve = args.reserve.config(&cfg.select)?;
     let mut over = 0u32;
     let needs = Needs { scores: None, embeddings: false };
+    let classes = cfg.classes()?;
     let (ledger, _) = LedgerDir::open(args.out.join("ledger"))?;
-    let truth = GroundTruth::read_dir(&args.truth, None)?;
+    let ledger = ledger.with_classes(classes);
+    let truth = GroundTruth::read_dir(&args.truth, None, &classes)?;
     for iteration in 0..=args.iterations {
         // Read the pool afresh every iteration: a retraining command may have rescored it.
         let pool = Pool::load(&args.data, args.strategy.model_version.as_deref(), needs, &no_progress)

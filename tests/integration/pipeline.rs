@@ -364,7 +364,7 @@ fn issue_7_select_oracle_ingest_continue() {
     for b in
         ParquetRecordBatchReaderBuilder::try_new(File::open(&returned).unwrap()).unwrap().build().unwrap()
     {
-        for r in tessera_store::LabelRow::from_batch(&b.unwrap()).unwrap() {
+        for r in tessera_store::LabelRow::from_batch(&b.unwrap(), &Default::default()).unwrap() {
             actors.insert((r.scene_id, r.track_id));
         }
     }

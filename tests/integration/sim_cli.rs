@@ -23,7 +23,7 @@ fn labels(dir: &Path) -> Vec<LabelRow> {
         for batch in
             ParquetRecordBatchReaderBuilder::try_new(File::open(f).unwrap()).unwrap().build().unwrap()
         {
-            rows.extend(LabelRow::from_batch(&batch.unwrap()).unwrap());
+            rows.extend(LabelRow::from_batch(&batch.unwrap(), &Default::default()).unwrap());
         }
     }
     rows

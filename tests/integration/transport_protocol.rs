@@ -277,7 +277,7 @@ fn rule(phrase: &str) -> String {
 #[test]
 fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     use tessera_core::geometry::GridShape;
-    use tessera_core::{ActorClass, CostModel, Extent, LogId, RotatedBox, SceneId};
+    use tessera_core::{ClassId, CostModel, Extent, LogId, RotatedBox, SceneId};
     use tessera_message::{
         DecodeErrorKind as K, Detection, DetectionProblem, OwnedMessage, SceneDims, SceneMeta,
     };
@@ -316,7 +316,7 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
         scene_embedding_dim: 0,
     };
     let det = |x: f32, weights: [f32; 2]| Detection {
-        class: ActorClass::Vehicle,
+        class: ClassId::from_index(0).unwrap(),
         score: 0.5,
         bbox: RotatedBox::new(x, -5.0, 2.0, 1.0, 0.0).unwrap(),
         predicted_loss: 0.0,

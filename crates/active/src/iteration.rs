@@ -119,7 +119,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
 /// Answers a request with the simulated oracle and records it; returns its true cost.
 fn label(ctx: &LoopContext<'_>, request: &Request) -> Result<f64> {
     let answer = oracle_answer(request, ctx.truth)?;
-    let returned = from_answer(&answer, request)?;
+    let returned = from_answer(&answer, request, ctx.pool.classes())?;
     Ok(match ctx.ledger.ingest(request, &returned, &ctx.cost_model, tessera_labels::now_us())? {
         Recorded::Appended { cost, .. } => cost.total,
         Recorded::AlreadyIngested { .. } => 0.0,

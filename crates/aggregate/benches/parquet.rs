@@ -54,7 +54,7 @@ fn bench_dir() -> TempDir {
 fn score_batches(n: u64) -> ScoreBatches {
     let sim = Simulator::new(SimConfig::default(), 7).expect("default config");
     let mut scorer = Scorer::new(GridShape::PAPER, CostModel::PAPER);
-    let mut builder = ScoreTablesBuilder::new();
+    let mut builder = ScoreTablesBuilder::new(Default::default());
     for i in 0..n {
         let msg = encode_scene(&sim, &sim.scene(i), 0, i, "bench").expect("encode");
         let view = decode(&msg.header, msg.payload()).expect("decode");

@@ -38,6 +38,10 @@ pub struct DatasetConfig {
     pub batch_scenes: usize,
     /// Parquet encoding.
     pub write: WriteOptions,
+    /// The class vocabulary of the scored scenes: recorded in `_tessera/classes.json` when
+    /// the dataset is opened (a dataset recorded with another is refused), and the names
+    /// the tables store.
+    pub classes: tessera_core::ClassVocabulary,
 }
 
 impl DatasetConfig {
@@ -51,6 +55,7 @@ impl DatasetConfig {
             max_pending_scenes: 8192,
             batch_scenes: 64,
             write: WriteOptions::default(),
+            classes: tessera_core::ClassVocabulary::default(),
         }
     }
 }
@@ -68,6 +73,9 @@ pub enum DatasetError {
     /// Writing or publishing a file failed.
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// The dataset's recorded class vocabulary is another, or cannot be read or recorded.
+    #[error(transparent)]
+    Classes(#[from] tessera_store::DatasetClassesError),
     /// Another process holds the dataset's lock: two aggregators on one dataset would each
     /// delete the other's in-progress files and lose its accepted scenes.
     #[error(
@@ -127,6 +135,7 @@ impl tessera_core::ErrorDomain for DatasetError {
         match self {
             DatasetError::Log(e) => e.domain(),
             DatasetError::Store(e) => e.domain(),
+            DatasetError::Classes(e) => e.domain(),
             DatasetError::Locked { .. } => tessera_core::Domain::User,
             DatasetError::Lock { .. } | DatasetError::MissingFile { .. } | DatasetError::Remove { .. } => {
                 tessera_core::Domain::External
@@ -269,6 +278,7 @@ impl Dataset {
     /// (see [`Dataset::repair`]).
     pub fn open(config: DatasetConfig) -> Result<(Dataset, Recovery), DatasetError> {
         let lock = lock(&config.root)?;
+        tessera_store::record_dataset_classes(&config.root, &config.classes)?;
         let (log, records, torn) = CommitLog::open(&config.root)?;
         let mut recovery =
             Recovery { commits: records.len() as u64, torn_record: torn, ..Recovery::default() };
@@ -428,7 +438,7 @@ impl Dataset {
         self.seen.insert_with(id, model, content);
         let partition = Partition::of(&scene.model_version, scene.header.timestamp_us);
         let p = self.pending.entry(partition.clone()).or_insert_with(|| Pending {
-            builder: ScoreTablesBuilder::new(),
+            builder: ScoreTablesBuilder::new(self.config.classes),
             files: None,
             keys: Vec::new(),
             content: Vec::new(),

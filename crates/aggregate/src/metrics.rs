@@ -40,7 +40,7 @@ pub const WRITER_STALL: Duration = Duration::from_secs(30);
 /// Every reason a message is rejected for (the `reason` label of
 /// `tessera_messages_rejected_total`): one per [`DecodeErrorKind`], and `score` for the
 /// scorer's refusals (an invalid anchor probability).
-pub const REJECT_REASONS: [&str; 17] = [
+pub const REJECT_REASONS: [&str; 18] = [
     "bad_magic",
     "unsupported_version",
     "unknown_flags",
@@ -49,6 +49,7 @@ pub const REJECT_REASONS: [&str; 17] = [
     "model_version",
     "extent",
     "dimension",
+    "class_count",
     "section_length",
     "section_placement",
     "payload_too_short",
@@ -71,6 +72,7 @@ pub fn reason(kind: &DecodeErrorKind) -> &'static str {
         DecodeErrorKind::ModelVersion => "model_version",
         DecodeErrorKind::Extent(_) => "extent",
         DecodeErrorKind::Dimension { .. } => "dimension",
+        DecodeErrorKind::ClassCount { .. } => "class_count",
         DecodeErrorKind::SectionLength { .. } => "section_length",
         DecodeErrorKind::SectionPlacement { .. } => "section_placement",
         DecodeErrorKind::PayloadTooShort { .. } => "payload_too_short",

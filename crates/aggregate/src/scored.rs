@@ -8,7 +8,7 @@
 //! by the next scoring task, so steady-state scoring allocates nothing.
 
 use crossbeam_channel::{Receiver, Sender, bounded};
-use tessera_core::ActorClass;
+use tessera_core::ClassId;
 use tessera_message::{PredictionHeader, SceneView};
 use tessera_score::{SceneScores, ScoreError, Scorer};
 
@@ -19,7 +19,7 @@ pub struct DetectionFields {
     /// Detection id within the scene.
     pub det_id: u32,
     /// Actor class.
-    pub class: ActorClass,
+    pub class: ClassId,
     /// Post-NMS confidence.
     pub score: f32,
     /// Box centre x, y, length, width, heading.

@@ -40,6 +40,7 @@ use crate::metrics::{Metrics, Phase, reason};
 use crate::scored::Recycler;
 use crate::status::{RATE_WINDOW, RecentRate, Status};
 use crate::writer::{CopyOf, Counters, Scored, writer};
+use tessera_message::DecodeErrorKind;
 
 /// Scored scenes the writer may have queued (a few batches' worth, ~25 MB).
 const WRITER_BACKLOG: usize = 1024;
@@ -134,6 +135,8 @@ struct Loop {
     recycler: Recycler,
     grid: GridShape,
     cost: CostModel,
+    /// The configured class vocabulary: a scene of another class count is refused.
+    classes: tessera_core::ClassVocabulary,
     status: Status,
     rate: RecentRate,
     last_scene: Instant,
@@ -152,6 +155,10 @@ impl Loop {
             self.seen.remove(scene_id, &model_version); // refused by the scorer: a corrected resend is welcome
         }
         let view = scene.view();
+        if view.dims.anchor_classes as usize != self.classes.len() {
+            self.refuse_class_count(&view);
+            return;
+        }
         if !self.seen.insert(view.header.scene_id, view.model_version) {
             self.spawn_copy(scene);
             return;
@@ -190,6 +197,34 @@ impl Loop {
             counters.scoring.fetch_sub(1, Ordering::Release);
             let _ = done.send(());
         });
+    }
+
+    /// Refuses a scene whose class count is not the vocabulary's ([`DecodeErrorKind::ClassCount`]):
+    /// counted under its reason, and handed to the writer as refused (so that its worker's
+    /// acknowledgement says so).
+    fn refuse_class_count(&self, view: &tessera_message::SceneView<'_>) {
+        let h = view.header;
+        let kind = DecodeErrorKind::ClassCount {
+            found: view.dims.anchor_classes,
+            expected: self.classes.len(),
+            vocabulary: self.classes,
+        };
+        self.counters.observe.reject(reason(&kind));
+        let e = tessera_message::DecodeError {
+            scene_id: h.scene_id,
+            worker_id: h.worker_id,
+            sequence: h.sequence,
+            kind,
+        };
+        let refused = Scored::Refused {
+            scene_id: h.scene_id,
+            model_version: view.model_version.to_owned(),
+            problem: e.to_string(),
+        };
+        // Accounted as a scene admitted and sent to the writer, like one the scorer refuses.
+        self.counters.admitted.fetch_add(1, Ordering::Release);
+        self.counters.sent.fetch_add(1, Ordering::Release);
+        let _ = self.tx.send(refused);
     }
 
     /// Hashes a copy of an already accepted scene on rayon and hands it to the writer,
@@ -290,6 +325,7 @@ pub fn run_observed(
         recycler,
         grid: config.grid,
         cost: config.cost,
+        classes: config.dataset.classes,
         status: Status::default(),
         rate: RecentRate::new(RATE_WINDOW),
         last_scene: now,

@@ -3,8 +3,8 @@
 use std::sync::Arc;
 
 use arrow_array::builder::{
-    Float32Builder, Float64Builder, ListBuilder, StringBuilder, TimestampMicrosecondBuilder, UInt8Builder,
-    UInt16Builder, UInt32Builder, UInt64Builder,
+    Float32Builder, Float64Builder, ListBuilder, StringBuilder, TimestampMicrosecondBuilder, UInt16Builder,
+    UInt32Builder, UInt64Builder,
 };
 use arrow_array::{ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field};
@@ -58,7 +58,9 @@ pub struct ScoreTablesBuilder {
     r_scene: UInt64Builder,
     r_model: StringBuilder,
     r_cell: [UInt16Builder; 2],
-    r_f32: [Float32Builder; 5],
+    r_det: Float32Builder,
+    r_by_class: ListBuilder<Float32Builder>,
+    r_pred: Float32Builder,
     r_actors: UInt32Builder,
     r_cost: Float32Builder,
     r_loss: Float32Builder,
@@ -66,20 +68,16 @@ pub struct ScoreTablesBuilder {
     d_scene: UInt64Builder,
     d_model: StringBuilder,
     d_id: UInt32Builder,
-    d_class: UInt8Builder,
+    d_class: StringBuilder,
     d_f32: [Float32Builder; 8],
     d_centre: [UInt16Builder; 2],
     d_cells: ListBuilder<UInt32Builder>,
     scenes: usize,
+    /// Names of the classes (the detections' `class` column).
+    classes: tessera_core::ClassVocabulary,
     /// The capacity to allocate at the next batch's first push (the last batch's size); not
     /// allocated at `finish`, so a builder dropped after its last batch costs nothing.
     reserve: Option<Capacity>,
-}
-
-impl Default for ScoreTablesBuilder {
-    fn default() -> Self {
-        Self::new()
-    }
 }
 
 /// Rows (and list values, and string bytes) to allocate for, per table: what the last batch
@@ -109,12 +107,13 @@ fn f32s<const N: usize>(n: usize) -> [Float32Builder; N] {
 }
 
 impl ScoreTablesBuilder {
-    /// An empty builder.
-    pub fn new() -> Self {
-        Self::with_capacity(Capacity::default())
+    /// An empty builder for scenes of the class vocabulary `classes`.
+    pub fn new(classes: tessera_core::ClassVocabulary) -> Self {
+        Self::with_capacity(Capacity::default(), classes)
     }
 
-    fn with_capacity(c: Capacity) -> Self {
+    fn with_capacity(c: Capacity, classes: tessera_core::ClassVocabulary) -> Self {
+        let k = classes.len();
         let strings = |rows: usize| StringBuilder::with_capacity(rows, c.model_bytes * rows);
         let (s, r, d) = (c.scenes, c.regions, c.detections);
         Self {
@@ -135,18 +134,21 @@ impl ScoreTablesBuilder {
             r_scene: UInt64Builder::with_capacity(r),
             r_model: strings(r),
             r_cell: u16s(r),
-            r_f32: f32s(r),
+            r_det: Float32Builder::with_capacity(r),
+            r_by_class: list_of(Float32Builder::with_capacity(r * k), DataType::Float32, r),
+            r_pred: Float32Builder::with_capacity(r),
             r_actors: UInt32Builder::with_capacity(r),
             r_cost: Float32Builder::with_capacity(r),
             r_loss: Float32Builder::with_capacity(r),
             d_scene: UInt64Builder::with_capacity(d),
             d_model: strings(d),
             d_id: UInt32Builder::with_capacity(d),
-            d_class: UInt8Builder::with_capacity(d),
+            d_class: StringBuilder::with_capacity(d, d * 8),
             d_f32: f32s(d),
             d_centre: u16s(d),
             d_cells: list_of(UInt32Builder::with_capacity(c.cell_values), DataType::UInt32, d),
             scenes: 0,
+            classes,
             reserve: None,
         }
     }
@@ -174,7 +176,7 @@ impl ScoreTablesBuilder {
     /// Appends one scored scene: a scenes row, a row per region, a row per detection.
     pub fn push(&mut self, scene: &ScoredScene) {
         if let Some(c) = self.reserve.take() {
-            *self = Self::with_capacity(c);
+            *self = Self::with_capacity(c, self.classes);
         }
         let h = &scene.header;
         let scores = &scene.scores;
@@ -217,12 +219,16 @@ impl ScoreTablesBuilder {
             self.r_cell[0].append_value(region.row);
             self.r_cell[1].append_value(region.col);
         }
+        self.r_det.append_slice(&scores.det_entropy);
+        // Region-major, class-minor: the list of region i is its entropy of every class.
         let by = &scores.det_entropy_by_class;
-        for (b, v) in
-            self.r_f32.iter_mut().zip([&scores.det_entropy, &by[0], &by[1], &by[2], &scores.pred_entropy])
-        {
-            b.append_slice(v);
+        for i in 0..n {
+            for class in by {
+                self.r_by_class.values().append_value(class[i]);
+            }
+            self.r_by_class.append(true);
         }
+        self.r_pred.append_slice(&scores.pred_entropy);
         self.r_actors.append_slice(&scores.est_actors);
         self.r_cost.append_slice(&scores.est_cost);
         self.r_loss.append_slice(&scores.predicted_loss);
@@ -232,7 +238,7 @@ impl ScoreTablesBuilder {
             self.d_scene.append_value(id);
             self.d_model.append_value(model);
             self.d_id.append_value(d.det_id);
-            self.d_class.append_value(d.class.code());
+            self.d_class.append_value(self.classes.name(d.class));
             let [x, y, length, width, heading] = d.bbox;
             let values = [d.score, x, y, length, width, heading, s.pred_entropy, d.predicted_loss];
             for (builder, v) in self.d_f32.iter_mut().zip(values) {
@@ -270,7 +276,7 @@ impl ScoreTablesBuilder {
 
         let mut regions: Vec<ArrayRef> = vec![arr(&mut self.r_scene), arr(&mut self.r_model)];
         regions.extend(self.r_cell.iter_mut().map(arr));
-        regions.extend(self.r_f32.iter_mut().map(arr));
+        regions.extend([arr(&mut self.r_det), arr(&mut self.r_by_class), arr(&mut self.r_pred)]);
         regions.extend([arr(&mut self.r_actors), arr(&mut self.r_cost), arr(&mut self.r_loss)]);
 
         let mut detections: Vec<ArrayRef> =

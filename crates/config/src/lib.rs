@@ -1,7 +1,7 @@
 //! `tessera.toml`: the one configuration file of every `tessera` command.
 //!
-//! The file has one section per part of the pipeline — `[transport]`, `[aggregate]`,
-//! `[grid]`, `[cost]`, `[select]` — and every key has a default, embedded in the binary and
+//! The file has one section per part of the pipeline — `[transport]`, `[classes]`,
+//! `[aggregate]`, `[grid]`, `[cost]`, `[select]` — and every key has a default, embedded in the binary and
 //! printed with a comment per key by `tessera config default` ([`DEFAULT_TOML`]). The
 //! sections are the configuration types of the crates that own their meaning where one
 //! exists ([`TransportConfig`], [`CostModel`]); the others are plain data the binary turns
@@ -19,9 +19,8 @@ mod issue;
 mod load;
 
 use serde::{Deserialize, Serialize};
-use tessera_core::CostModel;
-use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::{GridError, GridShape};
+use tessera_core::{ClassVocabulary, CostModel, CostModelError, VocabularyError};
 use tessera_select::{ReserveConfig, StrategyConfig};
 pub use tessera_transport::TransportConfig;
 
@@ -39,6 +38,8 @@ pub const DEFAULT_TOML: &str = include_str!("tessera.default.toml");
 pub struct Config {
     /// How every process opens the prediction transport (`tessera_transport`'s own type).
     pub transport: TransportConfig,
+    /// The actor-class vocabulary of the model's predictions.
+    pub classes: ClassesSection,
     /// The aggregator's output and roll policy.
     pub aggregate: AggregateSection,
     /// The region grid the aggregator scores on.
@@ -59,11 +60,29 @@ impl Default for Config {
         transport.acks.enabled = true;
         Self {
             transport,
+            classes: ClassesSection::default(),
             aggregate: AggregateSection::default(),
             grid: GridSection::default(),
             cost: CostModel::default(),
             select: SelectSection::default(),
         }
+    }
+}
+
+/// `[classes]`: the actor classes of the model, in the order of its anchor map and class
+/// codes (a message's class count must equal their number).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ClassesSection {
+    /// 1 to [`tessera_core::MAX_CLASSES`] distinct names of `[a-z0-9_]` (starting with a
+    /// letter, at most 31 characters, no `__`); default the simulator's `vehicle`,
+    /// `pedestrian`, `cyclist`.
+    pub names: Vec<String>,
+}
+
+impl Default for ClassesSection {
+    fn default() -> Self {
+        Self { names: ClassVocabulary::DEFAULT_NAMES.iter().map(|&n| n.to_owned()).collect() }
     }
 }
 
@@ -125,6 +144,17 @@ impl Default for SelectSection {
 }
 
 impl Config {
+    /// `[classes] names` as the vocabulary.
+    pub fn classes(&self) -> Result<ClassVocabulary, VocabularyError> {
+        ClassVocabulary::new(&self.classes.names)
+    }
+
+    /// `[cost]` resolved against `[classes]`: every class's weight in vocabulary order (1
+    /// where none is given), validated.
+    pub fn cost_model(&self) -> Result<CostModel, ConfigCostError> {
+        Ok(self.cost.resolve(&self.classes()?)?)
+    }
+
     /// `[grid]` as the runtime shape.
     pub fn grid_shape(&self) -> Result<GridShape, GridError> {
         GridShape::new(self.grid.rows, self.grid.cols)
@@ -171,27 +201,34 @@ impl Config {
                 bad(key, format!("{v} is outside 1..={max}"));
             }
         }
+        let classes = match self.classes() {
+            Ok(v) => Some(v),
+            Err(e) => {
+                bad("classes.names", e.to_string());
+                None
+            }
+        };
         // Each cost parameter on its own, so that every bad one is reported (the model's
         // own check stops at the first).
         let c = self.cost;
         let p = CostModel::PAPER;
-        let w = |f: &dyn Fn(&mut ClassWeights)| {
-            let mut m = p;
-            f(&mut m.class_weights);
-            m
-        };
         let singles = [
             ("per_actor", CostModel { per_actor: c.per_actor, ..p }),
             ("per_region", CostModel { per_region: c.per_region, ..p }),
             ("per_scene", CostModel { per_scene: c.per_scene, ..p }),
             ("min_cost", CostModel { min_cost: c.min_cost, ..p }),
-            ("class_weights.vehicle", w(&|x| x.vehicle = c.class_weights.vehicle)),
-            ("class_weights.pedestrian", w(&|x| x.pedestrian = c.class_weights.pedestrian)),
-            ("class_weights.cyclist", w(&|x| x.cyclist = c.class_weights.cyclist)),
         ];
         for (key, model) in singles {
             if let Err(e) = model.validate() {
                 bad(&format!("cost.{key}"), e.to_string());
+            }
+        }
+        for (name, w) in c.class_weights.iter() {
+            let key = format!("cost.class_weights.{name}");
+            if !(w.is_finite() && w >= 0.0) {
+                bad(&key, format!("{w} is not a finite non-negative weight"));
+            } else if let Some(v) = classes.filter(|v| v.id(name).is_none()) {
+                bad(&key, format!("{name:?} is not a class of classes.names {v}"));
             }
         }
         if self.strategy().is_none() {
@@ -208,6 +245,23 @@ impl Config {
             bad("select.reserve_quantile", e.to_string());
         }
         out
+    }
+}
+
+/// Why [`Config::cost_model`] failed (a configuration [`load`] accepted never fails).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigCostError {
+    /// `[classes] names` is not a vocabulary.
+    #[error("classes.names: {0}")]
+    Classes(#[from] VocabularyError),
+    /// The cost model is invalid or names a class outside the vocabulary.
+    #[error("cost: {0}")]
+    Cost(#[from] CostModelError),
+}
+
+impl tessera_core::ErrorDomain for ConfigCostError {
+    fn domain(&self) -> tessera_core::Domain {
+        tessera_core::Domain::User
     }
 }
 

@@ -100,6 +100,15 @@ pub fn env_name(path: &str) -> String {
     format!("TESSERA_{}", path.replace('.', "__").to_ascii_uppercase())
 }
 
+/// Tables whose keys are not fixed: any key is accepted, its value a float (`cost.class_weights`,
+/// keyed by class name; which names are valid is [`Config::problems`]' check against
+/// `classes.names`). Environment variables name their keys in capitals
+/// (`TESSERA_COST__CLASS_WEIGHTS__TRUCK` is `cost.class_weights.truck`).
+const OPEN_TABLES: &[&str] = &["cost.class_weights"];
+
+/// The value type of an open table's keys.
+const OPEN_VALUE: Value = Value::Float(1.0);
+
 /// The config file named by the environment, `TESSERA_CONFIG` (the flag `--config` wins).
 pub const CONFIG_ENV: &str = "TESSERA_CONFIG";
 
@@ -176,7 +185,11 @@ pub fn load(layers: &Layers) -> Result<Resolved, LoadError> {
             continue; // TESSERA_LOG, TESSERA_CONFIG, …: not a configuration key.
         }
         let origin = Origin::Env(name.clone());
-        let Some(path) = by_env.get(name) else {
+        let open = OPEN_TABLES.iter().find_map(|t| {
+            let key = name.strip_prefix(&format!("{}__", env_name(t)))?;
+            (!key.is_empty()).then(|| join(t, &key.to_ascii_lowercase()))
+        });
+        let Some(path) = by_env.get(name).or(open.as_ref()) else {
             // A slip: the single-underscore spelling of a key, or a key that does not exist.
             let single = |n: &str| n.replace("__", "_");
             let suggestion = by_env
@@ -187,7 +200,7 @@ pub fn load(layers: &Layers) -> Result<Resolved, LoadError> {
             issues.push(Issue { path: String::new(), origin, problem: Problem::UnknownEnv { suggestion } });
             continue;
         };
-        let default = lookup(&defaults, path).expect("a leaf path of the defaults");
+        let default = lookup(&defaults, path).unwrap_or(&OPEN_VALUE);
         let value = if default.is_str() {
             Value::String(raw.clone())
         } else {
@@ -259,7 +272,8 @@ fn merge(
 ) {
     for (k, v) in user {
         let path = join(prefix, k);
-        match defaults.get(k) {
+        let open = OPEN_TABLES.contains(&prefix).then_some(&OPEN_VALUE);
+        match defaults.get(k).or(open) {
             None => {
                 let suggestion = closest(k, defaults.keys().map(String::as_str)).map(|s| join(prefix, &s));
                 issues.push(Issue { origin: at(&path), path, problem: Problem::UnknownKey { suggestion } });

@@ -35,12 +35,12 @@ fn the_template_parses_strictly_to_the_defaults_and_has_every_key() {
     let schema: BTreeSet<String> = leaf_paths().into_iter().collect();
     assert_eq!(in_template, schema);
     // Each key has its own comment line right above it, or shares the one of a group.
-    assert_eq!(schema.len(), 31);
+    assert_eq!(schema.len(), 29);
     // The defaults pass the range checks, and the template loads with the file's origin.
     assert_eq!(Config::default().problems(), vec![]);
     let r = load(&file(DEFAULT_TOML)).unwrap();
     assert_eq!(r.config, Config::default());
-    assert_eq!(r.origins["transport.service"], Origin::File { path: "t.toml".into(), line: 11, col: 1 });
+    assert_eq!(r.origins["transport.service"], Origin::File { path: "t.toml".into(), line: 12, col: 1 });
 }
 
 #[test]
@@ -87,7 +87,8 @@ fn precedence_is_defaults_then_file_then_environment() {
     assert_eq!(r.config.select.strategy, "random-scenes");
     assert_eq!(r.config.select.seed, 7);
     assert_eq!(r.config.transport.publish_timeout_ms, 250);
-    assert_eq!(r.config.cost.class_weights.vehicle, 2.0);
+    let weights: Vec<(&str, f64)> = r.config.cost.class_weights.iter().collect();
+    assert_eq!(weights, [("vehicle", 2.0)]);
     assert_eq!(r.origins["select.strategy"], Origin::Env("TESSERA_SELECT__STRATEGY".into()));
 }
 
@@ -131,7 +132,6 @@ x = 1
     has("t.toml:7:1: aggregate.roll_secs: NaN is not a finite number");
     has("t.toml:8:1: aggregate.roll_scenes: -3 is negative");
     has("t.toml:14:1: cost.per_actor: inf is not a finite number");
-    has("t.toml:18:1: cost.class_weights.truck: unknown key");
     has("t.toml:22:1: select.seed: expected integer, found string");
     has("t.toml:25:2: colour: unknown key");
     has(
@@ -139,7 +139,7 @@ x = 1
     );
     has("environment TESSERA_GRID__COLS: grid.cols: value is not a TOML value");
     has("environment TESSERA_GRID_ROWS: names no configuration key (did you mean TESSERA_GRID__ROWS?)");
-    assert_eq!(got.len(), 10, "{lines:#?}");
+    assert_eq!(got.len(), 9, "{lines:#?}");
 
     // Once the types are right, the range checks report every remaining problem together.
     let text = "\
@@ -235,6 +235,51 @@ fn environment_names_map_back_to_one_key_and_other_variables_are_left_alone() {
 }
 
 #[test]
+fn the_class_vocabulary_and_weights_by_name_are_checked_with_their_paths() {
+    let problems =
+        |text: &str| -> Vec<String> { issues(&file(text)).iter().map(|i| i.to_string()).collect() };
+    // A weight for a class not in the list, and a negative one.
+    let got = problems("[cost.class_weights]\ntruck = 2.0\npedestrian = -1\n");
+    assert_eq!(got.len(), 2, "{got:#?}");
+    assert!(got[0].starts_with("t.toml:3:1: cost.class_weights.pedestrian: "), "{got:#?}");
+    assert!(
+        got[1].contains("t.toml:2:1: cost.class_weights.truck: ") && got[1].contains("not a class"),
+        "{got:#?}"
+    );
+    // With the class in the list, the weight is taken, by name, in vocabulary order.
+    let four = "[classes]\nnames = [\"vehicle\", \"pedestrian\", \"cyclist\", \"truck\"]\n";
+    let r = load(&file(&format!("{four}[cost.class_weights]\ntruck = 2.0\n"))).unwrap();
+    let v = r.config.classes().unwrap();
+    let m = r.config.cost_model().unwrap();
+    let costs: Vec<f64> = v.ids().map(|c| m.actor_cost(c)).collect();
+    assert_eq!(costs, [1.0, 1.0, 1.0, 2.0]);
+    // The environment names a weight by its class in capitals.
+    let mut layers = file(four);
+    layers.env = env(&[("TESSERA_COST__CLASS_WEIGHTS__TRUCK", "3")]);
+    let r = load(&layers).unwrap();
+    assert_eq!(r.config.cost_model().unwrap().actor_cost(v.id("truck").unwrap()), 3.0);
+    assert_eq!(
+        r.origins["cost.class_weights.truck"],
+        Origin::Env("TESSERA_COST__CLASS_WEIGHTS__TRUCK".into())
+    );
+    // NaN and inf are refused by the loader, naming the key.
+    let got = problems("[cost.class_weights]\nvehicle = nan\n");
+    assert!(got[0].contains("cost.class_weights.vehicle: NaN is not a finite number"), "{got:#?}");
+    // Bad lists: empty, too many, a bad name, a duplicate — each names classes.names.
+    let many: Vec<String> = (0..17).map(|i| format!("\"c{i}\"")).collect();
+    for (names, needle) in [
+        ("[]".to_owned(), "empty"),
+        (format!("[{}]", many.join(", ")), "17 classes are more than the most supported, 16"),
+        ("[\"car\", \"Truck\"]".to_owned(), "\"Truck\" (position 1)"),
+        ("[\"car\", \"car\"]".to_owned(), "appears twice"),
+    ] {
+        let got = problems(&format!("[classes]\nnames = {names}\n"));
+        assert_eq!(got.len(), 1, "{got:#?}");
+        assert!(got[0].starts_with("t.toml:2:1: classes.names: ") && got[0].contains(needle), "{got:#?}");
+    }
+}
+
+#[test]
 fn show_renders_the_effective_config_with_origins_and_parses_back() {
     let r = load(&Layers {
         file: Some(("t.toml".into(), "[grid]\nrows = 4\n".into())),
@@ -244,7 +289,8 @@ fn show_renders_the_effective_config_with_origins_and_parses_back() {
     let text = r.render();
     assert!(text.contains("rows = 4  # t.toml:2:1\n"), "{text}");
     assert!(text.contains("cols = 5  # environment TESSERA_GRID__COLS\n"), "{text}");
-    assert!(text.contains("[cost.class_weights]\nvehicle = 1.0  # default\n"), "{text}");
+    assert!(text.contains("[cost.class_weights]\n"), "{text}");
+    assert!(text.contains("names = [\"vehicle\", \"pedestrian\", \"cyclist\"]  # default\n"), "{text}");
     // In the order of the defaults file.
     let keys = |t: &str| -> Vec<String> {
         t.lines()

@@ -1,4 +1,5 @@
-//! Identifiers and the small closed vocabularies (actor classes, high-level actions).
+//! Identifiers and the small closed vocabularies (high-level actions; the actor classes are
+//! configured: [`crate::classes`]).
 //!
 //! Codes are stable: they are written into shared-memory messages and Parquet files
 //! (`schemas/`), so a variant's code never changes once released.
@@ -156,18 +157,6 @@ macro_rules! vocabulary {
 }
 
 vocabulary!(
-    /// The class of an actor (the paper's multi-class setting: vehicles, pedestrians, cyclists).
-    ActorClass, "actor class", {
-        /// Cars, trucks, buses.
-        Vehicle = 0 => "vehicle",
-        /// People on foot.
-        Pedestrian = 1 => "pedestrian",
-        /// People on bicycles.
-        Cyclist = 2 => "cyclist",
-    }
-);
-
-vocabulary!(
     /// The high-level action of an actor over the prediction horizon (the paper's Table 1
     /// breakdown, plus U-turns).
     Action, "action", {
@@ -197,16 +186,12 @@ mod tests {
 
     #[test]
     fn codes_round_trip_and_unknown_codes_are_errors() {
-        for c in ActorClass::ALL {
-            assert_eq!(ActorClass::from_code(c.code() as u32).unwrap(), *c);
-        }
         for a in Action::ALL {
             assert_eq!(Action::from_code(a.code() as u32).unwrap(), *a);
         }
-        let err = ActorClass::from_code(3).unwrap_err();
-        assert_eq!(err.max, 2);
-        assert!(err.to_string().contains("actor class"), "{err}");
-        assert!(Action::from_code(5).is_err());
+        let err = Action::from_code(5).unwrap_err();
+        assert_eq!(err.max, 4);
+        assert!(err.to_string().contains("action"), "{err}");
     }
 
     #[test]

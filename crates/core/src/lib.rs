@@ -18,6 +18,7 @@
 //! names the offending input and reports its [`Domain`] so callers can route user mistakes
 //! differently from internal bugs.
 
+pub mod classes;
 pub mod cost;
 pub mod entropy;
 pub mod error;
@@ -26,8 +27,9 @@ pub mod ids;
 pub mod rng;
 pub mod time;
 
-pub use cost::{Budget, CostModel, CostModelError, LabelCount};
+pub use classes::{ClassId, ClassVocabulary, MAX_CLASSES, VocabularyError, VocabularyMismatch};
+pub use cost::{Budget, ClassWeights, CostModel, CostModelError, LabelCount};
 pub use entropy::{MixtureError, ProbabilityError};
 pub use error::{Domain, ErrorDomain};
 pub use geometry::{BoxError, Extent, ExtentError, Grid, GridError, Rect, RegionId, RotatedBox};
-pub use ids::{Action, ActorClass, BatchId, BatchIdError, LogId, SceneId, UnknownCode};
+pub use ids::{Action, BatchId, BatchIdError, LogId, SceneId, UnknownCode};

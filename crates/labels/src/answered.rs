@@ -43,11 +43,24 @@ pub struct IngestOptions {
     pub region_margin_m: f64,
     /// Requested regions the file lists no label for were inspected and hold no actor.
     pub unlisted_empty: bool,
+    /// The class vocabulary (`[classes] names`): a returned class must be one of its names
+    /// (or, in JSONL, codes; in a version-1 Parquet file, a code of the default three).
+    pub classes: tessera_core::ClassVocabulary,
+}
+
+impl IngestOptions {
+    /// The defaults: [`DEFAULT_REGION_MARGIN_M`], unlisted regions not empty, the default
+    /// three classes.
+    pub const DEFAULT: IngestOptions = IngestOptions {
+        region_margin_m: DEFAULT_REGION_MARGIN_M,
+        unlisted_empty: false,
+        classes: tessera_core::ClassVocabulary::DEFAULT,
+    };
 }
 
 impl Default for IngestOptions {
     fn default() -> Self {
-        Self { region_margin_m: DEFAULT_REGION_MARGIN_M, unlisted_empty: false }
+        Self::DEFAULT
     }
 }
 

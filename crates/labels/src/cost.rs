@@ -20,7 +20,7 @@
 
 use std::collections::{BTreeMap, HashSet};
 
-use tessera_core::{ActorClass, CostModel, LabelCount, RegionId};
+use tessera_core::{ClassId, CostModel, LabelCount, RegionId};
 
 use crate::ingest::Returned;
 use crate::request::Request;
@@ -76,7 +76,7 @@ pub struct TrueCost {
 /// The true cost of `returned` for `request`. See the module docs.
 pub fn true_cost(request: &Request, returned: &Returned, cm: &CostModel, prior: &PriorLabels) -> TrueCost {
     // Each actor's first (lowest-index) region: rows are in (scene, region, track) order.
-    let mut first: BTreeMap<(u64, u64), (RegionId, ActorClass)> = BTreeMap::new();
+    let mut first: BTreeMap<(u64, u64), (RegionId, ClassId)> = BTreeMap::new();
     for r in &returned.rows {
         let region = r.region.expect("validated returned labels name their region");
         first.entry((r.scene_id, r.track_id)).or_insert((region, r.class));

@@ -89,8 +89,12 @@ impl GroundTruth {
 
     /// Reads every visible `*.parquet` file of `dir` (the `labels` table, as `tessera sim`
     /// writes to `OUT/labels/`) and its coverage declarations, keeping only the scenes in
-    /// `only` when given.
-    pub fn read_dir(dir: &Path, only: Option<&BTreeSet<u64>>) -> Result<Self, GroundTruthError> {
+    /// `only` when given; classes become ids of `classes` (a class not in it is an error).
+    pub fn read_dir(
+        dir: &Path,
+        only: Option<&BTreeSet<u64>>,
+        classes: &tessera_core::ClassVocabulary,
+    ) -> Result<Self, GroundTruthError> {
         if !dir.is_dir() {
             return Err(GroundTruthError::Missing(dir.to_owned()));
         }
@@ -104,7 +108,7 @@ impl GroundTruth {
         for path in files {
             let mut seen = BTreeSet::new();
             for batch in read_parquet(&path)? {
-                let rows = LabelRow::from_batch(&batch)
+                let rows = LabelRow::from_batch(&batch, classes)
                     .map_err(|source| GroundTruthError::Row { path: path.clone(), source })?;
                 for r in rows {
                     if only.is_some_and(|o| !o.contains(&r.scene_id)) {

@@ -29,7 +29,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use tessera_core::{BatchId, BatchIdError, CostModel, Domain, ErrorDomain, RegionId};
+use tessera_core::{BatchId, BatchIdError, ClassVocabulary, CostModel, Domain, ErrorDomain, RegionId};
 use tessera_schema::Table;
 use tessera_store::tables::{
     LABELS_SUBDIR, LedgerEntry, labels_file, ledger_batch, ledger_file, read_labels, read_ledger,
@@ -123,6 +123,9 @@ pub enum LedgerError {
     /// A ledger or labels file could not be read (missing column, wrong type, invalid row…).
     #[error("reading the ledger: {0}")]
     Read(#[from] TableReadError),
+    /// The returned labels' class vocabulary is not the ledger's.
+    #[error(transparent)]
+    Classes(#[from] tessera_core::VocabularyMismatch),
     /// A ledger or labels file could not be written.
     #[error("writing the ledger: {0}")]
     Write(#[from] StoreError),
@@ -192,6 +195,7 @@ pub fn now_us() -> i64 {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LedgerDir {
     dir: PathBuf,
+    classes: ClassVocabulary,
 }
 
 impl LedgerDir {
@@ -215,7 +219,15 @@ impl LedgerDir {
                 removed += 1;
             }
         }
-        Ok((Self { dir }, removed))
+        Ok((Self { dir, classes: ClassVocabulary::default() }, removed))
+    }
+
+    /// This directory with its labels' classes ids of `classes` (default: the default
+    /// three): the stored labels name their classes, read back as ids of `classes`, and a
+    /// batch returned under another vocabulary is refused.
+    pub fn with_classes(mut self, classes: ClassVocabulary) -> Self {
+        self.classes = classes;
+        self
     }
 
     /// The directory.
@@ -240,7 +252,7 @@ impl LedgerDir {
             let labels = self.dir.join(LABELS_SUBDIR).join(file.path.file_name().expect("named"));
             state.entries.extend(file.entries);
             if labels.exists() {
-                state.labels.extend(read_labels(&labels)?);
+                state.labels.extend(read_labels(&labels, &self.classes)?);
             }
         }
         Ok(state)
@@ -262,6 +274,11 @@ impl LedgerDir {
             let returned = returned.batch_id.clone();
             return Err(LedgerError::BatchMismatch { request: batch_id.clone(), returned });
         }
+        returned.classes.agree(
+            "the returned labels",
+            &self.classes,
+            &format!("ledger {}", self.dir.display()),
+        )?;
         let (ledger, labels) = (self.ledger_path(batch_id), self.labels_path(batch_id));
         if ledger.exists() {
             self.verify(request, returned, &ledger, &labels)?;
@@ -294,7 +311,7 @@ impl LedgerDir {
                 source,
             })?;
         }
-        let mut b = LabelsBuilder::new();
+        let mut b = LabelsBuilder::new(self.classes);
         returned.rows.iter().for_each(|r| b.push(r));
         let mut f = ParquetFile::create(Table::Labels, &labels, WriteOptions::default())?;
         f.write(&b.finish()?)?;
@@ -333,7 +350,7 @@ impl LedgerDir {
         {
             return Err(conflict(format!("row {i}: stored {s:?}, now {e:?}")));
         }
-        let stored_labels = if labels.exists() { read_labels(labels)? } else { Vec::new() };
+        let stored_labels = if labels.exists() { read_labels(labels, &self.classes)? } else { Vec::new() };
         if stored_labels != returned.rows {
             let n = stored_labels.iter().zip(&returned.rows).take_while(|(a, b)| a == b).count();
             return Err(conflict(format!(

@@ -8,8 +8,8 @@
 //! matched ground-truth actor, in the same frame) exists only for true positives and is used
 //! only where the actor is labeled.
 
-use tessera_core::{Action, ActorClass};
-use tessera_sim::{PAST_STEPS, SimDetection, SimMap, SimScene};
+use tessera_core::Action;
+use tessera_sim::{PAST_STEPS, SimClass, SimDetection, SimMap, SimScene};
 
 use crate::LearnError;
 
@@ -93,7 +93,7 @@ fn features(scene: &SimScene, d: &SimDetection, f: &Frame) -> [f32; FEATURES] {
         put(x / 10.0);
         put(y / 10.0);
     }
-    for &c in ActorClass::ALL {
+    for &c in SimClass::ALL {
         put(f32::from(d.class == c));
     }
     put(d.score);

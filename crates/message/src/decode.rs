@@ -8,7 +8,9 @@
 //! the same check for any other consumer.
 
 use tessera_core::entropy::{check_mixture, check_probability};
-use tessera_core::{ActorClass, BoxError, Extent, ExtentError, MixtureError, ProbabilityError, RotatedBox};
+use tessera_core::{
+    BoxError, ClassId, ClassVocabulary, Extent, ExtentError, MixtureError, ProbabilityError, RotatedBox,
+};
 use tessera_core::{Domain, ErrorDomain, UnknownCode};
 
 use crate::header::{
@@ -130,6 +132,20 @@ pub enum DecodeErrorKind {
     /// The payload does not start on a 4-byte boundary.
     #[error("payload is not 4-byte aligned")]
     Misaligned,
+    /// The message's class count (`anchor_classes`) is not the receiver's vocabulary size
+    /// (from [`decode_for`]): the model and the configuration `[classes] names` disagree.
+    #[error(
+        "the message has {found} anchor classes, the configured class vocabulary has {expected} {vocabulary} \
+         (set [classes] names to the model's classes)"
+    )]
+    ClassCount {
+        /// `anchor_classes` of the message.
+        found: u16,
+        /// Size of the receiver's vocabulary.
+        expected: usize,
+        /// The receiver's vocabulary.
+        vocabulary: ClassVocabulary,
+    },
     /// A detection record is invalid.
     #[error("detection {index}: {problem}")]
     Detection {
@@ -273,10 +289,12 @@ impl<'a> DetectionView<'a> {
     pub fn det_id(&self) -> u32 {
         word(self.rec, 0)
     }
-    /// Class (validated by [`decode`]).
+    /// Class: an index into the vocabulary, below the message's `anchor_classes` (validated
+    /// by [`decode`]).
     #[inline]
-    pub fn class(&self) -> ActorClass {
-        ActorClass::from_code(word(self.rec, 1)).unwrap_or(ActorClass::Vehicle)
+    pub fn class(&self) -> ClassId {
+        ClassId::from_index(word(self.rec, 1) as usize)
+            .unwrap_or(ClassId::from_index(0).expect("0 is a class"))
     }
     /// Confidence.
     #[inline]
@@ -316,11 +334,15 @@ impl<'a> DetectionView<'a> {
         }
     }
 
-    fn check(&self, index: u32) -> Result<(), DetectionProblem> {
+    fn check(&self, index: u32, classes: u16) -> Result<(), DetectionProblem> {
         if self.det_id() != index {
             return Err(DetectionProblem::IdMismatch { found: self.det_id() });
         }
-        ActorClass::from_code(word(self.rec, 1))?;
+        let code = word(self.rec, 1);
+        if code >= classes as u32 {
+            let max = classes as u32 - 1;
+            return Err(DetectionProblem::Class(UnknownCode { vocabulary: "actor class", code, max }));
+        }
         let score = self.score();
         if !(0.0..=1.0).contains(&score) {
             return Err(DetectionProblem::Score(score));
@@ -345,7 +367,33 @@ fn f32s(bytes: &[u8]) -> &[f32] {
     mid
 }
 
-/// Validates a message and returns a view of it.
+/// Validates a message and returns a view of it, for a receiver of the class vocabulary
+/// `classes`: [`decode`], and the message's class count must be `classes.len()`
+/// ([`DecodeErrorKind::ClassCount`] otherwise). What the aggregator calls.
+pub fn decode_for<'a>(
+    header: &'a PredictionHeader,
+    payload: &'a [u8],
+    classes: &ClassVocabulary,
+) -> Result<SceneView<'a>, DecodeError> {
+    let view = decode(header, payload)?;
+    if view.dims.anchor_classes as usize != classes.len() {
+        return Err(DecodeError {
+            scene_id: header.scene_id,
+            worker_id: header.worker_id,
+            sequence: header.sequence,
+            kind: DecodeErrorKind::ClassCount {
+                found: view.dims.anchor_classes,
+                expected: classes.len(),
+                vocabulary: *classes,
+            },
+        });
+    }
+    Ok(view)
+}
+
+/// Validates a message on its own terms and returns a view of it: any class count in
+/// `1..=MAX_CLASSES`, every detection's class below it. Whether the count is the receiver's
+/// is [`decode_for`]'s check (workers forwarding logs do not know the vocabulary).
 pub fn decode<'a>(header: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneView<'a>, DecodeError> {
     let fail = |kind| DecodeError {
         scene_id: header.scene_id,
@@ -391,12 +439,11 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
         h.extent_y_min as f64,
         h.extent_y_max as f64,
     )?;
-    let classes = ActorClass::COUNT as u64;
     dim(
         "anchor_classes",
         h.anchor_classes as u64,
-        h.anchor_classes as u64 == classes,
-        "must be 3 (vehicle, pedestrian, cyclist)",
+        (1..=tessera_core::MAX_CLASSES as u64).contains(&(h.anchor_classes as u64)),
+        "must be 1 to 16 (tessera_core::MAX_CLASSES)",
     )?;
     dim("anchor_rows", h.anchor_rows as u64, h.anchor_rows > 0, "must be positive")?;
     dim("anchor_cols", h.anchor_cols as u64, h.anchor_cols > 0, "must be positive")?;
@@ -477,7 +524,7 @@ fn decode_inner<'a>(h: &'a PredictionHeader, payload: &'a [u8]) -> Result<SceneV
     let bytes = |s: Section| &payload[s.offset..s.end()];
     let detections = Detections { bytes: bytes(placed[1]), k: dims.mixture_modes as usize };
     for (i, d) in detections.iter().enumerate() {
-        d.check(i as u32).map_err(|problem| K::Detection { index: i as u32, problem })?;
+        d.check(i as u32, h.anchor_classes).map_err(|problem| K::Detection { index: i as u32, problem })?;
     }
     let det_embeddings = f32s(bytes(placed[2]));
     let scene_embedding = f32s(bytes(placed[3]));

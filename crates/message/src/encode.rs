@@ -1,7 +1,7 @@
 //! Writing a message in place, into any byte buffer (a loaned shared-memory sample, a
 //! `Vec`, a memory-mapped log).
 
-use tessera_core::{ActorClass, Extent, LogId, RotatedBox, SceneId};
+use tessera_core::{ClassId, Extent, LogId, RotatedBox, SceneId};
 
 use crate::header::{FLAG_DET_EMBEDDINGS, MAGIC, MODEL_VERSION_LEN, PredictionHeader, SCHEMA_VERSION};
 use crate::key::SceneKey;
@@ -30,7 +30,7 @@ pub struct SceneMeta {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Detection {
     /// Predicted class.
-    pub class: ActorClass,
+    pub class: ClassId,
     /// Confidence in `[0, 1]`.
     pub score: f32,
     /// Box.

@@ -8,7 +8,8 @@ pub const DETECTION_FIXED_SIZE: usize = 36;
 /// The sizes that determine a message's layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct SceneDims {
-    /// Anchor-map classes (C); Tessera's tables expect 3 (vehicle, pedestrian, cyclist).
+    /// Anchor-map classes (C): the size of the class vocabulary (`[classes] names`; the
+    /// default, the simulator's, has 3).
     pub anchor_classes: u16,
     /// Anchor rows (R, along y).
     pub anchor_rows: u16,

@@ -26,7 +26,7 @@ mod layout;
 pub mod log;
 
 pub use decode::{
-    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, decode,
+    DecodeError, DecodeErrorKind, DetectionProblem, DetectionView, Detections, SceneView, decode, decode_for,
 };
 pub use encode::{
     Detection, EncodeError, OwnedMessage, SceneEncoder, SceneMeta, header_for, header_with_key,

@@ -2,7 +2,7 @@
 //! byte-flipped messages (no panic, a typed error each time a byte matters).
 
 use proptest::prelude::*;
-use tessera_core::{ActorClass, Extent, LogId, RotatedBox, SceneId};
+use tessera_core::{ClassId, Extent, LogId, RotatedBox, SceneId};
 use tessera_message::*;
 
 fn spec() -> serde_json::Value {
@@ -42,7 +42,7 @@ fn detection(i: u32, k: usize) -> Detection {
     let mut w = vec![0.5 / (k as f32 - 1.0).max(1.0); k];
     w[0] = if k == 1 { 1.0 } else { 0.5 };
     Detection {
-        class: ActorClass::ALL[i as usize % 3],
+        class: ClassId::from_index(i as usize % 3).unwrap(),
         score: 0.25 + (i % 3) as f32 * 0.25,
         bbox: RotatedBox::new(i as f32 - 40.0, 10.0 - i as f32 * 0.3, 4.5, 1.9, i as f32 * 0.1).unwrap(),
         predicted_loss: i as f32 * 0.01,

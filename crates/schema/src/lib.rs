@@ -80,11 +80,13 @@ impl Table {
 
     /// The schema version the Rust side writes. `scenes`, `batches` and `manifest` are at 2
     /// (the scene key; `scenes` also the content hash): their readers read version-1 files,
-    /// whose rows have no key.
+    /// whose rows have no key. `regions`, `detections` and `labels` are at 2 (the class
+    /// vocabulary: classes by name, per-class entropies as one list): their readers read
+    /// version-1 files, whose classes are codes of the default three.
     pub fn version(self) -> u32 {
         match self {
-            Table::Scenes | Table::Batches | Table::Manifest => 2,
-            _ => 1,
+            Table::Ledger => 1,
+            _ => 2,
         }
     }
 
@@ -162,7 +164,7 @@ mod tests {
     #[test]
     fn metadata_carries_version_descriptions_and_units() {
         let s = Table::Regions.schema();
-        assert_eq!(s.metadata()[VERSION_KEY], "1");
+        assert_eq!(s.metadata()[VERSION_KEY], "2");
         assert_eq!(s.metadata()[TABLE_KEY], "regions");
         let f = s.field_with_name("det_entropy").unwrap();
         assert_eq!(f.metadata()["unit"], "nat");

@@ -82,9 +82,7 @@ pub fn fields(table: Table) -> Vec<Field> {
             region(),
             vec![
                 req("det_entropy", Float32),
-                req("det_entropy_vehicle", Float32),
-                req("det_entropy_pedestrian", Float32),
-                req("det_entropy_cyclist", Float32),
+                req("det_entropy_by_class", list_type(Float32)),
                 req("pred_entropy", Float32),
                 req("est_actors", UInt32),
                 req("est_cost", Float32),
@@ -93,7 +91,7 @@ pub fn fields(table: Table) -> Vec<Field> {
         ]),
         Table::Detections => cat(vec![
             scene_key(),
-            vec![req("det_id", UInt32), req("class", UInt8), req("score", Float32)],
+            vec![req("det_id", UInt32), req("class", Utf8), req("score", Float32)],
             rotated_box(),
             vec![
                 req("pred_entropy", Float32),
@@ -111,7 +109,7 @@ pub fn fields(table: Table) -> Vec<Field> {
                 opt("region_row", UInt16),
                 opt("region_col", UInt16),
                 req("track_id", UInt64),
-                req("class", UInt8),
+                req("class", Utf8),
             ],
             rotated_box(),
             vec![

@@ -5,14 +5,14 @@
 
 use tessera_core::entropy::reference::{binary_entropy, categorical_entropy};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, CostModel, Grid, RegionId};
+use tessera_core::{CostModel, Grid, RegionId};
 use tessera_message::SceneView;
 
 /// Region sums in f64, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceScores {
     /// Σ H_D per region, per class.
-    pub det_entropy_by_class: [Vec<f64>; ActorClass::COUNT],
+    pub det_entropy_by_class: Vec<Vec<f64>>,
     /// Σ H_P of touching detections.
     pub pred_entropy: Vec<f64>,
     /// Touching detections.
@@ -32,7 +32,7 @@ pub fn score(view: &SceneView<'_>, shape: GridShape, cost: &CostModel) -> Refere
     let grid = Grid::new(view.extent, shape);
     let n = grid.len();
     let mut s = ReferenceScores {
-        det_entropy_by_class: std::array::from_fn(|_| vec![0.0; n]),
+        det_entropy_by_class: vec![vec![0.0; n]; view.dims.anchor_classes as usize],
         pred_entropy: vec![0.0; n],
         est_actors: vec![0; n],
         est_cost: vec![0.0; n],

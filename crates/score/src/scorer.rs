@@ -2,7 +2,7 @@
 
 use tessera_core::entropy::{binary_entropy_add_into, categorical_entropies_unchecked};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, CostModel, Grid, ProbabilityError, RegionId};
+use tessera_core::{CostModel, Grid, ProbabilityError, RegionId};
 use tessera_message::SceneView;
 
 /// Why a scene could not be scored.
@@ -56,8 +56,9 @@ pub struct DetectionScore {
 pub struct SceneScores {
     /// The grid over the scene's extent.
     pub grid: Grid,
-    /// Σ H_D per region, per anchor class.
-    pub det_entropy_by_class: [Vec<f32>; ActorClass::COUNT],
+    /// Σ H_D per region, per anchor class: one vector per class of the message, in
+    /// vocabulary order.
+    pub det_entropy_by_class: Vec<Vec<f32>>,
     /// Σ H_D per region, all classes.
     pub det_entropy: Vec<f32>,
     /// Σ H_P over detections touching the region.
@@ -95,9 +96,10 @@ impl SceneScores {
         }
     }
 
-    fn reset(&mut self, grid: Grid) {
+    fn reset(&mut self, grid: Grid, classes: usize) {
         let n = grid.len();
         self.grid = grid;
+        self.det_entropy_by_class.resize_with(classes, Vec::new);
         for v in self.det_entropy_by_class.iter_mut().chain([
             &mut self.det_entropy,
             &mut self.pred_entropy,
@@ -232,7 +234,7 @@ impl Scorer {
     /// Scores a scene into `out`, reusing its allocations.
     pub fn score_into(&mut self, view: &SceneView<'_>, out: &mut SceneScores) -> Result<(), ScoreError> {
         let grid = Grid::new(view.extent, self.shape);
-        out.reset(grid);
+        out.reset(grid, view.dims.anchor_classes as usize);
         self.anchors(view, out)?;
         self.detections(view, out);
         Ok(())

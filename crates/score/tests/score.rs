@@ -3,7 +3,7 @@
 use proptest::prelude::*;
 use proptest::strategy::ValueTree;
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, CostModel, Extent, LogId, RotatedBox, SceneId};
+use tessera_core::{ClassId, CostModel, Extent, LogId, RotatedBox, SceneId};
 use tessera_message::{Detection, OwnedMessage, SceneDims, SceneMeta, decode};
 use tessera_score::{Scorer, reference};
 
@@ -50,7 +50,7 @@ fn arb_case() -> impl Strategy<Value = Case> {
                 .prop_map(|(c, score, x, y, l, wd, h, loss, raw)| {
                     let sum: f32 = raw.iter().sum();
                     Detection {
-                        class: ActorClass::ALL[c],
+                        class: ClassId::from_index(c).unwrap(),
                         score,
                         bbox: RotatedBox::new(x, y, l, wd, h).unwrap(),
                         predicted_loss: loss,

@@ -40,7 +40,7 @@ use std::time::Instant;
 use serde_json::Value;
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
-use tessera_core::{ActorClass, Budget, CostModel};
+use tessera_core::{Budget, ClassId, CostModel};
 use tessera_select::testing::{DetectionRow, RegionScores, SceneRows, write_dataset};
 use tessera_select::{
     Coarse, CoreSet, Criterion, Fine, ProgressEvent, RandomRegions, SceneRanking, SelectConfig,
@@ -62,9 +62,9 @@ fn scene(i: usize) -> SceneRows {
     let mut detections = Vec::with_capacity(n as usize);
     for _ in 0..n {
         let class = match r.below(20) {
-            0..=15 => ActorClass::Vehicle,
-            16..=18 => ActorClass::Pedestrian,
-            _ => ActorClass::Cyclist,
+            0..=15 => ClassId::from_index(0).unwrap(),
+            16..=18 => ClassId::from_index(1).unwrap(),
+            _ => ClassId::from_index(2).unwrap(),
         };
         let (row, col) = (r.below(SIDE as u64) as u32, r.below(SIDE as u64) as u32);
         let mut cells = vec![row * SIDE + col];

@@ -48,6 +48,13 @@ pub enum ReadError {
     /// A directory or file could not be listed, opened or decoded.
     #[error(transparent)]
     File(#[from] TableReadError),
+    /// A dataset's class vocabulary cannot be read, or two datasets combined have different
+    /// ones (the error names both).
+    #[error(transparent)]
+    Classes(#[from] tessera_store::DatasetClassesError),
+    /// Datasets combined by `--data A --data B` have different class vocabularies.
+    #[error(transparent)]
+    ClassesDiffer(#[from] tessera_core::VocabularyMismatch),
     /// The dataset directory itself does not exist (or is not a directory).
     #[error("dataset directory {dir} does not exist or is not a directory")]
     MissingDataDir {
@@ -257,6 +264,7 @@ impl ErrorDomain for ReadError {
     fn domain(&self) -> Domain {
         match self {
             ReadError::File(e) => e.domain(),
+            ReadError::Classes(e) => e.domain(),
             _ => Domain::User,
         }
     }

@@ -131,7 +131,9 @@ pub(crate) fn open_with_optional(
                     }
                     continue;
                 };
-                if !same_type(field.data_type(), expected) {
+                // Version-1 class columns are codes (uint8); `tessera_store::class_of` reads both.
+                let v1_class = column == "class" && *field.data_type() == DataType::UInt8;
+                if !same_type(field.data_type(), expected) && !v1_class {
                     return Err(ReadError::WrongType {
                         path: path.clone(),
                         column,

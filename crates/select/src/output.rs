@@ -7,7 +7,7 @@ use std::fmt;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
-use tessera_core::{ActorClass, CostModel, Grid, RegionId};
+use tessera_core::{CostModel, Grid, RegionId};
 use tessera_store::StoreError;
 use tessera_store::tables::{Batch, BatchFiles, BatchRow};
 
@@ -61,16 +61,15 @@ pub fn write_batch(batch: &Batch, dir: &Path, summary: &Summary) -> Result<Batch
 }
 
 /// Estimated actors of a selection, by class (each detection once).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ActorsByClass {
-    /// Vehicles.
-    pub vehicle: u64,
-    /// Pedestrians.
-    pub pedestrian: u64,
-    /// Cyclists.
-    pub cyclist: u64,
     /// All classes.
     pub total: u64,
+    /// By class name, every class of the pool's vocabulary (0 included); empty in summaries
+    /// written before the class vocabulary, which had `vehicle`, `pedestrian` and `cyclist`
+    /// fields beside `total` instead.
+    #[serde(default)]
+    pub by_class: std::collections::BTreeMap<String, u64>,
 }
 
 /// Pool size and exclusion, for the summary.
@@ -164,7 +163,8 @@ impl Summary {
         for p in &sel.picks {
             cells.entry(p.scene).or_default().push(p.cell);
         }
-        let mut actors = ActorsByClass::default();
+        let mut per_class = vec![0u64; pool.classes().len()];
+        let mut total = 0;
         let dets = pool.detections();
         let mut scenes_new = 0;
         for (&s, cs) in cells.iter_mut() {
@@ -177,15 +177,13 @@ impl Summary {
                 if !pool.labeled().detection(d)
                     && dets.cells_of(d).iter().any(|c| cs.binary_search(c).is_ok())
                 {
-                    match dets.class[d] {
-                        ActorClass::Vehicle => actors.vehicle += 1,
-                        ActorClass::Pedestrian => actors.pedestrian += 1,
-                        ActorClass::Cyclist => actors.cyclist += 1,
-                    }
-                    actors.total += 1;
+                    per_class[dets.class[d].index()] += 1;
+                    total += 1;
                 }
             }
         }
+        let by_class = pool.classes().names().map(str::to_owned).zip(per_class).collect();
+        let actors = ActorsByClass { total, by_class };
         let spend = sel.spend();
         Summary {
             batch_id: batch.batch_id.clone(),
@@ -261,11 +259,8 @@ impl fmt::Display for Summary {
             )?;
         }
         let a = &self.expected_actors;
-        writeln!(
-            f,
-            "  expected actors {} (vehicle {}, pedestrian {}, cyclist {})",
-            a.total, a.vehicle, a.pedestrian, a.cyclist
-        )?;
+        let by: Vec<String> = a.by_class.iter().map(|(c, n)| format!("{c} {n}")).collect();
+        writeln!(f, "  expected actors {} ({})", a.total, by.join(", "))?;
         writeln!(
             f,
             "  total score     {:.4}   candidates skipped (over budget) {}",

@@ -14,7 +14,7 @@
 use std::collections::HashMap;
 
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent};
+use tessera_core::{ClassId, ClassVocabulary, Extent};
 
 use crate::config::Criterion;
 
@@ -79,7 +79,7 @@ pub struct Detections {
     /// Scene `s` owns detections `scene_off[s]..scene_off[s + 1]`.
     pub scene_off: Vec<u32>,
     /// Class of each detection.
-    pub class: Vec<ActorClass>,
+    pub class: Vec<ClassId>,
     /// Detection `d` touches cells `cells[cell_off[d]..cell_off[d + 1]]` (ascending).
     pub cell_off: Vec<u32>,
     /// Row-major cell indices.
@@ -163,6 +163,7 @@ impl Labeled {
 pub struct Pool {
     pub(crate) model_version: String,
     pub(crate) datasets: Vec<std::path::PathBuf>,
+    pub(crate) classes: ClassVocabulary,
     pub(crate) grid: GridShape,
     pub(crate) scenes: Scenes,
     pub(crate) index: HashMap<u64, u32>,
@@ -183,6 +184,11 @@ impl Pool {
     /// pool built in memory).
     pub fn datasets(&self) -> &[std::path::PathBuf] {
         &self.datasets
+    }
+
+    /// The class vocabulary of the detections (every dataset combined has this one).
+    pub fn classes(&self) -> &ClassVocabulary {
+        &self.classes
     }
 
     /// The scene key of scene `s` (`""`: none).
@@ -306,7 +312,7 @@ pub struct SceneSpec {
     /// H·W region scores in row-major order, or `None` when the pool has no scores.
     pub scores: Option<Vec<f32>>,
     /// Detections: class and the cells touched (any order; deduplicated and sorted here).
-    pub detections: Vec<(ActorClass, Vec<u32>)>,
+    pub detections: Vec<(ClassId, Vec<u32>)>,
     /// Embedding, when the pool has embeddings.
     pub embedding: Option<Vec<f32>>,
 }
@@ -317,6 +323,7 @@ pub struct PoolBuilder {
     model_version: String,
     grid: GridShape,
     criterion: Option<Criterion>,
+    classes: ClassVocabulary,
     scenes: Vec<SceneSpec>,
 }
 
@@ -324,7 +331,14 @@ impl PoolBuilder {
     /// An empty pool of `model_version` on `grid`; `criterion` names what the scores are
     /// (`None`: the pool has no region scores).
     pub fn new(model_version: &str, grid: GridShape, criterion: Option<Criterion>) -> Self {
-        Self { model_version: model_version.into(), grid, criterion, scenes: Vec::new() }
+        let classes = ClassVocabulary::default();
+        Self { model_version: model_version.into(), grid, criterion, classes, scenes: Vec::new() }
+    }
+
+    /// The class vocabulary of the detections (default: [`ClassVocabulary::default`]).
+    pub fn classes(&mut self, classes: ClassVocabulary) -> &mut Self {
+        self.classes = classes;
+        self
     }
 
     /// Adds a scene.
@@ -342,6 +356,7 @@ impl PoolBuilder {
         let mut pool = Pool {
             model_version: self.model_version,
             datasets: Vec::new(),
+            classes: self.classes,
             grid: self.grid,
             scenes: Scenes::default(),
             index: HashMap::new(),
@@ -373,6 +388,7 @@ impl PoolBuilder {
                 _ => panic!("scene {}: scores given for some scenes only", s.id),
             }
             for (class, mut cells) in s.detections {
+                assert!(class.index() < pool.classes.len(), "scene {}: {class} outside the vocabulary", s.id);
                 cells.sort_unstable();
                 cells.dedup();
                 assert!(cells.iter().all(|&c| (c as usize) < hw), "scene {}: cell outside grid", s.id);

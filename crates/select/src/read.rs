@@ -22,10 +22,10 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 
-use arrow_array::types::{Float32Type, TimestampMicrosecondType, UInt8Type, UInt16Type, UInt64Type};
+use arrow_array::types::{Float32Type, TimestampMicrosecondType, UInt16Type, UInt64Type};
 use arrow_array::{Array, ListArray, RecordBatch, StringArray};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent};
+use tessera_core::{ClassId, ClassVocabulary, Extent};
 use tessera_schema::Table;
 
 use crate::config::Criterion;
@@ -167,7 +167,9 @@ impl Pool {
             }
             None => return Err(ReadError::AmbiguousModel { available }),
         };
+        let classes = classes_of(data_dirs)?;
         let (mut pool, owner) = read_scenes(data_dirs, &model, needs.embeddings, progress)?;
+        pool.classes = classes;
         pool.dets = read_detections(data_dirs, &pool, &owner, progress)?;
         if let Some(criterion) = needs.scores {
             pool.scores = Some(read_regions(data_dirs, &pool, &owner, criterion, progress)?);
@@ -177,6 +179,18 @@ impl Pool {
         pool.datasets = data_dirs.to_vec();
         Ok(pool)
     }
+}
+
+/// The one class vocabulary of `data_dirs` (each dataset's `_tessera/classes.json`, the
+/// default three without it); datasets with different ones are refused, naming both.
+fn classes_of(data_dirs: &[PathBuf]) -> Result<ClassVocabulary, ReadError> {
+    let first = tessera_store::dataset_classes(&data_dirs[0])?;
+    for dir in &data_dirs[1..] {
+        let other = tessera_store::dataset_classes(dir)?;
+        let name = |d: &PathBuf| format!("dataset {}", d.display());
+        first.agree(&name(&data_dirs[0]), &other, &name(dir))?;
+    }
+    Ok(first)
 }
 
 #[derive(Default)]
@@ -424,6 +438,7 @@ fn merge_scenes(
     let pool = Pool {
         model_version: model.to_owned(),
         datasets: Vec::new(),
+        classes: ClassVocabulary::default(),
         grid,
         scenes,
         index,
@@ -466,7 +481,7 @@ impl<'p> SceneLookup<'p> {
 #[derive(Default)]
 struct DetChunk {
     scene: Vec<u32>,
-    class: Vec<ActorClass>,
+    class: Vec<ClassId>,
     cell_len: Vec<u32>,
     cells: Vec<u32>,
 }
@@ -483,7 +498,9 @@ fn read_detections(
     let hw = pool.hw() as u32;
     let chunks = files::scan("detections", &files, progress, DetChunk::default, |acc, o, b| {
         let id = column::<UInt64Type>(b, o, "scene_id")?;
-        let class = column::<UInt8Type>(b, o, "class")?;
+        let class = b
+            .column_by_name("class")
+            .ok_or_else(|| ReadError::MissingColumn { path: o.path.to_owned(), column: "class" })?;
         let list = b.column_by_name("cells").and_then(|a| a.as_any().downcast_ref::<ListArray>());
         let list =
             list.ok_or_else(|| ReadError::MissingColumn { path: o.path.to_owned(), column: "cells" })?;
@@ -503,8 +520,8 @@ fn read_detections(
                 continue; // another dataset's copy of the scene is read
             }
             acc.scene.push(s);
-            let c = ActorClass::from_code(class.value(i) as u32)
-                .map_err(|e| invalid(o, "class", i, e.to_string()))?;
+            let c =
+                tessera_store::class_of(class, i, &pool.classes).map_err(|e| invalid(o, "class", i, e))?;
             acc.class.push(c);
             let cells = &values.values()[offsets[i] as usize..offsets[i + 1] as usize];
             if cells.iter().any(|&c| c >= hw) || cells.windows(2).any(|w| w[0] >= w[1]) {

@@ -9,13 +9,13 @@ use std::sync::Arc;
 
 use arrow_array::builder::{Float32Builder, ListBuilder, UInt32Builder};
 use arrow_array::{
-    ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, TimestampMicrosecondArray, UInt8Array,
-    UInt16Array, UInt32Array, UInt64Array,
+    ArrayRef, Float32Array, Float64Array, RecordBatch, StringArray, TimestampMicrosecondArray, UInt16Array,
+    UInt32Array, UInt64Array,
 };
 use arrow_schema::{DataType, Field};
 use rayon::prelude::*;
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent, RegionId};
+use tessera_core::{ClassId, ClassVocabulary, Extent, RegionId};
 use tessera_schema::Table;
 use tessera_store::tables::{LedgerEntry, ledger_batch};
 use tessera_store::{ParquetFile, StoreError, WriteOptions, layout};
@@ -38,7 +38,7 @@ pub struct RegionScores {
 #[derive(Debug, Clone, PartialEq)]
 pub struct DetectionRow {
     /// Class.
-    pub class: ActorClass,
+    pub class: ClassId,
     /// Cells touched, ascending.
     pub cells: Vec<u32>,
 }
@@ -145,9 +145,20 @@ pub fn regions_batch(model: &str, grid: GridShape, scenes: &[SceneRows]) -> Resu
         arc(UInt16Array::from_iter_values((0..n).map(|i| ((i % hw) / w) as u16))),
         arc(UInt16Array::from_iter_values((0..n).map(|i| ((i % hw) % w) as u16))),
         f(|r| r.det),
-        f(|r| r.det),
-        f(|_| 0.0),
-        f(|_| 0.0),
+        {
+            // The default three classes: all of a region's detection entropy is the first's.
+            let mut by_class =
+                arrow_array::builder::ListBuilder::new(arrow_array::builder::Float32Builder::new())
+                    .with_field(std::sync::Arc::new(arrow_schema::Field::new_list_field(
+                        arrow_schema::DataType::Float32,
+                        false,
+                    )));
+            for r in all() {
+                by_class.values().append_slice(&[r.det, 0.0, 0.0]);
+                by_class.append(true);
+            }
+            arc(by_class.finish())
+        },
         f(|r| r.pred),
         arc(UInt32Array::from(est.clone())),
         arc(Float32Array::from_iter_values(est.iter().map(|&e| e as f32))),
@@ -172,7 +183,9 @@ pub fn detections_batch(model: &str, scenes: &[SceneRows]) -> Result<RecordBatch
         arc(UInt64Array::from_iter_values(dets().map(|(s, _)| s))),
         arc(StringArray::from_iter_values(std::iter::repeat_n(model, n))),
         arc(UInt32Array::from_iter_values(scenes.iter().flat_map(|s| 0..s.detections.len() as u32))),
-        arc(UInt8Array::from_iter_values(dets().map(|(_, d)| d.class.code()))),
+        arc(StringArray::from_iter_values(
+            dets().map(|(_, d)| ClassVocabulary::DEFAULT.name(d.class).to_owned()),
+        )),
         arc(Float32Array::from(vec![0.9f32; n])),
         zeros(),
         zeros(),

@@ -3,8 +3,9 @@
 //! ([`crate::detector`]) and the embedding ([`crate::embedding`]) all read, kept apart so
 //! that none of them imports another through it.
 
+use crate::SimClass;
 use serde::Serialize;
-use tessera_core::{Action, ActorClass, RotatedBox};
+use tessera_core::{Action, RotatedBox};
 
 use crate::streets::SimContext;
 
@@ -27,7 +28,7 @@ pub struct SimActor {
     /// ([`TRACK_IDS_PER_SCENE`](crate::TRACK_IDS_PER_SCENE)); unique for scene indices below 2⁵².
     pub track_id: u64,
     /// The class.
-    pub class: ActorClass,
+    pub class: SimClass,
     /// The true box (ego frame).
     pub bbox: RotatedBox,
     /// The action over the prediction horizon.

@@ -18,7 +18,8 @@
 //! The peak is the model's confidence: near 1 for near, well-seen actors, near 0.5 (maximum
 //! binary entropy) for far, sparse, occluded ones and at false positives and clutter.
 
-use tessera_core::{ActorClass, Extent, RotatedBox};
+use crate::SimClass;
+use tessera_core::{Extent, RotatedBox};
 
 use crate::rng::SimRng;
 
@@ -57,7 +58,7 @@ pub(crate) struct Blob {
 }
 
 impl Blob {
-    pub fn new(b: &RotatedBox, class: ActorClass, peak: f32, blur: f32) -> Self {
+    pub fn new(b: &RotatedBox, class: SimClass, peak: f32, blur: f32) -> Self {
         let (sin, cos) = b.heading().sin_cos();
         Self {
             x: b.x(),
@@ -68,7 +69,7 @@ impl Blob {
             core_w: 0.45 * b.width(),
             blur: blur.max(0.05),
             peak: peak.clamp(0.0, 1.0),
-            class: class.code(),
+            class: class.id().code(),
         }
     }
 }
@@ -105,7 +106,7 @@ impl AnchorPlan {
 
     pub fn fill(&self, out: &mut [f32]) -> Result<(), AnchorMapError> {
         let plane = self.rows * self.cols;
-        let expected = ActorClass::COUNT * plane;
+        let expected = SimClass::COUNT * plane;
         if out.len() != expected {
             return Err(AnchorMapError::LengthMismatch { expected, got: out.len() });
         }
@@ -171,7 +172,7 @@ mod tests {
     #[test]
     fn background_is_small_and_blobs_are_local() {
         let b = RotatedBox::new(10.25, -20.25, 4.5, 1.9, 0.3).unwrap();
-        let p = plan(vec![Blob::new(&b, ActorClass::Vehicle, 0.9, 0.4)]);
+        let p = plan(vec![Blob::new(&b, SimClass::Vehicle, 0.9, 0.4)]);
         let mut out = vec![0.0; 120_000];
         p.fill(&mut out).unwrap();
         assert!(out.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
@@ -197,8 +198,8 @@ mod tests {
         let b = RotatedBox::new(49.9, 49.9, 12.0, 2.5, 0.7).unwrap();
         let c = RotatedBox::new(-80.0, 0.0, 4.0, 2.0, 0.0).unwrap();
         let p = plan(vec![
-            Blob::new(&b, ActorClass::Cyclist, 0.5, 2.0),
-            Blob::new(&c, ActorClass::Vehicle, 0.5, 1.0),
+            Blob::new(&b, SimClass::Cyclist, 0.5, 2.0),
+            Blob::new(&c, SimClass::Vehicle, 0.5, 1.0),
         ]);
         let mut out = vec![0.0; 120_000];
         p.fill(&mut out).unwrap();

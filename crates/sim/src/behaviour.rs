@@ -17,8 +17,9 @@
 //! step before the horizon ends: the last segment of a left turn points 90° left of the
 //! initial heading, exactly.
 
+use crate::SimClass;
 use std::f32::consts::{FRAC_PI_2, PI};
-use tessera_core::{Action, ActorClass};
+use tessera_core::Action;
 
 use crate::config::SimConfig;
 use crate::rng::SimRng;
@@ -99,19 +100,19 @@ impl Behaviour {
     }
 
     /// The action distribution of a class in a layout.
-    pub fn actions(&self, class: ActorClass, layout: SimLayout) -> &[f64; 5] {
+    pub fn actions(&self, class: SimClass, layout: SimLayout) -> &[f64; 5] {
         match class {
-            ActorClass::Vehicle => &self.vehicle[layout.index()],
-            ActorClass::Pedestrian => &self.pedestrian,
-            ActorClass::Cyclist => &self.cyclist,
+            SimClass::Vehicle => &self.vehicle[layout.index()],
+            SimClass::Pedestrian => &self.pedestrian,
+            SimClass::Cyclist => &self.cyclist,
         }
     }
 }
 
 /// Box size `(length, width)` in metres: cars, vans and trucks/buses; people; bicycles.
-pub(crate) fn size(class: ActorClass, context: SimContext, rng: &mut SimRng) -> (f32, f32) {
+pub(crate) fn size(class: SimClass, context: SimContext, rng: &mut SimRng) -> (f32, f32) {
     let (l, w) = match class {
-        ActorClass::Vehicle => {
+        SimClass::Vehicle => {
             let kind = if context == SimContext::ParkingSlot {
                 rng.categorical(&[0.85, 0.15])
             } else {
@@ -123,26 +124,26 @@ pub(crate) fn size(class: ActorClass, context: SimContext, rng: &mut SimRng) -> 
                 _ => (rng.range(8.0, 12.5), rng.gaussian(2.5, 0.06)),
             }
         }
-        ActorClass::Pedestrian => (rng.gaussian(0.72, 0.1), rng.gaussian(0.7, 0.1)),
-        ActorClass::Cyclist => (rng.gaussian(1.8, 0.1), rng.gaussian(0.7, 0.08)),
+        SimClass::Pedestrian => (rng.gaussian(0.72, 0.1), rng.gaussian(0.7, 0.1)),
+        SimClass::Cyclist => (rng.gaussian(1.8, 0.1), rng.gaussian(0.7, 0.08)),
     };
     (l.max(0.3) as f32, w.max(0.3) as f32)
 }
 
 /// Speed (m/s) for an action; 0 for stationary.
-pub(crate) fn speed(class: ActorClass, action: Action, context: SimContext, rng: &mut SimRng) -> f32 {
+pub(crate) fn speed(class: SimClass, action: Action, context: SimContext, rng: &mut SimRng) -> f32 {
     let v = match (class, action) {
         (_, Action::Stationary) => 0.0,
-        (ActorClass::Vehicle, Action::Straight) => match context {
+        (SimClass::Vehicle, Action::Straight) => match context {
             SimContext::LotAisle => rng.range(1.5, 4.0),
             SimContext::Junction => rng.range(4.0, 12.0),
             _ => rng.range(6.0, 15.0),
         },
-        (ActorClass::Vehicle, Action::Left | Action::Right) => rng.range(3.5, 8.0),
-        (ActorClass::Vehicle, Action::UTurn) => rng.range(4.5, 7.0),
-        (ActorClass::Pedestrian, _) => rng.range(0.8, 1.8),
-        (ActorClass::Cyclist, Action::Straight) => rng.range(3.0, 7.0),
-        (ActorClass::Cyclist, _) => rng.range(2.5, 5.0),
+        (SimClass::Vehicle, Action::Left | Action::Right) => rng.range(3.5, 8.0),
+        (SimClass::Vehicle, Action::UTurn) => rng.range(4.5, 7.0),
+        (SimClass::Pedestrian, _) => rng.range(0.8, 1.8),
+        (SimClass::Cyclist, Action::Straight) => rng.range(3.0, 7.0),
+        (SimClass::Cyclist, _) => rng.range(2.5, 5.0),
     };
     v as f32
 }
@@ -152,7 +153,7 @@ pub(crate) fn trajectory(
     pose: Pose,
     speed: f32,
     action: Action,
-    class: ActorClass,
+    class: SimClass,
     (steps, step_s): (usize, f32),
     rng: &mut SimRng,
 ) -> Vec<[f32; 2]> {
@@ -161,9 +162,9 @@ pub(crate) fn trajectory(
     }
     let (angle, r_range): (f32, (f64, f64)) = match (action, class) {
         (Action::Straight, _) => (0.0, (1.0, 1.0)),
-        (Action::Left, ActorClass::Pedestrian) => (FRAC_PI_2, (0.6, 2.0)),
-        (Action::Right, ActorClass::Pedestrian) => (-FRAC_PI_2, (0.6, 2.0)),
-        (Action::UTurn, ActorClass::Pedestrian) => (PI, (0.3, 0.8)),
+        (Action::Left, SimClass::Pedestrian) => (FRAC_PI_2, (0.6, 2.0)),
+        (Action::Right, SimClass::Pedestrian) => (-FRAC_PI_2, (0.6, 2.0)),
+        (Action::UTurn, SimClass::Pedestrian) => (PI, (0.3, 0.8)),
         (Action::Left, _) => (FRAC_PI_2, (5.0, 12.0)),
         (Action::Right, _) => (-FRAC_PI_2, (5.0, 12.0)),
         (Action::UTurn, _) => (PI, (4.0, 6.0)),
@@ -206,55 +207,55 @@ fn path_point(d: f32, run: f32, radius: f32, angle: f32) -> [f32; 2] {
 
 /// The true behavioural ambiguity of an actor in `[0, 1]` before perception effects:
 /// parked cars are near-certain, U-turns are the most ambiguous.
-pub(crate) fn ambiguity_base(class: ActorClass, action: Action, context: SimContext) -> f32 {
+pub(crate) fn ambiguity_base(class: SimClass, action: Action, context: SimContext) -> f32 {
     use SimContext as C;
     match (class, action) {
-        (ActorClass::Vehicle, Action::Stationary) => match context {
+        (SimClass::Vehicle, Action::Stationary) => match context {
             C::Kerbside | C::ParkingSlot => 0.03,
             C::StopLine => 0.45,
             _ => 0.25,
         },
-        (ActorClass::Vehicle, Action::Straight) => match context {
+        (SimClass::Vehicle, Action::Straight) => match context {
             C::Junction => 0.5,
             C::LotAisle => 0.3,
             _ => 0.2,
         },
-        (ActorClass::Vehicle, Action::Left | Action::Right) => {
+        (SimClass::Vehicle, Action::Left | Action::Right) => {
             if context == C::Junction {
                 0.62
             } else {
                 0.52
             }
         }
-        (ActorClass::Vehicle, Action::UTurn) => 0.85,
-        (ActorClass::Pedestrian, Action::Stationary) => match context {
+        (SimClass::Vehicle, Action::UTurn) => 0.85,
+        (SimClass::Pedestrian, Action::Stationary) => match context {
             C::Crosswalk => 0.5,
             C::LotAisle => 0.2,
             _ => 0.15,
         },
-        (ActorClass::Pedestrian, Action::Straight) => match context {
+        (SimClass::Pedestrian, Action::Straight) => match context {
             C::Crosswalk => 0.45,
             C::LotAisle => 0.35,
             _ => 0.3,
         },
-        (ActorClass::Pedestrian, Action::Left | Action::Right) => 0.55,
-        (ActorClass::Pedestrian, Action::UTurn) => 0.7,
-        (ActorClass::Cyclist, Action::Stationary) => {
+        (SimClass::Pedestrian, Action::Left | Action::Right) => 0.55,
+        (SimClass::Pedestrian, Action::UTurn) => 0.7,
+        (SimClass::Cyclist, Action::Stationary) => {
             if context == C::StopLine {
                 0.45
             } else {
                 0.3
             }
         }
-        (ActorClass::Cyclist, Action::Straight) => {
+        (SimClass::Cyclist, Action::Straight) => {
             if context == C::Junction {
                 0.5
             } else {
                 0.3
             }
         }
-        (ActorClass::Cyclist, Action::Left | Action::Right) => 0.6,
-        (ActorClass::Cyclist, Action::UTurn) => 0.8,
+        (SimClass::Cyclist, Action::Left | Action::Right) => 0.6,
+        (SimClass::Cyclist, Action::UTurn) => 0.8,
     }
 }
 
@@ -272,7 +273,7 @@ mod tests {
         for l in SimLayout::ALL {
             let w = shares[l.index()] * b.lambda[l.index()] * CLASS_MIX[l.index()][0];
             total += w;
-            for (a, p) in b.actions(ActorClass::Vehicle, l).iter().enumerate() {
+            for (a, p) in b.actions(SimClass::Vehicle, l).iter().enumerate() {
                 pooled[a] += w * p;
             }
         }
@@ -280,8 +281,8 @@ mod tests {
             assert!((pooled[a] / total - t).abs() < 1e-9, "action {a}");
         }
         // Parking lots park more than straight roads.
-        let park = b.actions(ActorClass::Vehicle, SimLayout::ParkingLot)[0];
-        assert!(park > b.actions(ActorClass::Vehicle, SimLayout::StraightRoad)[0] + 0.2);
+        let park = b.actions(SimClass::Vehicle, SimLayout::ParkingLot)[0];
+        assert!(park > b.actions(SimClass::Vehicle, SimLayout::StraightRoad)[0] + 0.2);
         // Mean actors per scene over layouts is the configured mean.
         let mean: f64 = shares.iter().zip(b.lambda).map(|(s, l)| s * l).sum();
         assert!((mean - 20.0).abs() < 1e-9);
@@ -299,7 +300,7 @@ mod tests {
         ] {
             for _ in 0..50 {
                 let v = rng.range(3.0, 8.0) as f32;
-                let t = trajectory(pose, v, action, ActorClass::Vehicle, (6, 0.5), &mut rng);
+                let t = trajectory(pose, v, action, SimClass::Vehicle, (6, 0.5), &mut rng);
                 let [a, b] = [t[4], t[5]];
                 let h = (b[1] - a[1]).atan2(b[0] - a[0]);
                 let turned = crate::streets::wrap(h - pose.heading);
@@ -308,7 +309,7 @@ mod tests {
                 assert!((step - v * 0.5).abs() < 1e-3);
             }
         }
-        let still = trajectory(pose, 0.0, Action::Stationary, ActorClass::Vehicle, (6, 0.5), &mut rng);
+        let still = trajectory(pose, 0.0, Action::Stationary, SimClass::Vehicle, (6, 0.5), &mut rng);
         assert_eq!(still, vec![[1.0, 2.0]; 6]);
     }
 }

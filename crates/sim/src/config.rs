@@ -401,17 +401,17 @@ impl SimConfig {
     }
 
     /// The action shares configured for a class.
-    pub fn actions_of(&self, class: tessera_core::ActorClass) -> &ActionShares {
+    pub fn actions_of(&self, class: crate::SimClass) -> &ActionShares {
         match class {
-            tessera_core::ActorClass::Vehicle => &self.vehicle_actions,
-            tessera_core::ActorClass::Pedestrian => &self.pedestrian_actions,
-            tessera_core::ActorClass::Cyclist => &self.cyclist_actions,
+            crate::SimClass::Vehicle => &self.vehicle_actions,
+            crate::SimClass::Pedestrian => &self.pedestrian_actions,
+            crate::SimClass::Cyclist => &self.cyclist_actions,
         }
     }
 
     /// Values in one anchor map: `3 × anchor_rows × anchor_cols`.
     pub fn anchor_map_len(&self) -> usize {
-        tessera_core::ActorClass::COUNT * self.anchor_rows as usize * self.anchor_cols as usize
+        crate::SimClass::COUNT * self.anchor_rows as usize * self.anchor_cols as usize
     }
 }
 

@@ -12,8 +12,9 @@
 //! Misses (which actors get a detection at all) always follow the *true* confidence: they are
 //! the detector's errors, not its uncertainty.
 
+use crate::SimClass;
 use serde::Serialize;
-use tessera_core::{ActorClass, RotatedBox};
+use tessera_core::RotatedBox;
 
 use crate::actor::SimActor;
 use crate::anchors::Blob;
@@ -27,7 +28,7 @@ pub struct SimDetection {
     /// Per-scene id, `0..n`, in order of decreasing score.
     pub det_id: u32,
     /// The detected class (pedestrians and cyclists are sometimes confused when poorly seen).
-    pub class: ActorClass,
+    pub class: SimClass,
     /// Confidence in `(0, 1]`.
     pub score: f32,
     /// The box: the true box plus noise growing with distance and poor visibility (true
@@ -117,17 +118,17 @@ pub(crate) fn simulate(
             truth.mix(ctx.phantoms[rng.below(ctx.phantoms.len() as u64) as usize], iota)
         };
         blobs.push(Blob::new(&a.bbox, a.class, view.conf, view.blur));
-        if a.class != ActorClass::Vehicle {
+        if a.class != SimClass::Vehicle {
             let other =
-                if a.class == ActorClass::Pedestrian { ActorClass::Cyclist } else { ActorClass::Pedestrian };
+                if a.class == SimClass::Pedestrian { SimClass::Cyclist } else { SimClass::Pedestrian };
             blobs.push(Blob::new(&a.bbox, other, 1.2 * view.conf * (1.0 - view.conf), view.blur));
         }
         let q = truth.conf;
         if q < threshold {
             continue;
         }
-        let class = if a.class != ActorClass::Vehicle && rng.bernoulli((0.3 * (1.0 - q)) as f64) {
-            if a.class == ActorClass::Pedestrian { ActorClass::Cyclist } else { ActorClass::Pedestrian }
+        let class = if a.class != SimClass::Vehicle && rng.bernoulli((0.3 * (1.0 - q)) as f64) {
+            if a.class == SimClass::Pedestrian { SimClass::Cyclist } else { SimClass::Pedestrian }
         } else {
             a.class
         };
@@ -146,9 +147,9 @@ pub(crate) fn simulate(
         let mixture_weights = mixture(view.ambiguity, k, rng);
         let predicted_loss = loss(view.ambiguity, view.conf, rng);
         let features = [
-            f32::from(class == ActorClass::Vehicle),
-            f32::from(class == ActorClass::Pedestrian),
-            f32::from(class == ActorClass::Cyclist),
+            f32::from(class == SimClass::Vehicle),
+            f32::from(class == SimClass::Pedestrian),
+            f32::from(class == SimClass::Cyclist),
             view.conf,
             view.ambiguity,
             (a.lidar_points as f32 + 1.0).ln() / 8.0,
@@ -177,12 +178,12 @@ pub(crate) fn simulate(
     (dets, blobs)
 }
 
-fn random_box(cfg: &SimConfig, class: ActorClass, rng: &mut SimRng) -> RotatedBox {
+fn random_box(cfg: &SimConfig, class: SimClass, rng: &mut SimRng) -> RotatedBox {
     let r = cfg.extent.rect();
     let (l, w) = match class {
-        ActorClass::Vehicle => (rng.gaussian(4.5, 0.5).max(2.0), rng.gaussian(1.9, 0.2).max(1.0)),
-        ActorClass::Pedestrian => (rng.range(0.4, 1.0), rng.range(0.4, 1.0)),
-        ActorClass::Cyclist => (rng.range(1.4, 2.0), rng.range(0.5, 0.9)),
+        SimClass::Vehicle => (rng.gaussian(4.5, 0.5).max(2.0), rng.gaussian(1.9, 0.2).max(1.0)),
+        SimClass::Pedestrian => (rng.range(0.4, 1.0), rng.range(0.4, 1.0)),
+        SimClass::Cyclist => (rng.range(1.4, 2.0), rng.range(0.5, 0.9)),
     };
     RotatedBox::new(
         rng.range(r.x_min, r.x_max) as f32,
@@ -206,7 +207,7 @@ fn false_positives(
     let n = if cfg.false_positives_per_scene == 0.0 { 0 } else { rng.poisson(lambda) };
     let t = cfg.detection_threshold;
     for _ in 0..n {
-        let class = ActorClass::ALL[rng.categorical(&[0.5, 0.35, 0.15])];
+        let class = SimClass::ALL[rng.categorical(&[0.5, 0.35, 0.15])];
         let bbox = random_box(cfg, class, rng);
         let score = rng.range(t, (t + 0.35).min(0.99)) as f32;
         let ambiguity = rng.range(0.2, 0.9) as f32;
@@ -214,9 +215,9 @@ fn false_positives(
         let mixture_weights = mixture(ambiguity, cfg.mixture_modes as usize, rng);
         let predicted_loss = loss(ambiguity, score, rng) * 1.5;
         let features = [
-            f32::from(class == ActorClass::Vehicle),
-            f32::from(class == ActorClass::Pedestrian),
-            f32::from(class == ActorClass::Cyclist),
+            f32::from(class == SimClass::Vehicle),
+            f32::from(class == SimClass::Pedestrian),
+            f32::from(class == SimClass::Cyclist),
             score,
             ambiguity,
             rng.range(0.0, 0.5) as f32,
@@ -241,7 +242,7 @@ fn false_positives(
 fn clutter(cfg: &SimConfig, rng: &mut SimRng, blobs: &mut Vec<Blob>) {
     let n = if cfg.clutter_per_scene == 0.0 { 0 } else { rng.poisson(cfg.clutter_per_scene) };
     for _ in 0..n {
-        let class = ActorClass::ALL[rng.categorical(&[0.4, 0.4, 0.2])];
+        let class = SimClass::ALL[rng.categorical(&[0.4, 0.4, 0.2])];
         let bbox = random_box(cfg, class, rng);
         blobs.push(Blob::new(&bbox, class, rng.range(0.1, 0.45) as f32, 0.4));
     }

@@ -8,7 +8,8 @@
 //! per-scene noise (σ 0.1). Similar scenes are therefore near each other, and consecutive
 //! scenes of a log nearer still.
 
-use tessera_core::{Action, ActorClass};
+use crate::SimClass;
+use tessera_core::Action;
 
 use crate::actor::SimActor;
 use crate::rng::SimRng;
@@ -71,11 +72,10 @@ pub(crate) fn scene_embedding(
             }
             f[15] += a.distance_m / 50.0 / n;
         }
-        f[16] = actors
-            .iter()
-            .filter(|a| a.class == ActorClass::Vehicle && a.action == Action::Stationary)
-            .count() as f32
-            / n;
+        f[16] =
+            actors.iter().filter(|a| a.class == SimClass::Vehicle && a.action == Action::Stationary).count()
+                as f32
+                / n;
     }
     let mut e = projection.project(&f, 0.1, rng);
     for v in &mut e {

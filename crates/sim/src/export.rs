@@ -101,7 +101,7 @@ pub fn label_rows(scene: &SimScene) -> impl Iterator<Item = LabelRow> + '_ {
         batch_id: None,
         region: None,
         track_id: a.track_id,
-        class: a.class,
+        class: a.class.id(),
         bbox: a.bbox,
         action: Some(a.action),
         speed: Some(a.speed_mps),
@@ -142,7 +142,7 @@ pub fn export(
     let labels_dir = opts.out.join("labels");
     tessera_store::clean_in_progress(&opts.out)?;
     let mut summary = ExportSummary::default();
-    let mut builder = LabelsBuilder::new();
+    let mut builder = LabelsBuilder::new(crate::SimClass::vocabulary());
     let mut file: Option<ParquetFile> = None;
     let mut log: Option<OpenLog> = None;
     let mut start = opts.scenes.start;

@@ -60,6 +60,7 @@
 mod actor;
 mod anchors;
 mod behaviour;
+mod class;
 mod config;
 mod detector;
 mod embedding;
@@ -73,6 +74,7 @@ mod track;
 
 pub use actor::{SimActor, SimDifficulty};
 pub use anchors::AnchorMapError;
+pub use class::SimClass;
 pub use config::{ActionShares, LayoutShares, SimConfig, SimConfigError, TRACK_IDS_PER_SCENE};
 pub use detector::{SimDetection, SimOutputs};
 pub use export::{ExportError, ExportOptions, ExportSummary, encode_scene, export, label_rows};

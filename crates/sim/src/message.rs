@@ -48,7 +48,7 @@ impl crate::SimDetection {
     /// The detection as a worker publishes it (without the simulator-only match metadata).
     pub fn to_message(&self) -> Detection {
         Detection {
-            class: self.class,
+            class: self.class.id(),
             score: self.score,
             bbox: self.bbox,
             predicted_loss: self.predicted_loss,
@@ -61,7 +61,7 @@ impl SimScene {
     /// The message dimensions of this scene under `config`.
     pub fn message_dims(&self, config: &SimConfig) -> Result<SceneDims, SimMessageError> {
         Ok(SceneDims {
-            anchor_classes: tessera_core::ActorClass::COUNT as u16,
+            anchor_classes: crate::SimClass::COUNT as u16,
             anchor_rows: fit16("anchor_rows", config.anchor_rows)?,
             anchor_cols: fit16("anchor_cols", config.anchor_cols)?,
             mixture_modes: fit16("mixture_modes", config.mixture_modes)?,

@@ -1,8 +1,9 @@
 //! Simulated ground truth: [`SimScene`] and the generator that places [`SimActor`]s
 //! in a layout, occludes them and counts their LiDAR points.
 
+use crate::SimClass;
 use serde::Serialize;
-use tessera_core::{Action, ActorClass, LogId, RotatedBox, SceneId};
+use tessera_core::{Action, LogId, RotatedBox, SceneId};
 
 use crate::actor::{SimActor, SimDifficulty};
 use crate::anchors::{AnchorMapError, AnchorPlan};
@@ -15,8 +16,8 @@ use crate::streets::{LaneSlot, Plan, Pose, SimContext, SimLayout, take};
 /// Actor counts of a scene per class and action.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct SimCounts {
-    /// `[class][action]`, indexed by `ActorClass::index()` and `Action::index()`.
-    pub by_class_action: [[u32; Action::COUNT]; ActorClass::COUNT],
+    /// `[class][action]`, indexed by `SimClass::index()` and `Action::index()`.
+    pub by_class_action: [[u32; Action::COUNT]; SimClass::COUNT],
 }
 
 impl SimCounts {
@@ -25,11 +26,11 @@ impl SimCounts {
         self.by_class_action.iter().flatten().sum()
     }
     /// Actors of one class.
-    pub fn class(&self, class: ActorClass) -> u32 {
+    pub fn class(&self, class: SimClass) -> u32 {
         self.by_class_action[class.index()].iter().sum()
     }
     /// Actors of one class doing one action.
-    pub fn get(&self, class: ActorClass, action: Action) -> u32 {
+    pub fn get(&self, class: SimClass, action: Action) -> u32 {
         self.by_class_action[class.index()][action.index()]
     }
     /// Actors doing one action, any class.
@@ -75,12 +76,12 @@ impl SimScene {
     /// `(classes, rows, cols)` of the anchor map: `[class][row][col]`, row along y from
     /// `y_min`, col along x from `x_min`.
     pub fn anchor_dims(&self) -> (usize, usize, usize) {
-        (ActorClass::COUNT, self.anchors.rows, self.anchors.cols)
+        (SimClass::COUNT, self.anchors.rows, self.anchors.cols)
     }
 
     /// Number of values in the anchor map (`classes · rows · cols`).
     pub fn anchor_map_len(&self) -> usize {
-        ActorClass::COUNT * self.anchors.rows * self.anchors.cols
+        SimClass::COUNT * self.anchors.rows * self.anchors.cols
     }
 
     /// Renders the dense per-class anchor probability map into `out` (length
@@ -114,7 +115,7 @@ pub(crate) fn generate_truth(
     let steps = (cfg.horizon_steps(), cfg.horizon_step_s as f32);
     let mut actors = Vec::with_capacity(n as usize);
     for i in 0..n {
-        let class = ActorClass::ALL[rng.categorical(Behaviour::class_mix(layout))];
+        let class = SimClass::ALL[rng.categorical(Behaviour::class_mix(layout))];
         let action = Action::ALL[rng.categorical(behaviour.actions(class, layout))];
         let (pose, context) = place(&mut plan, class, action, rng);
         let (length, width) = behaviour::size(class, context, rng);
@@ -146,7 +147,7 @@ pub(crate) fn generate_truth(
 }
 
 /// Picks a pose for an actor from the plan's pools, by class, action and layout.
-fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -> (Pose, SimContext) {
+fn place(plan: &mut Plan, class: SimClass, action: Action, rng: &mut SimRng) -> (Pose, SimContext) {
     use SimContext as C;
     let has_junction = !plan.junctions.is_empty();
     let lane = |plan: &mut Plan, rng: &mut SimRng, want_junction: bool| -> (Pose, SimContext) {
@@ -156,7 +157,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
         }
     };
     match (class, action) {
-        (ActorClass::Vehicle, Action::Stationary) => {
+        (SimClass::Vehicle, Action::Stationary) => {
             let lot_first = plan.layout == SimLayout::ParkingLot && rng.bernoulli(0.85);
             let queue_first = has_junction && rng.bernoulli(0.45);
             let jam = plan.layout == SimLayout::StraightRoad && rng.bernoulli(0.2);
@@ -180,7 +181,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
             }
             (plan.free_lane_pose(rng), C::Lane)
         }
-        (ActorClass::Vehicle, Action::Straight) => {
+        (SimClass::Vehicle, Action::Straight) => {
             if rng.bernoulli(0.35)
                 && let Some(p) = plan.aisle_pose(rng)
             {
@@ -188,7 +189,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
             }
             lane(plan, rng, false)
         }
-        (ActorClass::Vehicle, _) => {
+        (SimClass::Vehicle, _) => {
             if rng.bernoulli(0.4)
                 && let Some(p) = plan.aisle_pose(rng)
             {
@@ -197,7 +198,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
             let want = has_junction && rng.bernoulli(0.85);
             lane(plan, rng, want)
         }
-        (ActorClass::Pedestrian, _) => {
+        (SimClass::Pedestrian, _) => {
             let u = rng.uniform();
             let cross_share = if action == Action::Stationary { 0.3 } else { 0.25 };
             if u < cross_share
@@ -213,7 +214,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
             }
             (plan.sidewalk_pose(rng), C::Sidewalk)
         }
-        (ActorClass::Cyclist, Action::Stationary) => {
+        (SimClass::Cyclist, Action::Stationary) => {
             if has_junction
                 && rng.bernoulli(0.6)
                 && let Some(p) = take(&mut plan.queue_slots, rng)
@@ -222,7 +223,7 @@ fn place(plan: &mut Plan, class: ActorClass, action: Action, rng: &mut SimRng) -
             }
             (plan.sidewalk_pose(rng), C::Sidewalk)
         }
-        (ActorClass::Cyclist, _) => {
+        (SimClass::Cyclist, _) => {
             let want = has_junction && rng.bernoulli(0.5);
             lane(plan, rng, want)
         }
@@ -268,10 +269,10 @@ fn occlude(actors: &mut [SimActor], static_base: f32, rng: &mut SimRng) {
             let overlap = (wi.min(delta + wj) - (-wi).max(delta - wj)).max(0.0);
             if overlap > 0.0 {
                 let opacity = match actors[j].class {
-                    ActorClass::Vehicle if actors[j].bbox.length() > 7.0 => 0.9,
-                    ActorClass::Vehicle => 0.6,
-                    ActorClass::Pedestrian => 0.3,
-                    ActorClass::Cyclist => 0.25,
+                    SimClass::Vehicle if actors[j].bbox.length() > 7.0 => 0.9,
+                    SimClass::Vehicle => 0.6,
+                    SimClass::Pedestrian => 0.3,
+                    SimClass::Cyclist => 0.25,
                 };
                 visible *= 1.0 - opacity * (overlap / (2.0 * wi)).min(1.0);
             }
@@ -285,9 +286,9 @@ fn occlude(actors: &mut [SimActor], static_base: f32, rng: &mut SimRng) {
 /// LiDAR points and the true detection confidence and ambiguity of an actor.
 fn perceive(a: &mut SimActor, rng: &mut SimRng) {
     let (base, half_conf) = match a.class {
-        ActorClass::Vehicle => (2000.0 * (a.bbox.length() * a.bbox.width()) as f64 / 8.6, 15.0f64),
-        ActorClass::Pedestrian => (300.0, 6.0),
-        ActorClass::Cyclist => (350.0, 7.0),
+        SimClass::Vehicle => (2000.0 * (a.bbox.length() * a.bbox.width()) as f64 / 8.6, 15.0f64),
+        SimClass::Pedestrian => (300.0, 6.0),
+        SimClass::Cyclist => (350.0, 7.0),
     };
     let d = (a.distance_m as f64).max(4.0);
     let visible = 1.0 - a.occlusion as f64;

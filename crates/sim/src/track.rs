@@ -19,8 +19,9 @@
 //! from the track id and the detection's box), so it is the same however often it is asked
 //! for, in whichever process.
 
+use crate::SimClass;
 use serde::Serialize;
-use tessera_core::{Action, ActorClass};
+use tessera_core::Action;
 
 use crate::detector::SimDetection;
 use crate::rng::{SimRng, mix64};
@@ -129,7 +130,7 @@ impl SimScene {
         };
         let accel = match (actor.class, actor.action) {
             (_, Action::Stationary) => 0.0,
-            (ActorClass::Vehicle, Action::Left | Action::Right | Action::UTurn) => rng.range(0.4, 1.5),
+            (SimClass::Vehicle, Action::Left | Action::Right | Action::UTurn) => rng.range(0.4, 1.5),
             _ => rng.gaussian(0.0, 0.4),
         } as f32;
         let poor = 1.0 - actor.difficulty.detection_confidence;

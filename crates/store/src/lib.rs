@@ -21,6 +21,7 @@
 //! description and unit) so they open as they are.
 
 mod atomic;
+pub mod classes;
 pub mod layout;
 mod narrow;
 mod parquet_file;
@@ -32,6 +33,7 @@ pub use atomic::{
     AtomicFile, CommittedFile, IN_PROGRESS_PREFIX, StagedFile, clean_in_progress, dir_of, publish_all,
     remove_stale_in_progress, replace_atomic, stage_bytes, sync_dir, write_atomic,
 };
+pub use classes::{CLASSES_FILE, DatasetClassesError, dataset_classes, record_dataset_classes};
 pub use parquet_file::{ParquetFile, StoreError, WriteOptions};
 pub use read::{Columns, TableReadError, read_key_value, read_parquet, read_rows};
-pub use tables::{LabelReadError, LabelRow, LabelsBuilder};
+pub use tables::{LabelReadError, LabelRow, LabelsBuilder, class_of};

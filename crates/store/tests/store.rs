@@ -3,7 +3,7 @@
 use std::fs::File;
 
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-use tessera_core::{Action, ActorClass, RegionId, RotatedBox};
+use tessera_core::{Action, ClassId, RegionId, RotatedBox};
 use tessera_schema::{Table, VERSION_KEY};
 use tessera_store::*;
 
@@ -14,7 +14,7 @@ fn row(i: u64) -> LabelRow {
         batch_id: i.is_multiple_of(5).then(|| format!("b{i}")),
         region: i.is_multiple_of(4).then_some(RegionId { row: i as u16 % 20, col: 3 }),
         track_id: 1000 + i,
-        class: ActorClass::ALL[i as usize % 3],
+        class: ClassId::from_index(i as usize % 3).unwrap(),
         bbox: RotatedBox::new(i as f32, -(i as f32), 4.0, 2.0, 0.5).unwrap(),
         action: (!i.is_multiple_of(3)).then_some(Action::ALL[i as usize % 5]),
         speed: Some(i as f32 * 0.5),
@@ -34,7 +34,7 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 fn labels_round_trip_through_parquet() {
     let dir = temp_dir("roundtrip");
     let rows: Vec<LabelRow> = (0..1000).map(row).collect();
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     let mut f = ParquetFile::create(
         Table::Labels,
         dir.join("labels/part-0.parquet"),
@@ -54,7 +54,7 @@ fn labels_round_trip_through_parquet() {
     assert_eq!(reader.schema().metadata()[VERSION_KEY], "1");
     let mut back = Vec::new();
     for batch in reader.build().unwrap() {
-        back.extend(LabelRow::from_batch(&batch.unwrap()).unwrap());
+        back.extend(LabelRow::from_batch(&batch.unwrap(), &Default::default()).unwrap());
     }
     assert_eq!(back, rows);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -63,7 +63,7 @@ fn labels_round_trip_through_parquet() {
 #[test]
 fn an_uncommitted_file_never_appears_and_leftovers_are_cleaned() {
     let dir = temp_dir("uncommitted");
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     b.push(&row(1));
     let mut f = ParquetFile::create(Table::Labels, dir.join("x.parquet"), WriteOptions::default()).unwrap();
     f.write(&b.finish().unwrap()).unwrap();
@@ -87,7 +87,7 @@ fn committed_files_are_never_overwritten_and_schemas_are_checked() {
         ParquetFile::create(Table::Labels, dir.join("a.parquet"), WriteOptions::default()),
         Err(StoreError::Exists(_))
     ));
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     b.push(&row(2));
     let mut f = ParquetFile::create(Table::Ledger, dir.join("b.parquet"), WriteOptions::default()).unwrap();
     assert!(matches!(f.write(&b.finish().unwrap()), Err(StoreError::SchemaMismatch { table: "ledger", .. })));
@@ -96,21 +96,40 @@ fn committed_files_are_never_overwritten_and_schemas_are_checked() {
 
 #[test]
 fn invalid_label_rows_are_named() {
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     b.push(&row(0));
     let batch = b.finish().unwrap();
     let mut columns = batch.columns().to_vec();
-    columns[6] = std::sync::Arc::new(arrow_array::UInt8Array::from(vec![9u8]));
-    let bad = arrow_array::RecordBatch::try_new(batch.schema(), columns).unwrap();
-    let err = LabelRow::from_batch(&bad).unwrap_err();
+    columns[6] = std::sync::Arc::new(arrow_array::StringArray::from(vec!["truck"]));
+    let bad = arrow_array::RecordBatch::try_new(batch.schema(), columns.clone()).unwrap();
+    let err = LabelRow::from_batch(&bad, &Default::default()).unwrap_err();
     assert_eq!(err.row, 0);
-    assert!(err.problem.contains("actor class"), "{err}");
+    assert!(err.problem.contains("\"truck\" is not in the class vocabulary"), "{err}");
+    // With "truck" in the vocabulary the row reads, its class the vocabulary's fourth.
+    let four = tessera_core::ClassVocabulary::new(&["vehicle", "pedestrian", "cyclist", "truck"]).unwrap();
+    let rows = LabelRow::from_batch(&bad, &four).unwrap();
+    assert_eq!(four.name(rows[0].class), "truck");
+    // A version-1 batch: class codes of the default three, read by name into any vocabulary
+    // that has it, and refused beyond the three.
+    let mut fields: Vec<arrow_schema::Field> =
+        batch.schema().fields().iter().map(|f| f.as_ref().clone()).collect();
+    fields[6] = arrow_schema::Field::new("class", arrow_schema::DataType::UInt8, false);
+    let v1 = std::sync::Arc::new(arrow_schema::Schema::new(fields));
+    for (code, want) in [(2u8, Some("cyclist")), (3, None)] {
+        columns[6] = std::sync::Arc::new(arrow_array::UInt8Array::from(vec![code]));
+        let old = arrow_array::RecordBatch::try_new(v1.clone(), columns.clone()).unwrap();
+        match (LabelRow::from_batch(&old, &four), want) {
+            (Ok(rows), Some(name)) => assert_eq!(four.name(rows[0].class), name),
+            (Err(e), None) => assert!(e.problem.contains("not a version-1 class"), "{e}"),
+            (got, _) => panic!("code {code}: {got:?}"),
+        }
+    }
 }
 
 #[test]
 fn staged_files_are_invisible_until_published_and_publish_is_idempotent() {
     let dir = temp_dir("staged");
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     b.push(&row(3));
     let temp_name = format!("{IN_PROGRESS_PREFIX}c7-labels.parquet.tmp");
     let mut f = ParquetFile::create_staged(

@@ -85,7 +85,7 @@ fn a_bad_message_is_rejected_and_the_subscriber_carries_on() {
     let mut loaned = p.loan(&m, dims).unwrap();
     synthetic::fill(&mut loaned.encoder(), 1, synthetic::scene_id(3, 0)).unwrap();
     let bad = Detection {
-        class: tessera_core::ActorClass::Vehicle,
+        class: tessera_core::ClassId::from_index(0).unwrap(),
         score: 2.0, // not a probability
         bbox: tessera_core::RotatedBox::new(0.0, 0.0, 4.0, 2.0, 0.0).unwrap(),
         predicted_loss: 0.0,

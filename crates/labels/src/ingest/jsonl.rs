@@ -30,7 +30,7 @@ use std::fs;
 use std::path::Path;
 
 use serde::Deserialize;
-use tessera_core::{Action, ActorClass, RegionId, RotatedBox};
+use tessera_core::{Action, ClassVocabulary, RegionId, RotatedBox};
 use tessera_store::{LabelRow, TableReadError};
 
 use super::{Declared, IngestError, Located, Location, box_error};
@@ -148,7 +148,10 @@ pub(crate) fn quote_non_finite(line: &str) -> Cow<'_, str> {
 }
 
 /// The rows of the file at `path`, the regions it declares empty and the unknown fields.
-pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>, BTreeSet<String>), IngestError> {
+pub(super) fn read_rows(
+    path: &Path,
+    classes: &ClassVocabulary,
+) -> Result<(Located, Vec<Declared>, BTreeSet<String>), IngestError> {
     let text = fs::read_to_string(path).map_err(|source| TableReadError::Io {
         action: "reading",
         path: path.to_owned(),
@@ -177,12 +180,17 @@ pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>, BTreeSet
         }
         let j: JsonLabel = serde_json::from_value(value).map_err(json)?;
         ignored.extend(j.extra.keys().cloned());
-        rows.push((at, json_row(path, at, j)?));
+        rows.push((at, json_row(path, at, j, classes)?));
     }
     Ok((rows, declared, ignored))
 }
 
-fn json_row(path: &Path, at: Location, j: JsonLabel) -> Result<LabelRow, IngestError> {
+fn json_row(
+    path: &Path,
+    at: Location,
+    j: JsonLabel,
+    classes: &ClassVocabulary,
+) -> Result<LabelRow, IngestError> {
     let num = |field: &'static str, n: &Num| -> Result<f32, IngestError> {
         let v = n.value().map_err(|s| IngestError::Invalid {
             path: path.to_owned(),
@@ -199,8 +207,8 @@ fn json_row(path: &Path, at: Location, j: JsonLabel) -> Result<LabelRow, IngestE
     let opt = |field, n: &Option<Num>| n.as_ref().map(|n| num(field, n)).transpose();
     let unknown = |field, value: String| IngestError::UnknownCode { path: path.to_owned(), at, field, value };
     let class = match &j.class {
-        CodeOrName::Code(c) => ActorClass::from_code(u32::try_from(*c).unwrap_or(u32::MAX)).ok(),
-        CodeOrName::Name(n) => ActorClass::ALL.iter().copied().find(|c| c.name() == n),
+        CodeOrName::Code(c) => classes.class(u32::try_from(*c).unwrap_or(u32::MAX)).ok(),
+        CodeOrName::Name(n) => classes.id(n),
     }
     .ok_or_else(|| unknown("class", render(&j.class)))?;
     let action = match &j.action {

@@ -29,7 +29,7 @@ pub use error::IngestError;
 use crate::answered::{EMPTY_REGIONS_KEY, IngestOptions, distance_to_region};
 use crate::oracle::Answer;
 use crate::request::Request;
-use tessera_core::{ActorClass, BoxError, RegionId, RotatedBox};
+use tessera_core::{BoxError, ClassId, ClassVocabulary, RegionId, RotatedBox};
 use tessera_store::LabelRow;
 
 /// Where in a file a row is.
@@ -64,6 +64,8 @@ pub(crate) type Located = Vec<(Location, LabelRow)>;
 pub struct Returned {
     /// Batch id.
     pub batch_id: String,
+    /// The class vocabulary the rows' classes are ids of ([`IngestOptions::classes`]).
+    pub classes: ClassVocabulary,
     /// Rows in canonical order (scene, region, track).
     pub rows: Vec<LabelRow>,
     /// JSONL fields that are not `labels` columns and were ignored.
@@ -92,24 +94,30 @@ pub fn read_returned(
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     let (rows, declared, ignored_fields) = match ext {
         "parquet" => {
-            let (rows, declared) = parquet::read_rows(path)?;
+            let (rows, declared) = parquet::read_rows(path, &options.classes)?;
             (rows, declared, BTreeSet::new())
         }
-        "jsonl" => jsonl::read_rows(path)?,
+        "jsonl" => jsonl::read_rows(path, &options.classes)?,
         _ => return Err(IngestError::UnsupportedFormat { path: path.to_owned() }),
     };
     let (rows, empty_regions) = validate(path, request, rows, declared, options)?;
-    Ok(Returned { batch_id: request.batch_id.clone(), rows, ignored_fields, empty_regions })
+    let classes = options.classes;
+    Ok(Returned { batch_id: request.batch_id.clone(), classes, rows, ignored_fields, empty_regions })
 }
 
-/// The oracle's answer as returned labels (validated like a file, named `<oracle>`). The
-/// oracle lists every actor of every requested region, so a region it lists none for is
-/// empty, and its boxes touch their regions exactly (margin 0).
-pub fn from_answer(answer: &Answer, request: &Request) -> Result<Returned, IngestError> {
+/// The oracle's answer as returned labels (validated like a file, named `<oracle>`), its
+/// classes ids of `classes`. The oracle lists every actor of every requested region, so a
+/// region it lists none for is empty, and its boxes touch their regions exactly (margin 0).
+pub fn from_answer(
+    answer: &Answer,
+    request: &Request,
+    classes: &ClassVocabulary,
+) -> Result<Returned, IngestError> {
     let rows = answer.rows.iter().enumerate().map(|(i, r)| (Location::Row(i as u64), r.clone())).collect();
-    let options = IngestOptions { region_margin_m: 0.0, unlisted_empty: true };
+    let options = IngestOptions { region_margin_m: 0.0, unlisted_empty: true, classes: *classes };
     let (rows, empty_regions) = validate(Path::new("<oracle>"), request, rows, Vec::new(), &options)?;
-    Ok(Returned { batch_id: request.batch_id.clone(), rows, ignored_fields: BTreeSet::new(), empty_regions })
+    let (batch_id, classes) = (request.batch_id.clone(), *classes);
+    Ok(Returned { batch_id, classes, rows, ignored_fields: BTreeSet::new(), empty_regions })
 }
 
 /// How many unanswered regions an [`IngestError::Unanswered`] names.
@@ -124,7 +132,7 @@ fn validate(
 ) -> Result<(Vec<LabelRow>, BTreeSet<SceneRegion>), IngestError> {
     let p = || path.to_owned();
     let mut seen: BTreeSet<(u64, u64, RegionId)> = BTreeSet::new();
-    let mut actors: BTreeMap<(u64, u64), (ActorClass, RotatedBox)> = BTreeMap::new();
+    let mut actors: BTreeMap<(u64, u64), (ClassId, RotatedBox)> = BTreeMap::new();
     let mut out = Vec::with_capacity(rows.len());
     for (at, r) in rows {
         if r.batch_id.as_deref() != Some(request.batch_id.as_str()) {

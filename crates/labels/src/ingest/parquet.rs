@@ -7,7 +7,7 @@ use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt8Type};
 use arrow_array::{Array, RecordBatch};
 use arrow_schema::DataType;
-use tessera_core::{Action, ActorClass};
+use tessera_core::{Action, ClassVocabulary};
 use tessera_schema::Table;
 use tessera_store::{LabelRow, read_key_value, read_parquet};
 
@@ -26,7 +26,10 @@ const REQUIRED: [&str; 8] = ["scene_id", "track_id", "class", "x", "y", "length"
 const FLOATS: [&str; 7] = ["x", "y", "length", "width", "heading", "speed", "distance"];
 
 /// The rows of the file at `path`, and the regions it declares empty.
-pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>), IngestError> {
+pub(super) fn read_rows(
+    path: &Path,
+    classes: &ClassVocabulary,
+) -> Result<(Located, Vec<Declared>), IngestError> {
     let declared = match read_key_value(path, EMPTY_REGIONS_KEY)? {
         None => Vec::new(),
         Some(value) => parse_empty_regions(&value)
@@ -51,7 +54,9 @@ pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>), IngestE
                 problem,
             };
             let c = batch.column_by_name(field.name()).ok_or_else(|| column("missing".into()))?;
-            if !same_type(c.data_type(), field.data_type()) {
+            // A version-1 file has class codes (uint8); `class_of` reads both.
+            let v1_class = field.name() == "class" && *c.data_type() == DataType::UInt8;
+            if !same_type(c.data_type(), field.data_type()) && !v1_class {
                 return Err(column(format!("type {}, expected {}", c.data_type(), field.data_type())));
             }
         }
@@ -62,8 +67,8 @@ pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>), IngestE
                 return Err(IngestError::Invalid { path: path.to_owned(), at, field, problem });
             }
         }
-        prescan(path, &batch, first)?;
-        let parsed = LabelRow::from_batch(&batch).map_err(|e| IngestError::Invalid {
+        prescan(path, &batch, first, classes)?;
+        let parsed = LabelRow::from_batch(&batch, classes).map_err(|e| IngestError::Invalid {
             path: path.to_owned(),
             at: Location::Row(first + e.row as u64),
             field: "row",
@@ -76,7 +81,12 @@ pub(super) fn read_rows(path: &Path) -> Result<(Located, Vec<Declared>), IngestE
 }
 
 /// Names the field of every non-finite float, unknown code and non-positive size.
-fn prescan(path: &Path, batch: &RecordBatch, first: u64) -> Result<(), IngestError> {
+fn prescan(
+    path: &Path,
+    batch: &RecordBatch,
+    first: u64,
+    classes: &ClassVocabulary,
+) -> Result<(), IngestError> {
     let at = |i: usize| Location::Row(first + i as u64);
     for field in FLOATS {
         let a = batch.column_by_name(field).expect("checked").as_primitive::<Float32Type>();
@@ -113,13 +123,22 @@ fn prescan(path: &Path, batch: &RecordBatch, first: u64) -> Result<(), IngestErr
             }
         }
     }
-    for (field, max) in [("class", ActorClass::COUNT), ("action", Action::COUNT)] {
-        let a = batch.column_by_name(field).expect("checked").as_primitive::<UInt8Type>();
-        for i in 0..a.len() {
-            if a.is_valid(i) && a.value(i) as usize >= max {
-                let value = a.value(i).to_string();
-                return Err(IngestError::UnknownCode { path: path.to_owned(), at: at(i), field, value });
-            }
+    let class = batch.column_by_name("class").expect("checked");
+    for i in 0..class.len() {
+        if tessera_store::class_of(class, i, classes).is_err() {
+            let value = match class.data_type() {
+                DataType::Utf8 => format!("{:?}", class.as_string::<i32>().value(i)),
+                _ => class.as_primitive::<UInt8Type>().value(i).to_string(),
+            };
+            let field = "class";
+            return Err(IngestError::UnknownCode { path: path.to_owned(), at: at(i), field, value });
+        }
+    }
+    let a = batch.column_by_name("action").expect("checked").as_primitive::<UInt8Type>();
+    for i in 0..a.len() {
+        if a.is_valid(i) && a.value(i) as usize >= Action::COUNT {
+            let (field, value) = ("action", a.value(i).to_string());
+            return Err(IngestError::UnknownCode { path: path.to_owned(), at: at(i), field, value });
         }
     }
     Ok(())

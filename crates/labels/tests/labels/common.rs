@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
-use tessera_core::{ActorClass, Extent, Grid, RegionId, RotatedBox};
+use tessera_core::{ClassId, Extent, Grid, RegionId, RotatedBox};
 use tessera_labels::Request;
 use tessera_select::{Batch, BatchRow};
 use tessera_store::LabelRow;
@@ -12,7 +12,7 @@ use tessera_store::LabelRow;
 pub use tessera_testkit::TempDir;
 
 /// A ground-truth actor.
-pub fn actor(scene_id: u64, track_id: u64, class: ActorClass, b: RotatedBox) -> LabelRow {
+pub fn actor(scene_id: u64, track_id: u64, class: ClassId, b: RotatedBox) -> LabelRow {
     LabelRow {
         scene_id,
         log_id: Some(scene_id / 10),
@@ -46,7 +46,7 @@ pub fn random_actors(seed: u64, scene_id: u64, extent: Extent, n: usize) -> Vec<
                 (u(&mut r) * 7.0 - 3.5) as f32,
             )
             .unwrap();
-            actor(scene_id, scene_id * 1000 + k as u64, ActorClass::ALL[r.below(3) as usize], b)
+            actor(scene_id, scene_id * 1000 + k as u64, ClassId::from_index(r.below(3) as usize).unwrap(), b)
         })
         .collect()
 }

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use arrow_array::{ArrayRef, RecordBatch, UInt8Array};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Extent, RotatedBox};
+use tessera_core::{ClassId, Extent, RotatedBox};
 use tessera_labels::{EMPTY_REGIONS_KEY, IngestError, IngestOptions, Location, Request, read_returned};
 use tessera_schema::Table;
 use tessera_store::{LabelRow, LabelsBuilder, ParquetFile, WriteOptions};
@@ -12,7 +12,8 @@ use tessera_store::{LabelRow, LabelsBuilder, ParquetFile, WriteOptions};
 use crate::common::{TempDir, actor, request, rid};
 
 /// For the tests of single rows: the request's other region counts as inspected and empty.
-const LENIENT: IngestOptions = IngestOptions { region_margin_m: 0.5, unlisted_empty: true };
+const LENIENT: IngestOptions =
+    IngestOptions { region_margin_m: 0.5, unlisted_empty: true, ..IngestOptions::DEFAULT };
 
 fn req() -> Request {
     request("b7", 1, GridShape::PAPER, Extent::default(), &[(3, vec![rid(10, 10), rid(10, 11)])])
@@ -33,8 +34,8 @@ fn good_jsonl_is_read_with_names_or_codes_and_unknown_fields_reported() {
     let p = jsonl(&d, &[GOOD, "", &second]);
     let r = read_returned(&p, &req(), &LENIENT).unwrap();
     assert_eq!(r.rows.len(), 2);
-    assert_eq!(r.rows[0].class, ActorClass::Pedestrian);
-    assert_eq!(r.rows[1].class, ActorClass::Cyclist);
+    assert_eq!(r.rows[0].class, ClassId::from_index(1).unwrap());
+    assert_eq!(r.rows[1].class, ClassId::from_index(2).unwrap());
     assert_eq!(r.ignored_fields.iter().collect::<Vec<_>>(), ["annotator"]);
 }
 
@@ -102,7 +103,8 @@ fn unknown_class_and_unrequested_region_and_wrong_batch_are_refused() {
 }
 
 fn returned_row(track: u64) -> LabelRow {
-    let mut r = actor(3, track, ActorClass::Vehicle, RotatedBox::new(2.0, 2.0, 1.0, 1.0, 0.0).unwrap());
+    let mut r =
+        actor(3, track, ClassId::from_index(0).unwrap(), RotatedBox::new(2.0, 2.0, 1.0, 1.0, 0.0).unwrap());
     r.batch_id = Some("b7".into());
     r.region = Some(rid(10, 10));
     r
@@ -126,7 +128,7 @@ fn write_parquet_with(d: &TempDir, batch: &RecordBatch, empty: Option<&str>) -> 
 #[test]
 fn parquet_labels_are_read_and_nan_or_bad_codes_name_the_row_and_field() {
     let d = TempDir::new("pq");
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     for t in 0..3 {
         b.push(&returned_row(t));
     }
@@ -185,7 +187,7 @@ fn issue_15_5_an_empty_or_partial_answer_is_refused_unless_its_empty_regions_are
         text.contains("2 of the batch's 2 requested regions") && text.contains("scene 3 region (10, 10)"),
         "{text}"
     );
-    let empty_parquet = write_parquet(&d, &LabelsBuilder::new().finish().unwrap());
+    let empty_parquet = write_parquet(&d, &LabelsBuilder::new(Default::default()).finish().unwrap());
     assert!(matches!(
         read_returned(&empty_parquet, &req(), &strict),
         Err(IngestError::Unanswered { open: 2, .. })
@@ -222,7 +224,7 @@ fn issue_15_5_an_empty_or_partial_answer_is_refused_unless_its_empty_regions_are
     let p = jsonl(&d, &[GOOD, &record.replace("true", "false")]);
     assert!(matches!(read_returned(&p, &req(), &strict), Err(IngestError::Invalid { field: "empty", .. })));
     // Parquet declares its empty regions in its footer metadata.
-    let mut b = LabelsBuilder::new();
+    let mut b = LabelsBuilder::new(Default::default());
     b.push(&returned_row(0));
     let rows = b.finish().unwrap();
     let p = write_parquet_with(&d, &rows, Some("[[3, 10, 11]]"));

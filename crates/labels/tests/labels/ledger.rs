@@ -30,7 +30,7 @@ fn first_request() -> Request {
 }
 
 fn ingest(ledger: &LedgerDir, req: &Request, at: i64) -> Result<Recorded, LedgerError> {
-    let returned = from_answer(&oracle_answer(req, &truth()).unwrap(), req).unwrap();
+    let returned = from_answer(&oracle_answer(req, &truth()).unwrap(), req, &Default::default()).unwrap();
     ledger.ingest(req, &returned, &CostModel::PAPER, at)
 }
 
@@ -65,7 +65,8 @@ fn ingesting_the_same_batch_twice_changes_nothing() {
     let other = request("b1", 1, GridShape::PAPER, Extent::default(), &[(1, vec![rid(10, 10)])]);
     assert!(matches!(ingest(&ledger, &other, 2), Err(LedgerError::Conflict { .. })));
     let req = first_request();
-    let mut returned = from_answer(&oracle_answer(&req, &truth()).unwrap(), &req).unwrap();
+    let mut returned =
+        from_answer(&oracle_answer(&req, &truth()).unwrap(), &req, &Default::default()).unwrap();
     assert!(returned.rows.len() > 2, "the fixture returns labels");
     returned.rows.pop();
     assert!(matches!(
@@ -126,8 +127,8 @@ fn a_crash_mid_ingest_leaves_the_ledger_consistent() {
 
     // 2. A crash between the labels file and the ledger file (the commit point).
     let b3 = request("b3", 2, GridShape::PAPER, Extent::default(), &[(3, vec![rid(6, 6)])]);
-    let returned = from_answer(&oracle_answer(&b3, &truth()).unwrap(), &b3).unwrap();
-    let mut lb = tessera_store::LabelsBuilder::new();
+    let returned = from_answer(&oracle_answer(&b3, &truth()).unwrap(), &b3, &Default::default()).unwrap();
+    let mut lb = tessera_store::LabelsBuilder::new(Default::default());
     returned.rows.iter().for_each(|r| lb.push(r));
     let mut f =
         ParquetFile::create(Table::Labels, ledger.labels_path("b3"), WriteOptions::default()).unwrap();

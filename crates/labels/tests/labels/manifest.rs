@@ -23,7 +23,7 @@ fn ledger_with_two_batches(d: &TempDir) -> LedgerDir {
     );
     let b2 = request("b2", 2, GridShape::PAPER, e, &[(1, vec![rid(10, 11)])]);
     for req in [b1, b2] {
-        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req).unwrap();
+        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req, &Default::default()).unwrap();
         ledger.ingest(&req, &returned, &CostModel::PAPER, 1).unwrap();
     }
     ledger
@@ -98,7 +98,7 @@ fn issue_15_2_manifest_anchor_mask_puts_border_anchors_in_the_higher_region() {
     let truth = GroundTruth::from_rows(random_actors(3, 1, e, 40));
     let (ledger, _) = LedgerDir::open(d.path().join("ledger")).unwrap();
     let req = request("b1", 1, GridShape::PAPER, e, &[(1, vec![rid(9, 9)])]);
-    let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req).unwrap();
+    let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req, &Default::default()).unwrap();
     ledger.ingest(&req, &returned, &CostModel::PAPER, 1).unwrap();
     let rows = build_manifest(&ledger.read().unwrap(), |_| Some(e), 30, 30).unwrap();
     let mask = rows[0].anchor_mask();

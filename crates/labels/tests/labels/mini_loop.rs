@@ -79,7 +79,7 @@ fn two_iterations_spend_their_budget_and_never_relabel() {
     let mut seen: BTreeSet<(u64, u16, u16)> = BTreeSet::new();
     let mut record = |batch: &tessera_select::Batch| {
         let req = Request::from_batch(batch, |_| Some(extent)).unwrap();
-        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req).unwrap();
+        let returned = from_answer(&oracle_answer(&req, &truth).unwrap(), &req, &Default::default()).unwrap();
         for r in &batch.rows {
             assert!(seen.insert((r.scene_id, r.region_row, r.region_col)), "region relabeled: {r:?}");
         }

@@ -4,7 +4,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use proptest::prelude::*;
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, CostModel, Extent, Grid, RegionId, RotatedBox};
+use tessera_core::{ClassId, CostModel, Extent, Grid, RegionId, RotatedBox};
 use tessera_labels::{
     GroundTruth, GroundTruthError, OracleError, PriorLabels, from_answer, oracle_answer, true_cost,
 };
@@ -80,19 +80,20 @@ fn unknown_scenes_are_refused() {
 
 fn straddler() -> LabelRow {
     // [−1, 1] × [1, 2] on the paper grid straddles columns 9 and 10 of row 10.
-    actor(1, 7, ActorClass::Vehicle, RotatedBox::new(0.0, 1.5, 2.0, 1.0, 0.0).unwrap())
+    actor(1, 7, ClassId::from_index(0).unwrap(), RotatedBox::new(0.0, 1.5, 2.0, 1.0, 0.0).unwrap())
 }
 
 #[test]
 fn an_actor_straddling_two_requested_regions_is_returned_twice_and_costs_once() {
     let e = Extent::default();
     let cm = CostModel { per_region: 0.25, per_scene: 2.0, ..CostModel::PAPER };
-    let inside = actor(1, 8, ActorClass::Pedestrian, RotatedBox::new(3.0, 3.0, 0.5, 0.5, 0.0).unwrap());
+    let inside =
+        actor(1, 8, ClassId::from_index(1).unwrap(), RotatedBox::new(3.0, 3.0, 0.5, 0.5, 0.0).unwrap());
     let truth = GroundTruth::from_rows([straddler(), inside]);
     let req = request("b", 1, GridShape::PAPER, e, &[(1, vec![rid(10, 9), rid(10, 10)])]);
     let answer = oracle_answer(&req, &truth).unwrap();
     assert_eq!(answer.rows.iter().filter(|r| r.track_id == 7).count(), 2);
-    let returned = from_answer(&answer, &req).unwrap();
+    let returned = from_answer(&answer, &req, &Default::default()).unwrap();
     let c = true_cost(&req, &returned, &cm, &PriorLabels::none());
     assert_eq!(c.returned_actors, 2);
     assert_eq!(c.counts.total_actors(), 2);
@@ -111,7 +112,7 @@ fn an_actor_labeled_by_an_earlier_batch_is_returned_again_but_costs_nothing() {
     let truth = GroundTruth::from_rows([straddler()]);
     let first = request("b1", 1, GridShape::PAPER, e, &[(1, vec![rid(10, 9)])]);
     let second = request("b2", 2, GridShape::PAPER, e, &[(1, vec![rid(10, 10)])]);
-    let r2 = from_answer(&oracle_answer(&second, &truth).unwrap(), &second).unwrap();
+    let r2 = from_answer(&oracle_answer(&second, &truth).unwrap(), &second, &Default::default()).unwrap();
     assert_eq!(r2.rows.len(), 1, "the oracle returns the actor again");
     let cm = CostModel { per_scene: 5.0, ..CostModel::PAPER };
     let prior = PriorLabels { actors: [(1, 7)].into(), opened: [1].into() };
@@ -127,15 +128,18 @@ fn issue_15_4_a_missing_or_empty_ground_truth_is_refused_not_read_as_no_actors()
     let d = crate::common::TempDir::new("issue-15-4");
     let missing = d.path().join("does-not-exist");
     assert!(
-        matches!(GroundTruth::read_dir(&missing, None), Err(GroundTruthError::Missing(p)) if p == missing)
+        matches!(GroundTruth::read_dir(&missing, None, &Default::default()), Err(GroundTruthError::Missing(p)) if p == missing)
     );
     let empty = d.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    assert!(matches!(GroundTruth::read_dir(&empty, None), Err(GroundTruthError::Empty(_))));
+    assert!(matches!(
+        GroundTruth::read_dir(&empty, None, &Default::default()),
+        Err(GroundTruthError::Empty(_))
+    ));
     // Asking for scenes no longer declares them covered.
     let only: std::collections::BTreeSet<u64> = [3, 4].into();
     tessera_store::tables::write_coverage(&empty, 3, 4).unwrap();
-    let g = GroundTruth::read_dir(&empty, Some(&only)).unwrap();
+    let g = GroundTruth::read_dir(&empty, Some(&only), &Default::default()).unwrap();
     assert_eq!(g.scene(3), Some(&[][..]), "declared and empty");
     assert_eq!(g.scene(4), None, "asked for, not declared");
     match g.require([9, 4, 3, 7, 8, 6, 5, 10]) {

@@ -193,8 +193,7 @@ fn chunk_cost_floor(pool: &Pool, cm: &CostModel, s: usize, m: u32) -> f64 {
     let unlabeled =
         dets.of_scene(s).filter(|&d| !pool.labeled().detection(d) && !dets.cells_of(d).is_empty()).count()
             as u32;
-    let cheapest =
-        tessera_core::ActorClass::ALL.iter().map(|&c| cm.actor_cost(c)).fold(f64::INFINITY, f64::min);
+    let cheapest = pool.classes().ids().map(|c| cm.actor_cost(c)).fold(f64::INFINITY, f64::min);
     let floor = overhead(cm, pool.is_opened(s)) + m.min(unlabeled) as f64 * cheapest;
     floor * (1.0 - 1e-12)
 }

@@ -3,7 +3,7 @@
 
 use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, Budget, CostModel};
+use tessera_core::{Budget, ClassId, CostModel};
 
 use super::*;
 use crate::config::Criterion;
@@ -38,7 +38,7 @@ fn random_pool(seed: u64) -> Pool {
                     if r.below(8) == 0 {
                         cells.clear(); // outside the grid
                     }
-                    DetectionRow { class: ActorClass::ALL[r.below(3) as usize], cells }
+                    DetectionRow { class: ClassId::from_index(r.below(3) as usize).unwrap(), cells }
                 })
                 .collect(),
             embedding: Vec::new(),
@@ -58,7 +58,8 @@ fn random_pool(seed: u64) -> Pool {
 
 #[test]
 fn building_chunks_only_in_the_walk_changes_nothing() {
-    let weights = ClassWeights { vehicle: 1.0, pedestrian: 0.5, cyclist: 2.0 };
+    let weights =
+        ClassWeights::from_pairs(&[("vehicle", 1.0), ("pedestrian", 0.5), ("cyclist", 2.0)]).unwrap();
     let models = [
         CostModel::PAPER,
         CostModel { class_weights: weights, per_region: 0.25, per_scene: 1.5, ..CostModel::PAPER },

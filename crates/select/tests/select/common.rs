@@ -3,7 +3,7 @@
 use tessera_core::cost::ClassWeights;
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
-use tessera_core::{ActorClass, CostModel};
+use tessera_core::{ClassId, CostModel};
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{Criterion, Ledger, Pool, Selection};
 use tessera_store::tables::LedgerEntry;
@@ -45,7 +45,7 @@ pub fn instance(seed: u64, shape: &Shape) -> Instance {
             reg.det = if r.below(5) == 0 { 0.0 } else { r.below(3000) as f32 / 1000.0 };
         }
         for _ in 0..r.below(shape.max_dets + 1) {
-            let class = ActorClass::ALL[r.below(3) as usize];
+            let class = ClassId::from_index(r.below(3) as usize).unwrap();
             let c0 = r.below(hw) as u32;
             let mut cells = vec![c0];
             if r.below(2) == 0 && (c0 % cols as u32) + 1 < cols as u32 {
@@ -100,11 +100,12 @@ pub fn instance(seed: u64, shape: &Shape) -> Instance {
     let cm = if shape.overheads {
         CostModel {
             per_actor: 1.0,
-            class_weights: ClassWeights {
-                vehicle: 1.0,
-                pedestrian: pick(&mut r, &[0.5, 1.0, 2.0]),
-                cyclist: pick(&mut r, &[0.0, 0.75, 1.0]),
-            },
+            class_weights: ClassWeights::from_pairs(&[
+                ("vehicle", 1.0),
+                ("pedestrian", pick(&mut r, &[0.5, 1.0, 2.0])),
+                ("cyclist", pick(&mut r, &[0.0, 0.75, 1.0])),
+            ])
+            .unwrap(),
             per_region: pick(&mut r, &[0.0, 0.0, 0.25]),
             per_scene: pick(&mut r, &[0.0, 0.0, 1.0]),
             min_cost: pick(&mut r, &[1.0, 0.5]),

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use tessera_core::geometry::GridShape;
-use tessera_core::{ActorClass, RegionId};
+use tessera_core::{ClassId, RegionId};
 use tessera_select::testing::{self, DetectionRow, RegionScores, SceneRows};
 use tessera_select::{SelectConfig, no_progress, run};
 use tessera_store::tables::LedgerEntry;
@@ -29,7 +29,7 @@ fn scene(i: usize) -> SceneRows {
     let detections = if (i as u64) < EMPTY {
         Vec::new()
     } else {
-        (0..3).map(|_| DetectionRow { class: ActorClass::Vehicle, cells: vec![0] }).collect()
+        (0..3).map(|_| DetectionRow { class: ClassId::from_index(0).unwrap(), cells: vec![0] }).collect()
     };
     SceneRows {
         scene_id: i as u64,

@@ -3,7 +3,7 @@
 
 use tessera_core::geometry::GridShape;
 use tessera_core::rng::Rng;
-use tessera_core::{ActorClass, Budget, CostModel, Extent, RegionId};
+use tessera_core::{Budget, ClassId, CostModel, Extent, RegionId};
 use tessera_select::sq_dist;
 use tessera_select::testing::labeled;
 use tessera_select::{
@@ -173,7 +173,7 @@ fn coreset_matches_a_naive_reference() {
     }
 }
 
-fn two_by_two(dets: Vec<(ActorClass, Vec<u32>)>, scores: Vec<f32>) -> tessera_select::Pool {
+fn two_by_two(dets: Vec<(ClassId, Vec<u32>)>, scores: Vec<f32>) -> tessera_select::Pool {
     let mut b = PoolBuilder::new("v1", GridShape::new(2, 2).unwrap(), Some(Criterion::Prediction));
     b.scene(SceneSpec {
         id: 1,
@@ -191,7 +191,7 @@ fn two_by_two(dets: Vec<(ActorClass, Vec<u32>)>, scores: Vec<f32>) -> tessera_se
 fn a_straddling_detection_is_counted_once() {
     // One vehicle across cells 0 and 1, one pedestrian in cell 1.
     let pool = two_by_two(
-        vec![(ActorClass::Vehicle, vec![0, 1]), (ActorClass::Pedestrian, vec![1])],
+        vec![(ClassId::from_index(0).unwrap(), vec![0, 1]), (ClassId::from_index(1).unwrap(), vec![1])],
         vec![1.0, 3.0, 0.0, 0.0],
     );
     let c = SelectContext { budget: Budget::new(2.0).unwrap(), cost_model: CostModel::PAPER, seed: 0 };
@@ -206,7 +206,7 @@ fn a_straddling_detection_is_counted_once() {
 
 #[test]
 fn previously_labeled_actors_cost_nothing() {
-    let mut pool = two_by_two(vec![(ActorClass::Vehicle, vec![0, 1])], vec![1.0, 2.0, 0.0, 0.0]);
+    let mut pool = two_by_two(vec![(ClassId::from_index(0).unwrap(), vec![0, 1])], vec![1.0, 2.0, 0.0, 0.0]);
     let row = labeled(1, "m", GridShape::new(2, 2).unwrap(), RegionId { row: 0, col: 0 });
     let ex = pool.exclude(&Ledger::from_entries(vec![row]), &tessera_select::no_progress).unwrap();
     assert_eq!((ex.regions, ex.scenes_opened, ex.scenes_dropped), (1, 1, 0));
@@ -220,7 +220,7 @@ fn previously_labeled_actors_cost_nothing() {
 
 #[test]
 fn fully_labeled_scenes_drop_out() {
-    let mut pool = two_by_two(vec![(ActorClass::Vehicle, vec![0])], vec![1.0, 1.0, 1.0, 1.0]);
+    let mut pool = two_by_two(vec![(ClassId::from_index(0).unwrap(), vec![0])], vec![1.0, 1.0, 1.0, 1.0]);
     let rows = (0..4)
         .map(|c| labeled(1, "m", GridShape::new(2, 2).unwrap(), RegionId { row: c / 2, col: c % 2 }))
         .collect();

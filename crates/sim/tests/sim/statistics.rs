@@ -1,7 +1,8 @@
 //! Pool statistics over a few thousand scenes, with stated tolerances.
 
+use tessera_core::Action;
 use tessera_core::entropy::{binary_entropy, categorical_entropy};
-use tessera_core::{Action, ActorClass};
+use tessera_sim::SimClass;
 use tessera_sim::{SimLayout, SimScene, Simulator};
 
 use crate::sim;
@@ -37,7 +38,7 @@ fn actor_counts_are_heavy_tailed_around_twenty() {
 fn action_shares_match_the_configuration() {
     let sim = sim(12, 1.0);
     let scenes = pool(&sim, SCENES);
-    for class in ActorClass::ALL {
+    for class in SimClass::ALL {
         let mut by_action = [0u64; Action::COUNT];
         for s in &scenes {
             for a in s.actors.iter().filter(|a| a.class == *class) {
@@ -68,7 +69,7 @@ fn prediction_entropy(scenes: &[SimScene]) -> (f64, f64) {
         for d in &s.outputs.detections {
             let Some(track) = d.matched_track else { continue };
             let a = s.actors.iter().find(|a| a.track_id == track).expect("matched track exists");
-            if a.class != ActorClass::Vehicle {
+            if a.class != SimClass::Vehicle {
                 continue;
             }
             let h = categorical_entropy(&d.mixture_weights).unwrap() as f64;
@@ -111,7 +112,7 @@ fn detection_entropy(sim: &Simulator, n: u64) -> (f64, f64) {
     let (mut near, mut nn, mut far, mut nf) = (0.0, 0u32, 0.0, 0u32);
     for s in sim.scenes(0..n) {
         s.fill_anchor_map(&mut map).unwrap();
-        for a in s.actors.iter().filter(|a| a.class == ActorClass::Vehicle) {
+        for a in s.actors.iter().filter(|a| a.class == SimClass::Vehicle) {
             let b = a.bbox;
             let reach = b.length().max(b.width()) as f64;
             let col = |x: f64| (((x - e.x_min) / dx).floor().max(0.0) as usize).min(cols - 1);

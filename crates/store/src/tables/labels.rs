@@ -7,7 +7,7 @@ use arrow_array::builder::{
 };
 use arrow_array::{Array, ArrayRef, RecordBatch};
 use arrow_schema::{DataType, Field};
-use tessera_core::{Action, ActorClass, RegionId, RotatedBox};
+use tessera_core::{Action, ClassId, ClassVocabulary, RegionId, RotatedBox};
 use tessera_schema::Table;
 
 use crate::StoreError;
@@ -26,7 +26,7 @@ pub struct LabelRow {
     /// Actor identity.
     pub track_id: u64,
     /// Class.
-    pub class: ActorClass,
+    pub class: ClassId,
     /// Box.
     pub bbox: RotatedBox,
     /// High-level action.
@@ -41,16 +41,18 @@ pub struct LabelRow {
     pub future: Option<Vec<[f32; 2]>>,
 }
 
-/// Accumulates [`LabelRow`]s into `labels` record batches.
+/// Accumulates [`LabelRow`]s into `labels` record batches, writing each class by its name in
+/// the builder's vocabulary.
 #[derive(Debug)]
 pub struct LabelsBuilder {
+    classes: ClassVocabulary,
     scene_id: UInt64Builder,
     log_id: UInt64Builder,
     batch_id: StringBuilder,
     region_row: UInt16Builder,
     region_col: UInt16Builder,
     track_id: UInt64Builder,
-    class: UInt8Builder,
+    class: StringBuilder,
     bbox: [Float32Builder; 5],
     action: UInt8Builder,
     speed: Float32Builder,
@@ -61,28 +63,23 @@ pub struct LabelsBuilder {
     len: usize,
 }
 
-impl Default for LabelsBuilder {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
 fn list_builder() -> ListBuilder<Float32Builder> {
     ListBuilder::new(Float32Builder::new())
         .with_field(Arc::new(Field::new_list_field(DataType::Float32, false)))
 }
 
 impl LabelsBuilder {
-    /// An empty builder.
-    pub fn new() -> Self {
+    /// An empty builder for rows whose classes are of `classes`.
+    pub fn new(classes: ClassVocabulary) -> Self {
         Self {
+            classes,
             scene_id: UInt64Builder::new(),
             log_id: UInt64Builder::new(),
             batch_id: StringBuilder::new(),
             region_row: UInt16Builder::new(),
             region_col: UInt16Builder::new(),
             track_id: UInt64Builder::new(),
-            class: UInt8Builder::new(),
+            class: StringBuilder::new(),
             bbox: std::array::from_fn(|_| Float32Builder::new()),
             action: UInt8Builder::new(),
             speed: Float32Builder::new(),
@@ -112,7 +109,7 @@ impl LabelsBuilder {
         self.region_row.append_option(r.region.map(|g| g.row));
         self.region_col.append_option(r.region.map(|g| g.col));
         self.track_id.append_value(r.track_id);
-        self.class.append_value(r.class.code());
+        self.class.append_value(self.classes.name(r.class));
         let b = &r.bbox;
         for (builder, v) in self.bbox.iter_mut().zip([b.x(), b.y(), b.length(), b.width(), b.heading()]) {
             builder.append_value(v);
@@ -162,6 +159,24 @@ impl LabelsBuilder {
     }
 }
 
+/// The class of row `i` of a `labels` batch's `class` column as an id of `classes`: a name
+/// (version 2) looked up in `classes`, or a version-1 code, which named
+/// [`ClassVocabulary::DEFAULT_NAMES`], looked up by that name.
+pub fn class_of(column: &dyn Array, i: usize, classes: &ClassVocabulary) -> Result<ClassId, String> {
+    use arrow_array::cast::AsArray;
+    let name = match column.data_type() {
+        DataType::Utf8 => column.as_string::<i32>().value(i),
+        DataType::UInt8 => {
+            let code = column.as_primitive::<arrow_array::types::UInt8Type>().value(i) as usize;
+            ClassVocabulary::DEFAULT_NAMES
+                .get(code)
+                .ok_or_else(|| format!("class code {code} is not a version-1 class (0 to 2)"))?
+        }
+        other => return Err(format!("class column is {other}, not utf8 (or uint8 in version 1)")),
+    };
+    classes.id(name).ok_or_else(|| format!("class {name:?} is not in the class vocabulary {classes}"))
+}
+
 /// Why a `labels` batch could not be read back into rows.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("labels row {row}: {problem}")]
@@ -174,8 +189,12 @@ pub struct LabelReadError {
 
 impl LabelRow {
     /// Reads every row of a `labels` batch (as written by [`LabelsBuilder`] or any tool that
-    /// follows `schemas/tables/labels.json`), validating codes and boxes.
-    pub fn from_batch(batch: &RecordBatch) -> Result<Vec<LabelRow>, LabelReadError> {
+    /// follows `schemas/tables/labels.json`, version 1 or 2), validating codes and boxes;
+    /// classes become ids of `classes` ([`class_of`]).
+    pub fn from_batch(
+        batch: &RecordBatch,
+        classes: &ClassVocabulary,
+    ) -> Result<Vec<LabelRow>, LabelReadError> {
         use arrow_array::cast::AsArray;
         use arrow_array::types::{Float32Type, UInt8Type, UInt16Type, UInt32Type, UInt64Type};
         let col = |name: &str| {
@@ -189,7 +208,7 @@ impl LabelRow {
         let (scene, log, track) = (u64s("scene_id")?, u64s("log_id")?, u64s("track_id")?);
         let batch_id = col("batch_id")?.as_string::<i32>().clone();
         let (rrow, rcol) = (u16s("region_row")?, u16s("region_col")?);
-        let class = col("class")?.as_primitive::<UInt8Type>().clone();
+        let class = col("class")?.clone();
         let action = col("action")?.as_primitive::<UInt8Type>().clone();
         let bx = [f32s("x")?, f32s("y")?, f32s("length")?, f32s("width")?, f32s("heading")?];
         let (speed, distance) = (f32s("speed")?, f32s("distance")?);
@@ -199,7 +218,7 @@ impl LabelRow {
         (0..batch.num_rows())
             .map(|i| {
                 let fail = |problem: String| LabelReadError { row: i, problem };
-                let class = ActorClass::from_code(class.value(i) as u32).map_err(|e| fail(e.to_string()))?;
+                let class = class_of(&class, i, classes).map_err(fail)?;
                 let action = if opt(&action, i) {
                     Some(Action::from_code(action.value(i) as u32).map_err(|e| fail(e.to_string()))?)
                 } else {
@@ -244,10 +263,13 @@ impl LabelRow {
     }
 }
 
-/// Every label of a `labels` Parquet file.
-pub fn read_labels(path: &std::path::Path) -> Result<Vec<LabelRow>, crate::TableReadError> {
+/// Every label of a `labels` Parquet file, classes as ids of `classes`.
+pub fn read_labels(
+    path: &std::path::Path,
+    classes: &ClassVocabulary,
+) -> Result<Vec<LabelRow>, crate::TableReadError> {
     crate::read_rows(path, |c, out| {
-        let rows = LabelRow::from_batch(c.batch()).map_err(|e| c.invalid(e.row, e.problem))?;
+        let rows = LabelRow::from_batch(c.batch(), classes).map_err(|e| c.invalid(e.row, e.problem))?;
         out.extend(rows);
         Ok(())
     })

@@ -11,7 +11,7 @@ pub mod manifest;
 
 pub use batches::{Batch, BatchFiles, BatchRow, read_batch, read_committed_batch};
 pub use coverage::{Coverage, read_coverage, write_coverage};
-pub use labels::{LabelReadError, LabelRow, LabelsBuilder, read_labels};
+pub use labels::{LabelReadError, LabelRow, LabelsBuilder, class_of, read_labels};
 pub use ledger::{
     LABELS_SUBDIR, LedgerEntry, LedgerFile, labels_file, ledger_batch, ledger_file, read_ledger,
     read_ledger_dir,

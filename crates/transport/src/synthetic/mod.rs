@@ -9,7 +9,7 @@
 
 pub mod worker;
 
-use tessera_core::{ActorClass, Extent, LogId, RotatedBox, SceneId};
+use tessera_core::{ClassId, Extent, LogId, RotatedBox, SceneId};
 use tessera_message::{Detection, EncodeError, SceneDims, SceneEncoder, SceneMeta, SceneView};
 
 /// The model version synthetic scenes carry.
@@ -108,10 +108,10 @@ pub fn meta(seed: u64, worker: u32, index: u64) -> SceneMeta {
     }
 }
 
-/// Detection `j` of a scene (K ≤ 8).
-fn detection(hs: &Hasher, j: u64, out: &mut Detection) {
+/// Detection `j` of a scene of `classes` anchor classes (K ≤ 8).
+fn detection(hs: &Hasher, j: u64, classes: u16, out: &mut Detection) {
     let h = |f: u64| hs.h(2, j * 16 + f);
-    out.class = ActorClass::ALL[(h(0) % 3) as usize];
+    out.class = ClassId::from_index((h(0) % classes as u64) as usize).expect("classes ≤ MAX_CLASSES");
     out.score = u24(h(1));
     out.bbox = RotatedBox::new(
         (u16v(h(2)) - 0.5) * 64.0,
@@ -145,14 +145,14 @@ pub fn fill(enc: &mut SceneEncoder<'_>, seed: u64, scene_id: u64) -> Result<(), 
     }
     let dims = *enc.dims();
     let mut d = Detection {
-        class: ActorClass::Vehicle,
+        class: ClassId::from_index(0).expect("class 0"),
         score: 0.0,
         bbox: RotatedBox::new(0.0, 0.0, 1.0, 1.0, 0.0).expect("unit box"),
         predicted_loss: 0.0,
         mixture_weights: vec![0.0; dims.mixture_modes as usize],
     };
     for j in 0..dims.num_detections {
-        detection(&hs, j as u64, &mut d);
+        detection(&hs, j as u64, dims.anchor_classes, &mut d);
         enc.set_detection(j, &d)?;
     }
     embedding(&hs, 3, enc.det_embeddings_mut());
@@ -199,14 +199,14 @@ pub fn check(view: &SceneView<'_>, seed: u64, preset: Preset) -> Result<(), Stri
         same(&format!("anchors[{i}]"), a, u24(hs.h(1, i as u64))).map_err(ctx)?;
     }
     let mut want = Detection {
-        class: ActorClass::Vehicle,
+        class: ClassId::from_index(0).expect("class 0"),
         score: 0.0,
         bbox: RotatedBox::new(0.0, 0.0, 1.0, 1.0, 0.0).expect("unit box"),
         predicted_loss: 0.0,
         mixture_weights: vec![0.0; dims.mixture_modes as usize],
     };
     for (j, got) in view.detections.iter().enumerate() {
-        detection(&hs, j as u64, &mut want);
+        detection(&hs, j as u64, view.dims.anchor_classes, &mut want);
         if got.det_id() != j as u32 || got.class() != want.class {
             return Err(ctx(format!("detection {j}: id {} class {:?}", got.det_id(), got.class())));
         }
