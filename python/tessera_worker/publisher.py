@@ -43,6 +43,7 @@ import numpy as np
 
 from . import config as _cfg
 from .acks import _ack_bytes, _Unacked, decode_acks, open_ack_service
+from .classes import ClassCountError, check_count, check_names
 from .config import TransportConfig
 from .layout import HEADER_SIZE, Layout, PredictionHeader, SceneDims, SceneMeta, detection_dtype, fill_header
 from .layout import write_scene_key
@@ -134,9 +135,12 @@ def _event_value(activation) -> int:
 class ScenePublisher:
     """Publishes one worker's scenes; assigns the worker id and sequence numbers 0, 1, 2, ..."""
 
-    def __init__(self, config: TransportConfig, worker_id: int):
+    def __init__(self, config: TransportConfig, worker_id: int, classes=None):
+        """``classes``: the class names (``classes.load_names()``); when given, every scene
+        loaned must have that many anchor classes and detection classes below it."""
         self.config = config
         self.worker_id = worker_id
+        self.classes = None if classes is None else check_names(classes)
         self.next_sequence = 0
         self._timeout = config.publish_timeout_ms / 1000.0
         o = config.service_options()
@@ -280,6 +284,8 @@ class ScenePublisher:
 
     def loan(self, meta: SceneMeta, dims: SceneDims) -> "LoanedScene":
         """A zeroed sample sized for the scene, with numpy views over its sections."""
+        if self.classes is not None:
+            check_count(dims.anchor_classes, self.classes, meta.scene_id)
         header = PredictionHeader()
         layout = fill_header(header, meta, dims, self.worker_id)
         if layout.payload_len > self._max_slice_len:
@@ -327,6 +333,11 @@ class LoanedScene:
         """Writes all detections at once: ``boxes`` is (N, 5) x, y, length, width, heading;
         ``mixture_weights`` is (N, K). ``det_id`` is already the index."""
         d = self.detections
+        classes = np.asarray(classes, dtype=np.uint32)
+        if classes.size and int(classes.max()) >= self.dims.anchor_classes:
+            raise ClassCountError(
+                f"detection class {int(classes.max())} is not below anchor_classes = {self.dims.anchor_classes}"
+            )
         d["class"], d["score"], d["predicted_loss"] = classes, scores, predicted_loss
         boxes = np.asarray(boxes, dtype=np.float32)
         for i, name in enumerate(("x", "y", "length", "width", "heading")):

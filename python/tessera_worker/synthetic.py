@@ -95,7 +95,7 @@ def fill(loaned, seed: int, sid: int) -> None:
     counts[:, : k - 1] = np.uint64(1) + h[:, 8 : 8 + k - 1] % np.uint64(32)
     counts[:, k - 1] = np.uint64(256) - counts[:, : k - 1].sum(axis=1, dtype=np.uint64)
     loaned.set_detections(
-        classes=(h[:, 0] % np.uint64(3)).astype(np.uint32),
+        classes=(h[:, 0] % np.uint64(d.anchor_classes)).astype(np.uint32),
         scores=u24(h[:, 1]),
         boxes=boxes,
         predicted_loss=u16(h[:, 7]) * np.float32(8.0),

@@ -286,7 +286,7 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     let md = transport_md();
     for stated in [
         "Empty sections have offset 0 and length 0",
-        "`anchor_classes` must be 3",
+        "`anchor_classes` must equal the number of configured classes",
         "A receiver accepts a\n  larger `payload_len`",
         "The anchor map need not divide evenly by the region grid",
         "Prediction entropy uses the mixture weights as sent",
@@ -340,10 +340,15 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     assert!(matches!(refused(&m), K::SectionPlacement { section: "detections", .. }));
 
     // The anchor map's class count is a requirement.
-    rule("anchor_classes must be 3");
+    rule("must equal the number of configured classes");
     let mut m = encode(0, &[]);
-    m.header.anchor_classes = 2;
+    m.header.anchor_classes = 17;
     assert!(matches!(refused(&m), K::Dimension { field: "anchor_classes", .. }));
+    let m = encode(0, &[]);
+    let four = tessera_core::ClassVocabulary::new(&["vehicle", "pedestrian", "cyclist", "truck"]).unwrap();
+    let e = tessera_message::decode_for(&m.header, m.payload(), &four).unwrap_err();
+    assert!(matches!(e.kind, K::ClassCount { found: 3, expected: 4, .. }), "{e}");
+    tessera_message::decode_for(&m.header, m.payload(), &Default::default()).unwrap();
 
     // payload_len may exceed the last section (up to the slice); bytes past it are ignored.
     rule("a receiver accepts a larger payload_len");
