@@ -5,6 +5,7 @@ mod acks;
 mod aggregate_ops;
 mod analytics;
 mod batch_files;
+mod classes;
 mod config;
 mod demo;
 mod deploy;

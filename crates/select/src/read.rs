@@ -157,6 +157,7 @@ impl Pool {
         progress: Progress<'_>,
     ) -> Result<Pool, ReadError> {
         check_datasets(data_dirs)?;
+        let classes = classes_of(data_dirs)?;
         let available = model_versions_of(data_dirs)?;
         let model = match model_version {
             Some(m) if available.iter().any(|v| v == m) => m.to_owned(),
@@ -167,7 +168,6 @@ impl Pool {
             }
             None => return Err(ReadError::AmbiguousModel { available }),
         };
-        let classes = classes_of(data_dirs)?;
         let (mut pool, owner) = read_scenes(data_dirs, &model, needs.embeddings, progress)?;
         pool.classes = classes;
         pool.dets = read_detections(data_dirs, &pool, &owner, progress)?;
