@@ -148,6 +148,8 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
     metrics.set_ready(true); // h-metrics
     match args.kind {
         WorkerKind::Sim { range, pool } => {
+            // The simulator's model has its three classes; another [classes] list is an error.
+            tessera_sim::SimClass::check_vocabulary(&cfg.classes()?)?;
             let scenes = range.range()?;
             let sim = pool.simulator()?;
             let model_version = &pool.model_version;
