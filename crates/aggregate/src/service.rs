@@ -207,7 +207,7 @@ impl Loop {
         let kind = DecodeErrorKind::ClassCount {
             found: view.dims.anchor_classes,
             expected: self.classes.len(),
-            vocabulary: self.classes,
+            vocabulary: self.classes.to_string(),
         };
         self.counters.observe.reject(reason(&kind));
         let e = tessera_message::DecodeError {

@@ -148,12 +148,12 @@ impl ErrorDomain for VocabularyError {
 pub struct VocabularyMismatch {
     /// The first side (e.g. a dataset's directory).
     pub what: String,
-    /// Its vocabulary.
-    pub left: ClassVocabulary,
+    /// Its vocabulary, as `[a, b, …]`.
+    pub left: String,
     /// The second side.
     pub other: String,
-    /// Its vocabulary.
-    pub right: ClassVocabulary,
+    /// Its vocabulary, as `[a, b, …]`.
+    pub right: String,
 }
 
 impl ErrorDomain for VocabularyMismatch {
@@ -255,9 +255,9 @@ impl ClassVocabulary {
         } else {
             Err(VocabularyMismatch {
                 what: what.to_owned(),
-                left: *self,
+                left: self.to_string(),
                 other: other_what.to_owned(),
-                right: *other,
+                right: other.to_string(),
             })
         }
     }

@@ -82,7 +82,8 @@ impl ClassWeights {
         let mut out = ClassWeights { classes: Some(*vocabulary), weights: [1.0; MAX_CLASSES] };
         for (name, w) in self.iter() {
             let Some(c) = vocabulary.id(name) else {
-                return Err(CostModelError::UnknownClass { name: name.to_owned(), vocabulary: *vocabulary });
+                let (name, vocabulary) = (name.to_owned(), vocabulary.to_string());
+                return Err(CostModelError::UnknownClass { name, vocabulary });
             };
             out.weights[c.index()] = w;
         }
@@ -188,8 +189,8 @@ pub enum CostModelError {
     UnknownClass {
         /// The class name.
         name: String,
-        /// The vocabulary it was resolved against.
-        vocabulary: ClassVocabulary,
+        /// The vocabulary it was resolved against, as `[a, b, …]`.
+        vocabulary: String,
     },
 }
 

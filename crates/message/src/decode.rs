@@ -143,8 +143,8 @@ pub enum DecodeErrorKind {
         found: u16,
         /// Size of the receiver's vocabulary.
         expected: usize,
-        /// The receiver's vocabulary.
-        vocabulary: ClassVocabulary,
+        /// The receiver's vocabulary, as `[a, b, …]`.
+        vocabulary: String,
     },
     /// A detection record is invalid.
     #[error("detection {index}: {problem}")]
@@ -384,7 +384,7 @@ pub fn decode_for<'a>(
             kind: DecodeErrorKind::ClassCount {
                 found: view.dims.anchor_classes,
                 expected: classes.len(),
-                vocabulary: *classes,
+                vocabulary: classes.to_string(),
             },
         });
     }
