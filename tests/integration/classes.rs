@@ -328,3 +328,100 @@ fn issue_16_3_a_four_class_model_runs_end_to_end_and_costs_by_class_name() {
     assert!(err.contains("truck]") && err.contains("has [vehicle, pedestrian, cyclist]"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Copies `from` (a directory) to `to`.
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let dest = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_dir(&p, &dest);
+        } else {
+            std::fs::copy(&p, &dest).unwrap();
+        }
+    }
+}
+
+/// Files of the build before the vocabulary (`tests/fixtures/before-classes`: class codes,
+/// three per-class entropy columns, no `classes.json`) read with the default vocabulary:
+/// select over them and their ledger, the oracle over their truth, an ingest of their
+/// returned labels (the old build's true cost), a re-ingest into their ledger, and an
+/// identical rerun of their batch.
+#[test]
+fn issue_16_3_files_from_before_the_vocabulary_still_read() {
+    let fixture = repo_root().join("tests/fixtures/before-classes");
+    let dir = temp_dir("classes-before");
+    copy_dir(&fixture, &dir);
+    let p = |n: &str| dir.join(n);
+    let config = p("tessera.toml");
+    std::fs::write(&config, "").unwrap();
+    let (data, b) = (p("dataset"), p("batches/v2-batch.parquet"));
+    let (out, _) = tessera_ok(
+        &config,
+        &["select", "--data", s(&data), "--ledger", s(&p("ledger")), "--budget", "10"]
+            .into_iter()
+            .chain(["--out", s(&p("next")), "--batch-id", "after", "--no-reserve"])
+            .collect::<Vec<_>>(),
+    );
+    assert!(out.contains("vehicle"), "{out}");
+    let (_, err) = tessera_ok(
+        &config,
+        &[
+            "oracle",
+            "--batch",
+            s(&b),
+            "--truth",
+            s(&p("truth")),
+            "--data",
+            s(&data),
+            "--out",
+            s(&p("r.parquet")),
+        ],
+    );
+    assert!(err.contains("24 labels"), "the old build's answer had 24 labels: {err}");
+    let (_, err) = tessera_ok(
+        &config,
+        &[
+            "labels",
+            "ingest",
+            "--batch",
+            s(&b),
+            "--labels",
+            s(&p("returned.parquet")),
+            "--ledger",
+            s(&p("fresh")),
+        ]
+        .into_iter()
+        .chain(["--data", s(&data)])
+        .collect::<Vec<_>>(),
+    );
+    assert!(err.contains("true cost 13.00"), "the old build recorded 13.00: {err}");
+    let (_, err) = tessera_ok(
+        &config,
+        &[
+            "labels",
+            "ingest",
+            "--batch",
+            s(&b),
+            "--labels",
+            s(&p("returned.parquet")),
+            "--ledger",
+            s(&p("ledger")),
+        ]
+        .into_iter()
+        .chain(["--data", s(&data)])
+        .collect::<Vec<_>>(),
+    );
+    assert!(err.contains("already ingested"), "{err}");
+    let o = tessera()
+        .arg("--config")
+        .arg(&config)
+        .args(["select", "--data", s(&data), "--budget", "15", "--strategy", "fine"])
+        .args(["--out", s(&p("batches")), "--batch-id", "v2-batch"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "an identical rerun over the old summary: {err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

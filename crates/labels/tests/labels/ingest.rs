@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, RecordBatch, UInt8Array};
+use arrow_array::{ArrayRef, RecordBatch};
 use tessera_core::geometry::GridShape;
 use tessera_core::{ClassId, Extent, RotatedBox};
 use tessera_labels::{EMPTY_REGIONS_KEY, IngestError, IngestOptions, Location, Request, read_returned};
@@ -149,11 +149,15 @@ fn parquet_labels_are_read_and_nan_or_bad_codes_name_the_row_and_field() {
     std::fs::remove_file(&p).unwrap();
 
     let mut columns: Vec<ArrayRef> = good.columns().to_vec();
-    columns[6] = Arc::new(UInt8Array::from(vec![0u8, 7, 1]));
+    columns[6] = Arc::new(arrow_array::StringArray::from(vec!["vehicle", "bus", "cyclist"]));
     let bad = RecordBatch::try_new(Table::Labels.schema(), columns).unwrap();
     let p = write_parquet(&d, &bad);
     let err = read_returned(&p, &req(), &LENIENT).unwrap_err();
-    assert!(matches!(err, IngestError::UnknownCode { at: Location::Row(1), field: "class", .. }), "{err:?}");
+    assert!(
+        matches!(&err, IngestError::UnknownCode { at: Location::Row(1), field: "class", value, .. } if value == "\"bus\""),
+        "{err:?}"
+    );
+    assert!(err.to_string().contains("row 1: field class = \"bus\""), "{err}");
 }
 
 /// Issue 15, item 10: the wrong-batch error prints the batch ids as values, not as Rust's
