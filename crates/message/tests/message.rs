@@ -162,9 +162,27 @@ fn each_header_problem_is_named() {
     let mut h = msg.header;
     h.extent_x_max = f32::NAN;
     assert!(matches!(refused(&h, p), DecodeErrorKind::Extent(_)));
+    for classes in [0, 17] {
+        let mut h = msg.header;
+        h.anchor_classes = classes;
+        assert!(matches!(refused(&h, p), DecodeErrorKind::Dimension { field: "anchor_classes", .. }));
+    }
+    // Two classes are well-formed, but this message has a detection of class 2: refused by
+    // record; with its own count, a receiver of another vocabulary refuses it by count.
     let mut h = msg.header;
     h.anchor_classes = 2;
-    assert!(matches!(refused(&h, p), DecodeErrorKind::Dimension { field: "anchor_classes", .. }));
+    assert!(matches!(
+        refused(&h, p),
+        DecodeErrorKind::SectionLength { .. } | DecodeErrorKind::Detection { .. }
+    ));
+    let four = tessera_core::ClassVocabulary::new(&["a", "b", "c", "d"]).unwrap();
+    let e = tessera_message::decode_for(&msg.header, p, &four).unwrap_err();
+    assert!(matches!(e.kind, DecodeErrorKind::ClassCount { found: 3, expected: 4, .. }), "{e}");
+    assert!(
+        e.to_string()
+            .contains("the message has 3 anchor classes, the configured class vocabulary has 4 [a, b, c, d]"),
+        "{e}"
+    );
     let mut h = msg.header;
     h.num_detections = 6;
     assert!(matches!(refused(&h, p), DecodeErrorKind::SectionLength { section: "detections", .. }));

@@ -51,7 +51,7 @@ fn labels_round_trip_through_parquet() {
     let committed = f.commit().unwrap();
     let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&committed.path).unwrap()).unwrap();
     assert_eq!(reader.metadata().num_row_groups(), 4);
-    assert_eq!(reader.schema().metadata()[VERSION_KEY], "1");
+    assert_eq!(reader.schema().metadata()[VERSION_KEY], "2");
     let mut back = Vec::new();
     for batch in reader.build().unwrap() {
         back.extend(LabelRow::from_batch(&batch.unwrap(), &Default::default()).unwrap());
