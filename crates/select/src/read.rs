@@ -514,14 +514,31 @@ fn read_detections(
         })?;
         let offsets = list.value_offsets();
         let mut lookup = SceneLookup::new(&pool.index);
+        // Names (version 2): each distinct string looked up once per batch; codes (version
+        // 1) through `class_of`.
+        let names = class.as_any().downcast_ref::<arrow_array::StringArray>();
+        let mut seen: Vec<(&str, ClassId)> = Vec::with_capacity(pool.classes.len());
         for i in 0..b.num_rows() {
             let s = lookup.get(id.value(i), o, i)?;
             if !owners.keeps(s, o.file) {
                 continue; // another dataset's copy of the scene is read
             }
             acc.scene.push(s);
-            let c =
-                tessera_store::class_of(class, i, &pool.classes).map_err(|e| invalid(o, "class", i, e))?;
+            let known = names.and_then(|n| {
+                let name = n.value(i);
+                seen.iter().find(|(k, _)| *k == name).map(|&(_, c)| c)
+            });
+            let c = match known {
+                Some(c) => c,
+                None => {
+                    let c = tessera_store::class_of(class, i, &pool.classes)
+                        .map_err(|e| invalid(o, "class", i, e))?;
+                    if let Some(n) = names {
+                        seen.push((n.value(i), c));
+                    }
+                    c
+                }
+            };
             acc.class.push(c);
             let cells = &values.values()[offsets[i] as usize..offsets[i + 1] as usize];
             if cells.iter().any(|&c| c >= hw) || cells.windows(2).any(|w| w[0] >= w[1]) {
