@@ -49,14 +49,14 @@ pub struct ExportArgs {
 
 /// Runs `tessera export`.
 pub fn run(args: ExportArgs) -> Result<()> {
-    let request = super::labels::request(&args.batch, &args.data)?;
+    let (request, classes) = super::labels::request(&args.batch, &args.data)?;
     let scenes: BTreeSet<u64> = request.scenes.iter().map(|s| s.scene_id).collect();
-    let detections = files::read_detections(&args.data, &request.model_version, &scenes)
+    let detections = files::read_detections(&args.data, &request.model_version, &classes, &scenes)
         .context("reading the detections of the batch's scenes")?;
     let out = match args.format {
-        Format::LabelStudio => label_studio::export(&request, &detections),
-        Format::Cvat => cvat::export(&request, &detections),
-        Format::Segments => segments::export(&request, &detections),
+        Format::LabelStudio => label_studio::export(&request, &detections, &classes),
+        Format::Cvat => cvat::export(&request, &detections, &classes),
+        Format::Segments => segments::export(&request, &detections, &classes),
     };
     let done = files::write_export(&args.out, &out)?;
     let what = format!(

@@ -249,7 +249,7 @@ fn rule(phrase: &str) -> String {
 #[test]
 fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     use tessera_core::geometry::GridShape;
-    use tessera_core::{ActorClass, CostModel, Extent, LogId, RotatedBox, SceneId};
+    use tessera_core::{ClassId, CostModel, Extent, LogId, RotatedBox, SceneId};
     use tessera_message::{
         DecodeErrorKind as K, Detection, DetectionProblem, OwnedMessage, SceneDims, SceneMeta,
     };
@@ -258,7 +258,7 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     let md = transport_md();
     for stated in [
         "Empty sections have offset 0 and length 0",
-        "`anchor_classes` must be 3",
+        "`anchor_classes` must equal the number of configured classes",
         "A receiver accepts a\n  larger `payload_len`",
         "The anchor map need not divide evenly by the region grid",
         "Prediction entropy uses the mixture weights as sent",
@@ -288,7 +288,7 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
         scene_embedding_dim: 0,
     };
     let det = |x: f32, weights: [f32; 2]| Detection {
-        class: ActorClass::Vehicle,
+        class: ClassId::from_index(0).unwrap(),
         score: 0.5,
         bbox: RotatedBox::new(x, -5.0, 2.0, 1.0, 0.0).unwrap(),
         predicted_loss: 0.0,
@@ -312,10 +312,15 @@ fn issue_15_1_the_message_rules_beyond_the_layout_are_stated_and_hold() {
     assert!(matches!(refused(&m), K::SectionPlacement { section: "detections", .. }));
 
     // The anchor map's class count is a requirement.
-    rule("anchor_classes must be 3");
+    rule("must equal the number of configured classes");
     let mut m = encode(0, &[]);
-    m.header.anchor_classes = 2;
+    m.header.anchor_classes = 17;
     assert!(matches!(refused(&m), K::Dimension { field: "anchor_classes", .. }));
+    let m = encode(0, &[]);
+    let four = tessera_core::ClassVocabulary::new(&["vehicle", "pedestrian", "cyclist", "truck"]).unwrap();
+    let e = tessera_message::decode_for(&m.header, m.payload(), &four).unwrap_err();
+    assert!(matches!(e.kind, K::ClassCount { found: 3, expected: 4, .. }), "{e}");
+    tessera_message::decode_for(&m.header, m.payload(), &Default::default()).unwrap();
 
     // payload_len may exceed the last section (up to the slice); bytes past it are ignored.
     rule("a receiver accepts a larger payload_len");

@@ -11,7 +11,7 @@ import sys
 import datumaro as dm
 from datumaro.components.annotation import AnnotationType, Cuboid3d
 
-from common import CLASS_NAMES, HEIGHTS, action_attributes, answer_rows, batch_rows
+from common import HEIGHTS, class_index, class_name, action_attributes, answer_rows, batch_rows
 
 
 def main():
@@ -56,13 +56,13 @@ def main():
     for item in ds:
         anns = [a for a in item.annotations if a.label == ignore]
         for track, r in sorted(actors.get(item.attributes["scene_id"], {}).items()):
-            h = HEIGHTS[CLASS_NAMES[r["class"]]]
+            h = HEIGHTS[class_name(r["class"])]
             anns.append(
                 Cuboid3d(
                     position=[r["x"], r["y"], h / 2],
                     rotation=[0.0, 0.0, r["heading"]],
                     scale=[r["length"], r["width"], h],
-                    label=r["class"],
+                    label=class_index(r["class"]),
                     id=len(anns),
                     attributes={"track": f"track-{track}", **action_attributes(r)},
                 )

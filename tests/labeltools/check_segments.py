@@ -13,7 +13,7 @@ from pathlib import Path
 
 from segments.typing import PointcloudCuboidLabelAttributes, PointcloudSampleAttributes
 
-from common import CLASS_NAMES, HEIGHTS, action_attributes, answer_rows, batch_rows
+from common import HEIGHTS, class_index, class_name, action_attributes, answer_rows, batch_rows
 
 
 def same(ours, model):
@@ -53,11 +53,11 @@ def main():
         m = s["metadata"]
         anns = []
         for i, r in enumerate(through.get((m["scene_id"], m["region_row"], m["region_col"]), [])):
-            h = HEIGHTS[CLASS_NAMES[r["class"]]]
+            h = HEIGHTS[class_name(r["class"])]
             anns.append(
                 {
                     "id": i + 1,
-                    "category_id": r["class"] + 1,
+                    "category_id": class_index(r["class"]) + 1,
                     "type": "cuboid",
                     "position": {"x": r["x"], "y": r["y"], "z": h / 2},
                     "dimensions": {"x": r["length"], "y": r["width"], "z": h},

@@ -5,7 +5,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-CLASS_NAMES = {0: "vehicle", 1: "pedestrian", 2: "cyclist"}
+# The default class vocabulary ([classes] names), the tests' datasets': the exports list the
+# classes in this order (Datumaro label index, Segments category id - 1).
+CLASSES = ["vehicle", "pedestrian", "cyclist"]
 ACTION_NAMES = {0: "stationary", 1: "straight", 2: "left", 3: "right", 4: "u_turn"}
 HEIGHTS = {"vehicle": 1.6, "pedestrian": 1.8, "cyclist": 1.7}
 
@@ -23,6 +25,16 @@ def batch_rows(jsonl):
 def answer_rows(parquet):
     """The oracle's rows: one per (actor, requested region it touches)."""
     return pq.read_table(parquet).to_pylist()
+
+
+def class_name(value):
+    """A labels row's class: a name (labels version 2), or a version-1 code."""
+    return value if isinstance(value, str) else CLASSES[value]
+
+
+def class_index(value):
+    """A labels row's class as its position in the vocabulary."""
+    return CLASSES.index(class_name(value))
 
 
 def action_attributes(row):

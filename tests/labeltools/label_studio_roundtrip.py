@@ -114,7 +114,13 @@ def oracle_by_scene(path):
     return out
 
 
-CLASS_NAMES = {0: "vehicle", 1: "pedestrian", 2: "cyclist"}
+CLASSES = ["vehicle", "pedestrian", "cyclist"]  # the default [classes] names
+
+
+def class_name(value):
+    """A labels row's class: a name (labels version 2), or a version-1 code."""
+    return value if isinstance(value, str) else CLASSES[value]
+
 ACTION_NAMES = {0: "stationary", 1: "straight", 2: "left", 3: "right", 4: "u_turn"}
 
 
@@ -123,7 +129,7 @@ def results_for(task_data, actors):
     res = []
     for track, r in sorted(actors.items()):
         value = percent_rect(frame, r["x"], r["y"], r["length"], r["width"], r["heading"])
-        value["rectanglelabels"] = [CLASS_NAMES[r["class"]]]
+        value["rectanglelabels"] = [class_name(r["class"])]
         box = {
             "id": f"track-{track}",
             "from_name": "label",

@@ -3,7 +3,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use tessera_core::{Action, ActorClass, RegionId, RotatedBox};
+use tessera_core::{Action, ClassId, RegionId, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest, validate_rows};
 use tessera_store::LabelRow;
 
@@ -36,8 +36,8 @@ pub struct SceneAnswer {
 pub struct Actor {
     /// Track ([`track_of`] the tool's object id).
     pub track_id: u64,
-    /// Class.
-    pub class: ActorClass,
+    /// Class (an id of the ingest's vocabulary, [`IngestOptions::classes`](tessera_labels::IngestOptions::classes)).
+    pub class: ClassId,
     /// Box.
     pub bbox: RotatedBox,
     /// The high-level action, when the annotator gave one.

@@ -21,7 +21,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde_json::{Value, json};
-use tessera_core::{ActorClass, RotatedBox};
+use tessera_core::{ClassVocabulary, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
 use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
@@ -38,8 +38,8 @@ pub const IGNORE_HEIGHT_M: f64 = 10.0;
 const POINT_CLOUD: u64 = 6;
 
 /// A nominal height per class for the cuboids (BEV boxes have none).
-pub fn class_height(c: ActorClass) -> f64 {
-    match c.name() {
+pub fn class_height(class_name: &str) -> f64 {
+    match class_name {
         "pedestrian" => 1.8,
         "cyclist" => 1.7,
         _ => 1.6,
@@ -73,11 +73,11 @@ pub fn unrequested_runs(scene: &SceneRequest) -> Vec<(u16, u16, u16)> {
     runs
 }
 
-fn item(request: &Request, scene: &SceneRequest, dets: &[Detection]) -> Value {
-    let ignore = ActorClass::COUNT;
+fn item(request: &Request, scene: &SceneRequest, dets: &[Detection], classes: &ClassVocabulary) -> Value {
+    let ignore = classes.len();
     let mut anns = Vec::new();
     for d in dets.iter().filter(|d| touches_request(scene, &d.bbox)) {
-        let h = class_height(d.class);
+        let h = class_height(classes.name(d.class));
         let b = &d.bbox;
         let pos = [b.x() as f64, b.y() as f64, h / 2.0];
         let scale = [b.length() as f64, b.width() as f64, h];
@@ -110,16 +110,18 @@ fn item(request: &Request, scene: &SceneRequest, dets: &[Detection]) -> Value {
 }
 
 /// The Datumaro dataset of `request`, pre-annotated with the `detections`.
-pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> Vec<OutFile> {
-    let mut labels: Vec<Value> = ActorClass::ALL
-        .iter()
-        .map(|c| json!({"name": c.name(), "parent": "", "attributes": ["track"]}))
-        .collect();
+pub fn export(
+    request: &Request,
+    detections: &BTreeMap<u64, Vec<Detection>>,
+    classes: &ClassVocabulary,
+) -> Vec<OutFile> {
+    let mut labels: Vec<Value> =
+        classes.names().map(|c| json!({"name": c, "parent": "", "attributes": ["track"]})).collect();
     labels.push(json!({"name": IGNORE, "parent": "", "attributes": []}));
     let items: Vec<Value> = request
         .scenes
         .iter()
-        .map(|s| item(request, s, detections.get(&s.scene_id).map_or(&[][..], |d| &d[..])))
+        .map(|s| item(request, s, detections.get(&s.scene_id).map_or(&[][..], |d| &d[..]), classes))
         .collect();
     let doc = json!({
         "dm_format_version": "1.0",
@@ -167,7 +169,7 @@ pub fn import(
             if name == IGNORE {
                 continue;
             }
-            let class = class_of(path, at, name)?;
+            let class = class_of(path, at, name, &options.classes)?;
             let num = |v: &Value, k: usize, field: &str| {
                 v[k].as_f64()
                     .ok_or_else(|| bad(at, format!("annotation {}: {field}[{k}] is not a number", a["id"])))

@@ -4,8 +4,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use arrow_array::types::{Float32Type, UInt8Type, UInt32Type, UInt64Type};
-use tessera_core::{ActorClass, RotatedBox};
+use arrow_array::types::{Float32Type, UInt32Type, UInt64Type};
+use tessera_core::{ClassVocabulary, RotatedBox};
 use tessera_schema::Table;
 use tessera_store::{StoreError, TableReadError, layout, read_rows, write_atomic};
 
@@ -17,6 +17,7 @@ use crate::{Detection, OutFile};
 pub fn read_detections(
     data: &[PathBuf],
     model_version: &str,
+    classes: &ClassVocabulary,
     scenes: &BTreeSet<u64>,
 ) -> Result<BTreeMap<u64, Vec<Detection>>, TableReadError> {
     let mut out: BTreeMap<u64, Vec<Detection>> = BTreeMap::new();
@@ -39,7 +40,10 @@ pub fn read_detections(
                 let rows = read_rows(&path, |c, acc: &mut Vec<(u64, Detection)>| {
                     let id = c.prim::<UInt64Type>("scene_id")?;
                     let det = c.prim::<UInt32Type>("det_id")?;
-                    let class = c.prim::<UInt8Type>("class")?;
+                    let class = c
+                        .batch()
+                        .column_by_name("class")
+                        .ok_or_else(|| c.invalid(0, "the class column is missing"))?;
                     let score = c.prim::<Float32Type>("score")?;
                     let f = |n| c.prim::<Float32Type>(n);
                     let (x, y, l, w, h) = (f("x")?, f("y")?, f("length")?, f("width")?, f("heading")?);
@@ -47,8 +51,8 @@ pub fn read_detections(
                         if !scenes.contains(&id.value(i)) {
                             continue;
                         }
-                        let class = ActorClass::from_code(class.value(i) as u32)
-                            .map_err(|e| c.invalid(i, format!("class: {e}")))?;
+                        let class = tessera_store::tables::labels::class_of(class.as_ref(), i, classes)
+                            .map_err(|e| c.invalid(i, e))?;
                         let bbox =
                             RotatedBox::new(x.value(i), y.value(i), l.value(i), w.value(i), h.value(i))
                                 .map_err(|e| c.invalid(i, e.to_string()))?;

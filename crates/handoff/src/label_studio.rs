@@ -21,7 +21,7 @@ use std::path::Path;
 
 use base64::Engine as _;
 use serde_json::{Value, json};
-use tessera_core::{Action, ActorClass, RotatedBox};
+use tessera_core::{Action, ClassVocabulary, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
 use crate::attribute::{Actor, SceneAnswer, assemble, object_id, track_of};
@@ -37,29 +37,34 @@ const TO_NAME: &str = "image";
 
 /// The project's labeling interface: the BEV image, the region list, rotatable rectangles
 /// with one label per class.
-pub fn labeling_config() -> String {
+pub fn labeling_config(classes: &ClassVocabulary) -> String {
     let actions: String =
         Action::ALL.iter().map(|a| format!("    <Choice value=\"{}\"/>\n", a.name())).collect();
-    let labels: String =
-        ActorClass::ALL.iter().map(|c| format!("    <Label value=\"{}\"/>\n", c.name())).collect();
+    let labels: String = classes.names().map(|c| format!("    <Label value=\"{c}\"/>\n")).collect();
     format!(
         "<View>\n  <Header value=\"Scene $scene_id ($scene_key), batch $batch_id: box every actor with any part inside a shaded region\"/>\n  <Text name=\"regions\" value=\"$regions_text\"/>\n  <Image name=\"{TO_NAME}\" value=\"$image\" zoom=\"true\"/>\n  <RectangleLabels name=\"{FROM_NAME}\" toName=\"{TO_NAME}\" canRotate=\"true\">\n{labels}  </RectangleLabels>\n  <Choices name=\"{ACTION_NAME}\" toName=\"{TO_NAME}\" perRegion=\"true\" choice=\"single\">\n{actions}  </Choices>\n</View>\n"
     )
 }
 
 /// One `rectanglelabels` result.
-pub fn rectangle(frame: &ImageFrame, id: &str, class: ActorClass, b: &RotatedBox) -> Value {
+pub fn rectangle(frame: &ImageFrame, id: &str, class_name: &str, b: &RotatedBox) -> Value {
     let r = frame.to_percent(b);
     json!({
         "id": id, "from_name": FROM_NAME, "to_name": TO_NAME, "type": "rectanglelabels",
         "original_width": frame.width_px().round() as u64, "original_height": frame.height_px().round() as u64,
         "image_rotation": 0,
         "value": {"x": r.x, "y": r.y, "width": r.width, "height": r.height, "rotation": r.rotation,
-                  "rectanglelabels": [class.name()]},
+                  "rectanglelabels": [class_name]},
     })
 }
 
-fn task(request: &Request, scene: &SceneRequest, dets: &[Detection], svg: &str) -> Value {
+fn task(
+    request: &Request,
+    scene: &SceneRequest,
+    dets: &[Detection],
+    svg: &str,
+    classes: &ClassVocabulary,
+) -> Value {
     let frame = ImageFrame::of(scene.grid.extent());
     let regions: Vec<Value> = scene
         .regions
@@ -86,7 +91,7 @@ fn task(request: &Request, scene: &SceneRequest, dets: &[Detection], svg: &str) 
     let results: Vec<Value> = inside
         .iter()
         .map(|d| {
-            let mut r = rectangle(&frame, &format!("det-{}", d.det_id), d.class, &d.bbox);
+            let mut r = rectangle(&frame, &format!("det-{}", d.det_id), classes.name(d.class), &d.bbox);
             r["score"] = json!(d.score);
             r
         })
@@ -118,17 +123,21 @@ pub(crate) fn touches_request(scene: &SceneRequest, b: &RotatedBox) -> bool {
 }
 
 /// The export of `request`, pre-annotated with each scene's `detections`.
-pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> Vec<OutFile> {
+pub fn export(
+    request: &Request,
+    detections: &BTreeMap<u64, Vec<Detection>>,
+    classes: &ClassVocabulary,
+) -> Vec<OutFile> {
     let mut files = Vec::new();
     let mut tasks = Vec::new();
     for scene in &request.scenes {
         let dets = detections.get(&scene.scene_id).map_or(&[][..], |d| &d[..]);
-        let svg = scene_svg(&ImageFrame::of(scene.grid.extent()), scene, dets);
-        tasks.push(task(request, scene, dets, &svg));
+        let svg = scene_svg(&ImageFrame::of(scene.grid.extent()), scene, dets, classes);
+        tasks.push(task(request, scene, dets, &svg, classes));
         files.push(OutFile { path: format!("images/scene-{}.svg", scene.scene_id), bytes: svg.into_bytes() });
     }
     let json = pretty(&Value::Array(tasks));
-    files.push(OutFile { path: "labeling-config.xml".into(), bytes: labeling_config().into_bytes() });
+    files.push(OutFile { path: "labeling-config.xml".into(), bytes: labeling_config(classes).into_bytes() });
     files.push(OutFile { path: "tasks.json".into(), bytes: json });
     files
 }
@@ -138,13 +147,13 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
 pub fn actor_results(
     scene: &SceneRequest,
     track_id: u64,
-    class: ActorClass,
+    class_name: &str,
     b: &RotatedBox,
     action: Option<Action>,
 ) -> Vec<Value> {
     let frame = ImageFrame::of(scene.grid.extent());
     let id = object_id(track_id);
-    let rect = rectangle(&frame, &id, class, b);
+    let rect = rectangle(&frame, &id, class_name, b);
     let mut out = vec![rect.clone()];
     if let Some(a) = action {
         let mut value = rect["value"].clone();
@@ -199,7 +208,7 @@ pub fn import(
             let mut ids = Vec::new();
             for r in boxes {
                 ids.push(r["id"].as_str().unwrap_or("").to_owned());
-                actors.push(actor(path, at, scene_id, &frame, r)?);
+                actors.push(actor(path, at, scene_id, &frame, r, &options.classes)?);
             }
             for c in choices {
                 let id = c["id"].as_str().unwrap_or("");
@@ -234,6 +243,7 @@ fn actor(
     scene_id: u64,
     frame: &ImageFrame,
     r: &Value,
+    classes: &ClassVocabulary,
 ) -> Result<Actor, ImportError> {
     let id = r["id"].as_str().unwrap_or("");
     if r["type"] != "rectanglelabels" {
@@ -254,7 +264,7 @@ fn actor(
         return Err(ImportError::Unsupported { path: path.to_owned(), at, problem });
     };
     let label = label.as_str().unwrap_or("");
-    let class = class_of(path, at, label)?;
+    let class = class_of(path, at, label, classes)?;
     let [x, y, l, w, h] = frame.to_box(&rect).map(|v| v as f32);
     let bbox = RotatedBox::new(x, y, l, w, h).map_err(|e| ImportError::Unsupported {
         path: path.to_owned(),

@@ -38,15 +38,15 @@ pub mod svg;
 pub use attribute::{Actor, SceneAnswer, assemble, synthetic_track, track_of};
 pub use error::ImportError;
 
-use tessera_core::{ActorClass, RotatedBox};
+use tessera_core::{ClassId, ClassVocabulary, RotatedBox};
 
 /// A model detection to pre-annotate with.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
     /// Detection id within its scene.
     pub det_id: u32,
-    /// Class.
-    pub class: ActorClass,
+    /// Class (an id of the dataset's vocabulary).
+    pub class: ClassId,
     /// Confidence in `[0, 1]`.
     pub score: f32,
     /// Box.
@@ -84,22 +84,19 @@ impl Tool {
     }
 }
 
-/// The class named `name` (the tools carry class names, `ActorClass::name`).
-pub fn class_named(name: &str) -> Option<ActorClass> {
-    ActorClass::ALL.iter().copied().find(|c| c.name() == name)
-}
-
-/// [`class_named`], or the error naming the label and the classes.
+/// The class of `classes` named `name` (the tools carry class names), or the error naming
+/// the label and the classes.
 fn class_of(
     path: &std::path::Path,
     at: tessera_labels::Location,
     name: &str,
-) -> Result<ActorClass, ImportError> {
-    class_named(name).ok_or_else(|| ImportError::UnknownLabel {
+    classes: &ClassVocabulary,
+) -> Result<ClassId, ImportError> {
+    classes.id(name).ok_or_else(|| ImportError::UnknownLabel {
         path: path.to_owned(),
         at,
         label: name.to_owned(),
-        expected: ActorClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>().join(", "),
+        expected: classes.names().collect::<Vec<_>>().join(", "),
     })
 }
 

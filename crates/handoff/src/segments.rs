@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde_json::{Value, json};
-use tessera_core::{ActorClass, RegionId, RotatedBox};
+use tessera_core::{ClassVocabulary, RegionId, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned};
 
 use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
@@ -33,9 +33,13 @@ fn sample_name(scene_id: u64, r: RegionId) -> String {
 }
 
 /// The samples of `request`, pre-labeled with the `detections`.
-pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> Vec<OutFile> {
+pub fn export(
+    request: &Request,
+    detections: &BTreeMap<u64, Vec<Detection>>,
+    classes: &ClassVocabulary,
+) -> Vec<OutFile> {
     let categories: Vec<Value> =
-        ActorClass::ALL.iter().map(|c| json!({"id": c.index() + 1, "name": c.name()})).collect();
+        classes.ids().map(|c| json!({"id": c.index() + 1, "name": classes.name(c)})).collect();
     let mut samples = Vec::new();
     for scene in &request.scenes {
         let dets = detections.get(&scene.scene_id).map_or(&[][..], |d| &d[..]);
@@ -48,7 +52,7 @@ pub fn export(request: &Request, detections: &BTreeMap<u64, Vec<Detection>>) -> 
                 if !touched.contains(&q.region) {
                     continue;
                 }
-                let h = class_height(d.class);
+                let h = class_height(classes.name(d.class));
                 anns.push(json!({
                     "id": anns.len() + 1, "category_id": d.class.index() + 1, "type": "cuboid",
                     "position": {"x": d.bbox.x(), "y": d.bbox.y(), "z": h / 2.0},
@@ -109,7 +113,7 @@ pub fn import(
         let mut actors = Vec::new();
         for a in label["attributes"]["annotations"].as_array().map_or(&[][..], |a| &a[..]) {
             let name = a["category_id"].as_u64().and_then(|c| categories.get(&c)).copied().unwrap_or("");
-            let class = class_of(path, at, name)?;
+            let class = class_of(path, at, name, &options.classes)?;
             let num = |v: &Value, what: &str| {
                 v.as_f64()
                     .map(|v| v as f32)

@@ -27,7 +27,12 @@ pub fn style(frame: &ImageFrame) -> BevStyle {
 }
 
 /// The SVG document of `scene` with `detections` drawn.
-pub fn scene_svg(frame: &ImageFrame, scene: &SceneRequest, detections: &[Detection]) -> String {
+pub fn scene_svg(
+    frame: &ImageFrame,
+    scene: &SceneRequest,
+    detections: &[Detection],
+    classes: &tessera_core::ClassVocabulary,
+) -> String {
     let bev = BevScene {
         title: String::new(),
         grid: scene.grid,
@@ -36,7 +41,7 @@ pub fn scene_svg(frame: &ImageFrame, scene: &SceneRequest, detections: &[Detecti
         actors: Vec::new(),
         detections: detections
             .iter()
-            .map(|d| BevDetection { class: d.class.name().to_owned(), bbox: d.bbox, score: d.score })
+            .map(|d| BevDetection { class: classes.name(d.class).to_owned(), bbox: d.bbox, score: d.score })
             .collect(),
         sdv: None,
     };
@@ -68,11 +73,11 @@ mod tests {
         let frame = ImageFrame::of(grid.extent());
         let det = Detection {
             det_id: 0,
-            class: tessera_core::ActorClass::Vehicle,
+            class: tessera_core::ClassVocabulary::DEFAULT.id("vehicle").unwrap(),
             score: 0.9,
             bbox: RotatedBox::new(0.0, 0.0, 4.0, 2.0, 0.0).unwrap(),
         };
-        let svg = scene_svg(&frame, &scene, &[det]);
+        let svg = scene_svg(&frame, &scene, &[det], &tessera_core::ClassVocabulary::DEFAULT);
         // 100 m × 50 m at 8 px/m.
         assert_eq!(PIXELS_PER_METRE, 8.0);
         assert!(svg.contains(r#"width="800" height="400""#), "{}", &svg[..200]);

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde_json::{Value, json};
 use tessera_core::geometry::GridShape;
-use tessera_core::{Action, ActorClass, Extent, Grid, RegionId, RotatedBox};
+use tessera_core::{Action, ClassVocabulary, Extent, Grid, RegionId, RotatedBox};
 use tessera_handoff::{ImportError, cvat, label_studio, segments};
 use tessera_labels::{IngestError, IngestOptions, Request, RequestedRegion, SceneRequest};
 
@@ -30,11 +30,11 @@ fn request() -> Request {
 }
 
 /// Actors: track 1 straddles both regions (x 20), track 2 inside (1, 1), track 3 far away.
-fn actor(track: u64) -> (ActorClass, RotatedBox) {
+fn actor(track: u64) -> (&'static str, RotatedBox) {
     match track {
-        1 => (ActorClass::Vehicle, RotatedBox::new(20.0, 15.0, 4.5, 1.9, 0.4).unwrap()),
-        2 => (ActorClass::Pedestrian, RotatedBox::new(12.5, 17.25, 0.8, 0.7, -2.0).unwrap()),
-        _ => (ActorClass::Cyclist, RotatedBox::new(35.0, 35.0, 1.8, 0.6, 1.0).unwrap()),
+        1 => ("vehicle", RotatedBox::new(20.0, 15.0, 4.5, 1.9, 0.4).unwrap()),
+        2 => ("pedestrian", RotatedBox::new(12.5, 17.25, 0.8, 0.7, -2.0).unwrap()),
+        _ => ("cyclist", RotatedBox::new(35.0, 35.0, 1.8, 0.6, 1.0).unwrap()),
     }
 }
 
@@ -64,7 +64,7 @@ fn label_studio_answers_come_back_through_every_region_they_touch() {
     assert_eq!(got, vec![(a, 1), (a, 2), (b, 1)]);
     for row in &r.rows {
         let (c, want) = actor(row.track_id);
-        assert_eq!(row.class, c);
+        assert_eq!(ClassVocabulary::DEFAULT.name(row.class), c);
         assert_eq!(row.action, (row.track_id == 1).then_some(Action::Left), "the action choice comes back");
         let g = row.bbox;
         assert!((g.x() - want.x()).abs() < 1e-4 && (g.y() - want.y()).abs() < 1e-4, "{g:?} vs {want:?}");
@@ -109,12 +109,13 @@ fn label_studio_refusals_are_the_ingest_refusals() {
 fn the_exports_carry_the_request() {
     let req = request();
     let none = BTreeMap::new();
-    let ls = label_studio::export(&req, &none);
+    let ls = label_studio::export(&req, &none, &ClassVocabulary::DEFAULT);
     let tasks: Value =
         serde_json::from_slice(&ls.iter().find(|f| f.path == "tasks.json").unwrap().bytes).unwrap();
     assert_eq!(tasks[0]["data"]["scene_key"], "k7");
     assert_eq!(tasks[0]["data"]["regions"].as_array().unwrap().len(), 2);
-    let dm: Value = serde_json::from_slice(&cvat::export(&req, &none)[0].bytes).unwrap();
+    let dm: Value =
+        serde_json::from_slice(&cvat::export(&req, &none, &ClassVocabulary::DEFAULT)[0].bytes).unwrap();
     let anns = dm["items"][0]["annotations"].as_array().unwrap();
     // Unrequested: rows 0, 2, 3 whole (one run each), row 1 cols 0 and 3: 5 ignore cuboids
     // over 14 cells of 100 m².
@@ -122,7 +123,8 @@ fn the_exports_carry_the_request() {
     let area: f64 =
         anns.iter().map(|a| a["scale"][0].as_f64().unwrap() * a["scale"][1].as_f64().unwrap()).sum();
     assert_eq!(area, 1400.0);
-    let seg: Value = serde_json::from_slice(&segments::export(&req, &none)[0].bytes).unwrap();
+    let seg: Value =
+        serde_json::from_slice(&segments::export(&req, &none, &ClassVocabulary::DEFAULT)[0].bytes).unwrap();
     let bounds: Vec<&Value> =
         seg["samples"].as_array().unwrap().iter().map(|s| &s["attributes"]["bounds"]).collect();
     let want = [

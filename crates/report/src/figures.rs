@@ -176,7 +176,7 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
                     .iter()
                     .map(|r| BevActor {
                         track_id: r.track_id,
-                        class: r.class.name().into(),
+                        class: input.classes.name(r.class).into(),
                         bbox: r.bbox,
                         returned: returned.contains(&r.track_id),
                         lidar_points: r.lidar_points,
@@ -193,7 +193,7 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
                         .values()
                         .map(|r| BevActor {
                             track_id: r.track_id,
-                            class: r.class.name().into(),
+                            class: input.classes.name(r.class).into(),
                             bbox: r.bbox,
                             returned: returned.contains(&r.track_id),
                             lidar_points: r.lidar_points,

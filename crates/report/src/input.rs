@@ -19,6 +19,8 @@ pub struct StrategyInput {
     /// The budget of each iteration, from the batch summaries beside the ledger (empty when
     /// there are none).
     pub budgets: BTreeMap<u32, f64>,
+    /// The class vocabulary the labels' classes are ids of (the dataset's).
+    pub classes: tessera_core::ClassVocabulary,
 }
 
 /// One detection of the pool (`detections` table), as much as the report needs.
@@ -79,4 +81,6 @@ pub struct ReportInput {
     pub truth: Option<BTreeMap<u64, Vec<LabelRow>>>,
     /// The experiment's results, when given.
     pub experiment: Option<Vec<ExperimentRow>>,
+    /// The dataset's class vocabulary (the ground truth's classes are ids of it).
+    pub classes: tessera_core::ClassVocabulary,
 }

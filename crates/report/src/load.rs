@@ -5,9 +5,9 @@ use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
-use arrow_array::types::{Float32Type, Float64Type, UInt8Type, UInt32Type, UInt64Type};
+use arrow_array::types::{Float32Type, Float64Type, UInt32Type, UInt64Type};
 use arrow_array::{Array, RecordBatch};
-use tessera_core::{ActorClass, Grid, RotatedBox};
+use tessera_core::{ClassVocabulary, Grid, RotatedBox};
 use tessera_labels::GroundTruth;
 use tessera_schema::Table;
 use tessera_select::{Criterion, Needs, Pool, Summary, no_progress};
@@ -81,7 +81,7 @@ pub enum LoadError {
 
 /// The pool of `data` (one model version): every scene's grid and region scores (no
 /// detections yet: [`detections`] adds those of the scenes drawn), and the model version.
-pub fn pool(data: &[PathBuf]) -> Result<(BTreeMap<u64, SceneInput>, String), LoadError> {
+pub fn pool(data: &[PathBuf]) -> Result<(BTreeMap<u64, SceneInput>, String, ClassVocabulary), LoadError> {
     let needs = Needs { scores: Some(Criterion::Prediction), embeddings: false };
     let pool = Pool::load_datasets(data, None, needs, &no_progress)?;
     let mut scenes = BTreeMap::new();
@@ -90,7 +90,7 @@ pub fn pool(data: &[PathBuf]) -> Result<(BTreeMap<u64, SceneInput>, String), Loa
         let scores = pool.scene_scores(s).map(<[f32]>::to_vec).unwrap_or_default();
         scenes.insert(id, SceneInput { grid, scores, detections: Vec::new() });
     }
-    Ok((scenes, pool.model_version().to_owned()))
+    Ok((scenes, pool.model_version().to_owned(), *pool.classes()))
 }
 
 /// Adds to `scenes` the detections (of `model`) of the scenes in `wanted`, each once however
@@ -98,13 +98,14 @@ pub fn pool(data: &[PathBuf]) -> Result<(BTreeMap<u64, SceneInput>, String), Loa
 pub fn detections(
     data: &[PathBuf],
     model: &str,
+    classes: &ClassVocabulary,
     scenes: &mut BTreeMap<u64, SceneInput>,
     wanted: &BTreeSet<u64>,
 ) -> Result<(), LoadError> {
     let mut seen = HashSet::new();
     for dir in data {
         for path in layout::parquet_files_recursive(&dir.join(layout::table_dir(Table::Detections)))? {
-            for (scene, det) in read_detections(&path, model, wanted)? {
+            for (scene, det) in read_detections(&path, model, classes, wanted)? {
                 if let Some(s) = scenes.get_mut(&scene)
                     && seen.insert((scene, det.det_id))
                 {
@@ -119,13 +120,14 @@ pub fn detections(
 fn read_detections(
     path: &Path,
     model: &str,
+    classes: &ClassVocabulary,
     wanted: &BTreeSet<u64>,
 ) -> Result<Vec<(u64, DetectionRow)>, LoadError> {
     Ok(read_rows(path, |c, out| {
         let (scene, mv, det) =
             (c.prim::<UInt64Type>("scene_id")?, c.string("model_version")?, c.prim::<UInt32Type>("det_id")?);
         let (class, score, h) = (
-            c.prim::<UInt8Type>("class")?,
+            c.batch().column_by_name("class").ok_or_else(|| c.invalid(0, "the class column is missing"))?,
             c.prim::<Float32Type>("score")?,
             c.prim::<Float32Type>("pred_entropy")?,
         );
@@ -146,14 +148,14 @@ fn read_detections(
                 geo[4].value(i),
             )
             .map_err(|e| c.invalid(i, e.to_string()))?;
-            let class =
-                ActorClass::from_code(class.value(i) as u32).map_err(|e| c.invalid(i, e.to_string()))?;
+            let class = tessera_store::tables::labels::class_of(class.as_ref(), i, classes)
+                .map_err(|e| c.invalid(i, e))?;
             let cells = c.list_values::<UInt32Type>(cells, "cells", i)?.values().to_vec();
             out.push((
                 scene.value(i),
                 DetectionRow {
                     det_id: det.value(i),
-                    class: class.name().to_owned(),
+                    class: classes.name(class).to_owned(),
                     score: score.value(i),
                     bbox,
                     pred_entropy: h.value(i),
@@ -169,7 +171,11 @@ fn read_detections(
 /// summaries in `<ledger>/../batches/` when that exists (the layout `tessera loop` and
 /// `tessera demo` write), each iteration's budget (the largest of its batches' budgets: the
 /// first batch gets the iteration's, top-ups what remained).
-pub fn ledger(dir: &Path, scenes: &BTreeMap<u64, SceneInput>) -> Result<StrategyInput, LoadError> {
+pub fn ledger(
+    dir: &Path,
+    scenes: &BTreeMap<u64, SceneInput>,
+    classes: &ClassVocabulary,
+) -> Result<StrategyInput, LoadError> {
     if !dir.is_dir() {
         return Err(LoadError::MissingLedger(dir.to_owned()));
     }
@@ -186,7 +192,7 @@ pub fn ledger(dir: &Path, scenes: &BTreeMap<u64, SceneInput>) -> Result<Strategy
     }
     let mut labels = Vec::new();
     for path in layout::parquet_files(&dir.join(LABELS_SUBDIR))? {
-        labels.extend(tessera_store::tables::labels::read_labels(&path)?);
+        labels.extend(tessera_store::tables::labels::read_labels(&path, classes)?);
     }
     let mut budgets: BTreeMap<u32, f64> = BTreeMap::new();
     let batches = dir.parent().map(|p| p.join("batches"));
@@ -201,17 +207,18 @@ pub fn ledger(dir: &Path, scenes: &BTreeMap<u64, SceneInput>) -> Result<Strategy
             *b = b.max(s.budget);
         }
     }
-    Ok(StrategyInput { name, entries, labels, budgets })
+    Ok(StrategyInput { name, entries, labels, budgets, classes: *classes })
 }
 
 /// Every strategy of `dirs`, refusing two ledgers of one strategy.
 pub fn ledgers(
     dirs: &[PathBuf],
     scenes: &BTreeMap<u64, SceneInput>,
+    classes: &ClassVocabulary,
 ) -> Result<Vec<StrategyInput>, LoadError> {
     let mut out: Vec<(StrategyInput, &PathBuf)> = Vec::new();
     for dir in dirs {
-        let s = ledger(dir, scenes)?;
+        let s = ledger(dir, scenes, classes)?;
         if let Some((_, first)) = out.iter().find(|(o, _)| o.name == s.name) {
             return Err(LoadError::DuplicateStrategy {
                 strategy: s.name,
@@ -225,8 +232,12 @@ pub fn ledgers(
 }
 
 /// The ground truth of `only` from `dir` (the `labels` table as `tessera sim` writes it).
-pub fn truth(dir: &Path, only: &BTreeSet<u64>) -> Result<BTreeMap<u64, Vec<LabelRow>>, LoadError> {
-    let g = GroundTruth::read_dir(dir, Some(only))?;
+pub fn truth(
+    dir: &Path,
+    only: &BTreeSet<u64>,
+    classes: &ClassVocabulary,
+) -> Result<BTreeMap<u64, Vec<LabelRow>>, LoadError> {
+    let g = GroundTruth::read_dir(dir, Some(only), classes)?;
     Ok(only.iter().map(|&id| (id, g.scene(id).map(<[LabelRow]>::to_vec).unwrap_or_default())).collect())
 }
 
@@ -327,22 +338,25 @@ pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::
     if !sources.ledgers.is_empty() && sources.data.is_empty() {
         return Err(SourcesError::LedgersWithoutData);
     }
-    let (scenes, model) =
-        if sources.ledgers.is_empty() { (BTreeMap::new(), String::new()) } else { pool(&sources.data)? };
-    let strategies = ledgers(&sources.ledgers, &scenes)?;
+    let (scenes, model, classes) = if sources.ledgers.is_empty() {
+        (BTreeMap::new(), String::new(), ClassVocabulary::default())
+    } else {
+        pool(&sources.data)?
+    };
+    let strategies = ledgers(&sources.ledgers, &scenes, &classes)?;
     let experiment = sources.experiment.as_deref().map(experiment).transpose()?;
-    let mut input = crate::ReportInput { strategies, scenes, truth: None, experiment };
+    let mut input = crate::ReportInput { strategies, scenes, truth: None, experiment, classes };
     let views = crate::stats::sample_scenes(&input, sources.top_scenes, sources.random_scenes, sources.seed);
     // Detections only where they are drawn or counted: the labeled scenes and the views.
     let mut wanted: BTreeSet<u64> =
         input.strategies.iter().flat_map(|s| s.entries.iter().map(|e| e.scene_id)).collect();
     wanted.extend(views.iter().map(|v| v.0));
-    detections(&sources.data, &model, &mut input.scenes, &wanted)?;
+    detections(&sources.data, &model, &classes, &mut input.scenes, &wanted)?;
     if let Some(dir) = &sources.truth
         && !views.is_empty()
     {
         let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
-        input.truth = Some(truth(dir, &only)?);
+        input.truth = Some(truth(dir, &only, &classes)?);
     }
     Ok((input, views))
 }

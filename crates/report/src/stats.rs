@@ -36,7 +36,7 @@ pub fn class_names(input: &ReportInput) -> Vec<String> {
     let mut classes: BTreeMap<u8, String> = BTreeMap::new();
     for s in &input.strategies {
         for r in &s.labels {
-            classes.entry(r.class.code()).or_insert_with(|| r.class.name().to_owned());
+            classes.entry(r.class.code()).or_insert_with(|| s.classes.name(r.class).to_owned());
         }
     }
     classes.into_values().collect()
@@ -81,7 +81,7 @@ pub fn selection_histograms(input: &ReportInput) -> Vec<Histogram> {
         numeric("lidar", "LiDAR points (simulated counts)", &LIDAR_EDGES, "", |r| {
             r.lidar_points.map(|n| n as f32)
         }),
-        categorical("class", "class", &classes, &|r| r.class.name().to_owned()),
+        categorical("class", "class", &classes, &|r| input.classes.name(r.class).to_owned()),
     ]
 }
 
@@ -130,9 +130,9 @@ pub fn iterations(s: &StrategyInput, classes: &[String]) -> Vec<IterationStat> {
     let mut first: HashMap<(u64, u64), (u32, &str)> = HashMap::new();
     for r in &s.labels {
         let Some(&it) = r.batch_id.as_deref().and_then(|b| iteration_of.get(b)) else { continue };
-        let slot = first.entry((r.scene_id, r.track_id)).or_insert((it, r.class.name()));
+        let slot = first.entry((r.scene_id, r.track_id)).or_insert((it, s.classes.name(r.class)));
         if it < slot.0 {
-            *slot = (it, r.class.name());
+            *slot = (it, s.classes.name(r.class));
         }
     }
     by_it

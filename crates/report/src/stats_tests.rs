@@ -1,7 +1,7 @@
 use std::collections::BTreeMap;
 
 use tessera_core::geometry::GridShape;
-use tessera_core::{Action, ActorClass, Extent, Grid, RegionId, RotatedBox};
+use tessera_core::{Action, ClassId, ClassVocabulary, Extent, Grid, RegionId, RotatedBox};
 use tessera_store::LabelRow;
 use tessera_store::tables::ledger::LedgerEntry;
 
@@ -23,7 +23,8 @@ fn entry(batch: &str, it: u32, scene: u64, row: u16, col: u16, est: f64, cost: f
     }
 }
 
-fn label(batch: &str, scene: u64, track: u64, action: Action, speed: f32, class: ActorClass) -> LabelRow {
+fn label(batch: &str, scene: u64, track: u64, action: Action, speed: f32, class: &str) -> LabelRow {
+    let class: ClassId = ClassVocabulary::DEFAULT.id(class).unwrap();
     LabelRow {
         scene_id: scene,
         log_id: None,
@@ -67,15 +68,21 @@ fn input() -> ReportInput {
         entry("b2", 2, 2, 1, 0, 1.0, 3.0),
     ];
     let labels = vec![
-        label("b1", 1, 10, Action::Left, 5.0, ActorClass::Vehicle),
-        label("b1", 1, 10, Action::Left, 5.0, ActorClass::Vehicle), // returned through a second region
-        label("b1", 1, 11, Action::Stationary, 0.0, ActorClass::Pedestrian),
-        label("b2", 2, 20, Action::Right, 12.5, ActorClass::Vehicle),
-        label("b2", 2, 21, Action::Straight, 0.7, ActorClass::Cyclist),
+        label("b1", 1, 10, Action::Left, 5.0, "vehicle"),
+        label("b1", 1, 10, Action::Left, 5.0, "vehicle"), // returned through a second region
+        label("b1", 1, 11, Action::Stationary, 0.0, "pedestrian"),
+        label("b2", 2, 20, Action::Right, 12.5, "vehicle"),
+        label("b2", 2, 21, Action::Straight, 0.7, "cyclist"),
     ];
     let budgets = BTreeMap::from([(1, 3.0), (2, 2.0)]);
     ReportInput {
-        strategies: vec![StrategyInput { name: "fine".into(), entries, labels, budgets }],
+        strategies: vec![StrategyInput {
+            name: "fine".into(),
+            entries,
+            labels,
+            budgets,
+            classes: ClassVocabulary::DEFAULT,
+        }],
         scenes: BTreeMap::from([
             (1, s1),
             (2, s2),
@@ -83,6 +90,7 @@ fn input() -> ReportInput {
         ]),
         truth: None,
         experiment: None,
+        classes: ClassVocabulary::DEFAULT,
     }
 }
 
