@@ -229,7 +229,7 @@ fn issue_15_1_the_transport_spec_is_what_the_code_opens() {
         "## 4. The connection handshake",
         "## 8. Acknowledgements (optional)",
         "| `enable_safe_overflow` | `true` |",
-        "notify event 5\n   (`COMMIT_REQUESTED`)",
+        "notify event 5 (`COMMIT_REQUESTED`)",
         "takes a **new sequence number**",
     ] {
         assert!(md.contains(stated), "schemas/transport.md states {stated:?}");
