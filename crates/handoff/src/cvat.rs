@@ -24,9 +24,9 @@ use serde_json::{Value, json};
 use tessera_core::{ClassVocabulary, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned, SceneRequest};
 
-use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
+use crate::attribute::{SceneAnswer, assemble};
 use crate::label_studio::touches_request;
-use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
+use crate::{Detection, ImportError, OutFile, class_of, cuboid_actor, pretty};
 
 /// The label of the cuboids that cover what was not requested.
 pub const IGNORE: &str = "ignore";
@@ -182,18 +182,9 @@ pub fn import(
                 f(num(s, 0, "scale")?),
                 f(num(s, 1, "scale")?),
                 f(num(r, 2, "rotation")?),
-            )
-            .map_err(|e| ImportError::Unsupported {
-                path: path.to_owned(),
-                at,
-                problem: format!("annotation {}: {e}", a["id"]),
-            })?;
-            let id = match a["attributes"]["track"].as_str() {
-                Some(t) => t.to_owned(),
-                None => format!("{}/{}", it["id"].as_str().unwrap_or(""), a["id"]),
-            };
-            let action = action_of(path, at, a["attributes"]["action"].as_str())?;
-            actors.push(Actor { track_id: track_of(scene_id, &id), class, bbox, action });
+            );
+            let item = it["id"].as_str().unwrap_or("");
+            actors.push(cuboid_actor(path, at, scene_id, a, item, class, bbox)?);
         }
         answers.push(SceneAnswer {
             at,

@@ -120,6 +120,31 @@ fn action_of(
     }
 }
 
+/// A cuboid annotation `a` (CVAT/Datumaro, Segments.ai) as an actor of `scene_id`: its box
+/// (`bbox`, as built from the annotation's numbers), its track (the `track` attribute, else
+/// `<container>/<annotation id>`) and its `action` attribute.
+fn cuboid_actor(
+    path: &std::path::Path,
+    at: tessera_labels::Location,
+    scene_id: u64,
+    a: &serde_json::Value,
+    container: &str,
+    class: ClassId,
+    bbox: Result<RotatedBox, tessera_core::BoxError>,
+) -> Result<Actor, ImportError> {
+    let bbox = bbox.map_err(|e| ImportError::Unsupported {
+        path: path.to_owned(),
+        at,
+        problem: format!("annotation {}: {e}", a["id"]),
+    })?;
+    let id = match a["attributes"]["track"].as_str() {
+        Some(t) => t.to_owned(),
+        None => format!("{container}/{}", a["id"]),
+    };
+    let action = action_of(path, at, a["attributes"]["action"].as_str())?;
+    Ok(Actor { track_id: track_of(scene_id, &id), class, bbox, action })
+}
+
 /// A JSON document as an export file's bytes (pretty, newline-terminated).
 fn pretty(doc: &serde_json::Value) -> Vec<u8> {
     let mut bytes = serde_json::to_vec_pretty(doc).expect("JSON values serialize");

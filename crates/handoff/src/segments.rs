@@ -21,9 +21,9 @@ use serde_json::{Value, json};
 use tessera_core::{ClassVocabulary, RegionId, RotatedBox};
 use tessera_labels::{IngestOptions, Location, Request, Returned};
 
-use crate::attribute::{Actor, SceneAnswer, assemble, track_of};
+use crate::attribute::{SceneAnswer, assemble};
 use crate::cvat::class_height;
-use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
+use crate::{Detection, ImportError, OutFile, class_of, cuboid_actor, pretty};
 
 /// The label statuses that mean "annotated".
 pub const DONE: [&str; 3] = ["LABELED", "REVIEWED", "VERIFIED"];
@@ -126,18 +126,9 @@ pub fn import(
                 num(&d["x"], "dimensions.x")?,
                 num(&d["y"], "dimensions.y")?,
                 num(&a["yaw"], "yaw")?,
-            )
-            .map_err(|e| ImportError::Unsupported {
-                path: path.to_owned(),
-                at,
-                problem: format!("annotation {}: {e}", a["id"]),
-            })?;
-            let id = match a["attributes"]["track"].as_str() {
-                Some(t) => t.to_owned(),
-                None => format!("{}/{}", s["name"].as_str().unwrap_or(""), a["id"]),
-            };
-            let action = action_of(path, at, a["attributes"]["action"].as_str())?;
-            actors.push(Actor { track_id: track_of(scene_id, &id), class, bbox, action });
+            );
+            let sample = s["name"].as_str().unwrap_or("");
+            actors.push(cuboid_actor(path, at, scene_id, a, sample, class, bbox)?);
         }
         answers.push(SceneAnswer {
             at,

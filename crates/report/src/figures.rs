@@ -8,6 +8,7 @@ use crate::input::{ExperimentRow, ReportInput};
 use crate::page::{Figure, Section, table};
 use crate::plot::{Bars, Lines, PlotError, bars_svg, lines_svg};
 use crate::stats::{IterationStat, Pick, class_names};
+use tessera_store::LabelRow;
 
 /// The selection-statistics figure: one bar chart per histogram, strategies side by side.
 pub fn selection(hists: &[Histogram]) -> Result<Section, PlotError> {
@@ -171,17 +172,15 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
         for s in &input.strategies {
             let returned: BTreeSet<u64> =
                 s.labels.iter().filter(|r| r.scene_id == scene_id).map(|r| r.track_id).collect();
+            let actor = |r: &LabelRow| BevActor {
+                track_id: r.track_id,
+                class: input.classes.name(r.class).into(),
+                bbox: r.bbox,
+                returned: returned.contains(&r.track_id),
+                lidar_points: r.lidar_points,
+            };
             let actors: Vec<BevActor> = match truth {
-                Some(rows) => rows
-                    .iter()
-                    .map(|r| BevActor {
-                        track_id: r.track_id,
-                        class: input.classes.name(r.class).into(),
-                        bbox: r.bbox,
-                        returned: returned.contains(&r.track_id),
-                        lidar_points: r.lidar_points,
-                    })
-                    .collect(),
+                Some(rows) => rows.iter().map(actor).collect(),
                 None => {
                     let mut by_track = BTreeMap::new();
                     for r in
@@ -189,16 +188,7 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
                     {
                         by_track.entry(r.track_id).or_insert(r);
                     }
-                    by_track
-                        .values()
-                        .map(|r| BevActor {
-                            track_id: r.track_id,
-                            class: input.classes.name(r.class).into(),
-                            bbox: r.bbox,
-                            returned: returned.contains(&r.track_id),
-                            lidar_points: r.lidar_points,
-                        })
-                        .collect()
+                    by_track.values().map(|r| actor(r)).collect()
                 }
             };
             let selected: Vec<_> =
