@@ -28,7 +28,7 @@ pub struct WorkerArgs {
     /// This worker's id (unique among the pipeline's workers).
     #[arg(long, global = true, default_value_t = 0)]
     worker_id: u32,
-    // h-metrics: the endpoint (see `serve_metrics`).
+    // The metrics endpoint (see `serve_metrics`).
     /// Serve /metrics (Prometheus text), /healthz and /readyz on HOST:PORT while the worker
     /// runs (port 0: a free port, printed at start). See docs/metrics.md.
     #[arg(long, global = true, value_name = "HOST:PORT")]
@@ -55,7 +55,6 @@ pub struct WorkerArgs {
     publish_timeout: Option<f64>,
 }
 
-// h-metrics: begin
 /// The worker's numbers, served on `--metrics-addr` when given (bound before the publisher
 /// opens, so a taken port fails at once). The loops feed it: `sent` per scene, and the
 /// acknowledging publisher `set_unacked` / `set_ack_lag`.
@@ -73,7 +72,6 @@ fn serve_metrics(addr: Option<&str>, worker_id: u32) -> Result<tessera_observe::
     }
     Ok(metrics)
 }
-// h-metrics: end
 
 #[derive(Debug, Subcommand)]
 enum WorkerKind {
@@ -144,10 +142,10 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
     let ack_timeout = transport.acks.timeout();
     transport.validate().context("invalid transport options (--service, --unacked-bytes, timeouts)")?;
     // --- end of config wiring.
-    let metrics = serve_metrics(args.metrics_addr.as_deref(), args.worker_id)?; // h-metrics
+    let metrics = serve_metrics(args.metrics_addr.as_deref(), args.worker_id)?;
     let publisher =
         ScenePublisher::open(&transport, args.worker_id).context("opening the prediction service")?;
-    metrics.set_ready(true); // h-metrics
+    metrics.set_ready(true);
     match args.kind {
         WorkerKind::Sim { range, pool } => {
             // The simulator's model has its three classes; another [classes] list is an error.
@@ -173,7 +171,7 @@ pub fn run(args: WorkerArgs, cfg: &tessera_config::Config) -> Result<()> {
                     i,
                     source.resend(i),
                 )?;
-                metrics.sent(report.waited); // h-metrics
+                metrics.sent(report.waited);
                 feed_acks(&publisher, &metrics);
                 progress.update(n as u64 + 1);
             }

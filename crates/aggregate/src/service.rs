@@ -230,7 +230,7 @@ impl Loop {
     /// Hashes a copy of an already accepted scene on rayon and hands it to the writer,
     /// which drops it as a duplicate or refuses it as a conflict.
     fn spawn_copy(&self, scene: ReceivedScene) {
-        self.counters.observe.copies.fetch_add(1, Ordering::Relaxed); // h-metrics
+        self.counters.observe.copies.fetch_add(1, Ordering::Relaxed);
         self.counters.hashing.fetch_add(1, Ordering::Relaxed);
         let (tx, done, counters) = (self.tx.clone(), self.done.0.clone(), Arc::clone(&self.counters));
         rayon::spawn(move || {
@@ -259,7 +259,7 @@ impl Loop {
     }
 
     fn refresh(&mut self) {
-        self.counters.observe.receive_beat(self.counters.handled.load(Ordering::Acquire)); // h-metrics
+        self.counters.observe.receive_beat(self.counters.handled.load(Ordering::Acquire));
         self.counters.fill(&mut self.status);
         self.status.rate = self.rate.observe(Instant::now(), self.status.accepted);
     }
@@ -334,7 +334,7 @@ pub fn run_observed(
         acks: ack_handle,
     };
     let received = receive(&config, &mut l, &writer, on_status);
-    l.counters.observe.set_phase(Phase::Draining); // h-metrics
+    l.counters.observe.set_phase(Phase::Draining);
     if matches!(l.stop, Some(StopReason::Interrupted | StopReason::Terminated)) {
         // Asked to stop: a write waiting for disk space fails instead of holding shutdown
         // (what it held is reported as not committed).
@@ -363,7 +363,7 @@ fn receive(
     on_status: &mut dyn FnMut(&Status),
 ) -> Result<(), AggregateError> {
     let mut subscriber = SceneSubscriber::open(&config.transport, "aggregator")?;
-    l.counters.observe.set_phase(Phase::Running); // h-metrics
+    l.counters.observe.set_phase(Phase::Running);
     l.refresh();
     if config.expect.is_some_and(|n| l.status.committed >= n) {
         l.stop = Some(StopReason::Expected);

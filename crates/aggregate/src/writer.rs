@@ -129,7 +129,7 @@ pub struct Counters {
     pub pending: AtomicU64,
     /// Committed + pending, as one value (the two above change in two steps).
     pub in_dataset: AtomicU64,
-    // h-metrics: what only the endpoint reads (see `crate::metrics`).
+    // What only the endpoint reads (see `crate::metrics`).
     /// Rejections by reason, gaps, commit durations, per-worker sequences, phase, heartbeats.
     pub observe: crate::metrics::Observed,
 }
@@ -237,7 +237,7 @@ fn write_loop(
                 let added = dataset.add_scored(&scene, now)?;
                 if added == Added::Accepted {
                     counters.accepted.fetch_add(1, Ordering::Relaxed);
-                    counters.observe.accepted(scene.header.worker_id, scene.header.sequence); // h-metrics
+                    counters.observe.accepted(scene.header.worker_id, scene.header.sequence);
                     let h = &scene.header;
                     acks.accepted(h.scene_id, &scene.model_version, h.worker_id, h.sequence);
                 } else {
@@ -275,7 +275,7 @@ fn write_loop(
         if acks.take_commit_request() {
             committed.extend(dataset.commit_all()?); // a worker waits for acknowledgements
         }
-        counters.observe.committed(&committed); // h-metrics
+        counters.observe.committed(&committed);
         publish(dataset, counters);
         acks.committed(&committed);
         acks.flush(Instant::now(), !committed.is_empty());
@@ -288,7 +288,7 @@ fn write_loop(
         copy.resolve(None, counters, acks);
     }
     let committed = dataset.commit_all()?;
-    counters.observe.committed(&committed); // h-metrics
+    counters.observe.committed(&committed);
     publish(dataset, counters);
     acks.committed(&committed);
     Ok(())
@@ -299,5 +299,5 @@ fn publish(dataset: &Dataset, counters: &Counters) {
     counters.committed.store(committed, Ordering::Release);
     counters.pending.store(pending, Ordering::Release);
     counters.in_dataset.store(committed + pending, Ordering::Release);
-    counters.observe.set_oldest_pending(dataset.oldest_pending()); // h-metrics
+    counters.observe.set_oldest_pending(dataset.oldest_pending());
 }
