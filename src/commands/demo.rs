@@ -114,6 +114,7 @@ pub fn run(args: DemoArgs, settings: &Settings) -> Result<()> {
         data: vec![dataset.clone()],
         ledgers,
         truth: Some(truth_dir.join("labels")),
+        map: Some(truth_dir.join("map")),
         experiment: None,
         top_scenes: 1,
         random_scenes: 2,

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use tessera_handoff::{Tool, cvat, files, label_studio, segments};
+use tessera_store::tables::SceneMaps;
 
 /// A labeling tool's format (`--format`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -42,6 +43,11 @@ pub struct ExportArgs {
     /// The tool.
     #[arg(long, value_enum)]
     format: Format,
+    /// Map directory (the `map` table, as `tessera sim` writes to OUT/map): Label Studio's
+    /// task images then draw each scene's streets. It must cover every scene of the batch.
+    /// Only for `--format label-studio` (CVAT and Segments.ai tasks carry no image).
+    #[arg(long)]
+    map: Option<PathBuf>,
     /// Output directory (created; files already there with the same contents are kept).
     #[arg(long)]
     out: PathBuf,
@@ -53,8 +59,23 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let scenes: BTreeSet<u64> = request.scenes.iter().map(|s| s.scene_id).collect();
     let detections = files::read_detections(&args.data, &request.model_version, &classes, &scenes)
         .context("reading the detections of the batch's scenes")?;
+    if args.map.is_some() && args.format != Format::LabelStudio {
+        anyhow::bail!(
+            "--map is drawn into Label Studio's task images; {} tasks carry no image (leave --map out)",
+            args.format.tool().name()
+        );
+    }
+    let maps = match &args.map {
+        Some(dir) => {
+            let maps =
+                SceneMaps::read_dir(dir, Some(&scenes)).context("reading the map of the batch's scenes")?;
+            maps.require(scenes.iter().copied()).context("reading the map of the batch's scenes")?;
+            Some(maps)
+        }
+        None => None,
+    };
     let out = match args.format {
-        Format::LabelStudio => label_studio::export(&request, &detections, &classes),
+        Format::LabelStudio => label_studio::export(&request, &detections, maps.as_ref(), &classes),
         Format::Cvat => cvat::export(&request, &detections, &classes),
         Format::Segments => segments::export(&request, &detections, &classes),
     };

@@ -26,6 +26,10 @@ pub struct ReportArgs {
     /// the views then draw every actor, not only those returned.
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Map directory (the `map` table, as `tessera sim` writes to OUT/map): the views then
+    /// draw each scene's streets under it. It must cover every scene drawn.
+    #[arg(long)]
+    map: Option<PathBuf>,
     /// An experiment's output directory (`tessera experiment --out`): adds its learning
     /// curves and Table 1.
     #[arg(long)]
@@ -53,6 +57,7 @@ pub fn run(args: ReportArgs) -> Result<()> {
         data: args.data,
         ledgers: args.ledger,
         truth: args.truth,
+        map: args.map,
         experiment: args.experiment,
         top_scenes: args.top_scenes,
         random_scenes: args.random_scenes,

@@ -47,18 +47,22 @@ pub fn run(args: SimArgs) -> Result<()> {
         "actors": summary.actors,
         "config": sim.config(),
         "label_files": summary.label_files,
+        "map_files": summary.map_files,
+        "map_elements": summary.map_elements,
         "prediction_files": summary.prediction_files,
     });
     let manifest_path = args.out.join("sim.json");
-    std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest)? + "\n")
+    tessera_store::write_atomic(&manifest_path, (serde_json::to_string_pretty(&manifest)? + "\n").as_bytes())
         .with_context(|| format!("writing {}", manifest_path.display()))?;
     eprintln!(
-        "simulated {} scenes ({} ground-truth actors) in {:.1} s -> {} ({} label files{})",
+        "simulated {} scenes ({} ground-truth actors, {} map elements) in {:.1} s -> {} ({} label files, {} map files{})",
         summary.scenes,
         summary.actors,
+        summary.map_elements,
         elapsed.as_secs_f64(),
         args.out.display(),
         summary.label_files.len(),
+        summary.map_files.len(),
         if args.predictions {
             format!(", {} prediction logs", summary.prediction_files.len())
         } else {

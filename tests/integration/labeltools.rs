@@ -69,6 +69,8 @@ struct Setup {
     batch: PathBuf,
     jsonl: PathBuf,
     answer: PathBuf,
+    /// The simulator's map of the pool (`tessera sim`'s OUT/map).
+    map: PathBuf,
     direct: LedgerState,
 }
 
@@ -116,7 +118,8 @@ fn setup(name: &str) -> Setup {
     ok(&ingest(&batch, &data, &answer, None, &direct, &[]), "direct ingest");
     let direct = ledger(&direct);
     assert!(!direct.labels.is_empty(), "the batch returns actors");
-    Setup { dir, data, batch, jsonl, answer, direct }
+    let map = sim.join("map");
+    Setup { dir, data, batch, jsonl, answer, map, direct }
 }
 
 fn ingest(
@@ -142,9 +145,12 @@ fn ledger(dir: &Path) -> LedgerState {
 
 fn export(st: &Setup, format: &str) -> PathBuf {
     let out = st.dir.join(format!("export-{format}"));
+    // Label Studio's task images draw the map; the point-cloud tools take none.
+    let map: &[&str] = if format == "label-studio" { &["--map", s(&st.map)] } else { &[] };
     let run = || {
         tessera()
             .args(["export", "--batch", s(&st.batch), "--data", s(&st.data), "--format", format])
+            .args(map)
             .args(["--out", s(&out)])
             .output()
             .unwrap()
@@ -216,6 +222,11 @@ fn label_studio_round_trip_through_a_real_server() {
         assert_eq!(got, want, "scene {id}: the task lists the requested regions");
         // The simulator's scene key (closed form: seed 4, 25 scenes per log) travels.
         assert_eq!(t["data"]["scene_key"], format!("sim://seed-4/log-{}/scene-{id}", id / 25), "scene key");
+        // The image draws the scene's streets: one road polygon per road row of the map table.
+        let image = std::fs::read_to_string(out.join(format!("images/scene-{id}.svg"))).unwrap();
+        let roads = map_rows(&st.map, id, "road");
+        assert!(roads > 0, "scene {id} has roads in the map table");
+        assert_eq!(image.matches(r#"<polygon class="map-road""#).count(), roads, "scene {id}: roads drawn");
     }
     let server = st.dir.join("ls-server");
     let mut c = tools_python();
@@ -255,9 +266,30 @@ fn label_studio_round_trip_through_a_real_server() {
     let _ = std::fs::remove_dir_all(&st.dir);
 }
 
+/// Rows of `kind` for `scene` in the map directory, counted by DuckDB (a second reader).
+fn map_rows(map: &Path, scene: u64, kind: &str) -> usize {
+    let sql = format!(
+        "select count(*) from read_parquet('{}/*.parquet') where scene_id = {scene} and kind = '{kind}'",
+        map.display()
+    );
+    let o = crate::util::python()
+        .args(["-c", "import duckdb, sys; print(duckdb.sql(sys.argv[1]).fetchall()[0][0])", &sql])
+        .output()
+        .unwrap();
+    ok(&o, "duckdb count");
+    String::from_utf8_lossy(&o.stdout).trim().parse().unwrap()
+}
+
 #[test]
 fn cvat_export_loads_in_datumaro_and_comes_back() {
     let st = setup("cvat");
+    // The map is for task images, which CVAT's point-cloud tasks do not have.
+    let o = tessera()
+        .args(["export", "--batch", s(&st.batch), "--data", s(&st.data), "--format", "cvat"])
+        .args(["--map", s(&st.map), "--out", s(&st.dir.join("cvat-with-map"))])
+        .output()
+        .unwrap();
+    refused(&o, "--map is drawn into Label Studio's task images", "cvat --map");
     let out = export(&st, "cvat");
     let answered = st.dir.join("cvat-answered");
     let mut c = tools_python();

@@ -67,6 +67,14 @@ fn issue_18_the_demo_report_renders_offline_and_its_histogram_equals_duckdb() {
     }
     let out = check_page(&demo.join("report"), Some(&demo));
     assert!(out.contains("browser:") && out.contains("duckdb:"), "{out}");
+    // The demo draws the simulator's map under every view: each scene has a road.
+    let views: Vec<_> =
+        std::fs::read_dir(demo.join("report/views")).unwrap().map(|e| e.unwrap().path()).collect();
+    assert!(!views.is_empty());
+    for v in &views {
+        let svg = std::fs::read_to_string(v).unwrap();
+        assert!(svg.contains(r#"<polygon class="map-road""#), "{} draws no road", v.display());
+    }
 
     // comparison.json is the report's comparison, and the per-region sum is kept apart from
     // the distinct-detection entropy it used to be confused with.
@@ -97,6 +105,8 @@ fn issue_18_the_demo_report_renders_offline_and_its_histogram_equals_duckdb() {
         &d("coarse/ledger"),
         "--truth",
         &d("truth/labels"),
+        "--map",
+        &d("truth/map"),
         "--out",
         out.to_str().unwrap(),
     ];
@@ -120,6 +130,23 @@ fn issue_18_the_demo_report_renders_offline_and_its_histogram_equals_duckdb() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert_eq!(std::fs::metadata(out.join("index.html")).unwrap().modified().unwrap(), before);
+
+    // A map that does not cover the scenes drawn is refused, naming them; nothing is written.
+    let partial = dir.join("partial-map");
+    std::fs::create_dir_all(&partial).unwrap();
+    std::fs::write(partial.join("_coverage-0-1.json"), "{\"scenes\": [[0, 1]]}\n").unwrap();
+    let mut bad = args.to_vec();
+    let at = bad.iter().position(|a| *a == "--map").unwrap() + 1;
+    let (partial, elsewhere) =
+        (partial.to_str().unwrap().to_owned(), dir.join("r2").to_str().unwrap().to_owned());
+    bad[at] = &partial;
+    let last = bad.len() - 1;
+    bad[last] = &elsewhere;
+    let o = report(&bad);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("map: the map") && stderr.contains("does not cover"), "{stderr}");
+    assert!(!dir.join("r2").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

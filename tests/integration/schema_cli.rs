@@ -3,7 +3,8 @@
 
 use crate::util::{run, table_spec_path};
 
-const TABLES: [&str; 7] = ["scenes", "regions", "detections", "labels", "ledger", "batches", "manifest"];
+const TABLES: [&str; 8] =
+    ["scenes", "regions", "detections", "labels", "ledger", "batches", "manifest", "map"];
 
 #[test]
 fn markdown_lists_every_field_of_every_table() {

@@ -28,6 +28,7 @@ use crate::attribute::{Actor, SceneAnswer, assemble, object_id, track_of};
 use crate::frame::{ImageFrame, PercentRect};
 use crate::svg::scene_svg;
 use crate::{Detection, ImportError, OutFile, action_of, class_of, pretty};
+use tessera_store::tables::SceneMaps;
 
 /// The control and object names of the labeling config.
 const FROM_NAME: &str = "label";
@@ -122,17 +123,21 @@ pub(crate) fn touches_request(scene: &SceneRequest, b: &RotatedBox) -> bool {
     touched.iter().any(|r| scene.position(*r).is_some())
 }
 
-/// The export of `request`, pre-annotated with each scene's `detections`.
+/// The export of `request`, pre-annotated with each scene's `detections`, its images drawn
+/// over each scene's street map when `maps` is given (it must cover every scene:
+/// [`SceneMaps::require`]).
 pub fn export(
     request: &Request,
     detections: &BTreeMap<u64, Vec<Detection>>,
+    maps: Option<&SceneMaps>,
     classes: &ClassVocabulary,
 ) -> Vec<OutFile> {
     let mut files = Vec::new();
     let mut tasks = Vec::new();
     for scene in &request.scenes {
         let dets = detections.get(&scene.scene_id).map_or(&[][..], |d| &d[..]);
-        let svg = scene_svg(&ImageFrame::of(scene.grid.extent()), scene, dets, classes);
+        let map = maps.and_then(|m| m.get(scene.scene_id)).unwrap_or(&[]);
+        let svg = scene_svg(&ImageFrame::of(scene.grid.extent()), scene, dets, map, classes);
         tasks.push(task(request, scene, dets, &svg, classes));
         files.push(OutFile { path: format!("images/scene-{}.svg", scene.scene_id), bytes: svg.into_bytes() });
     }

@@ -2,13 +2,14 @@
 //! ([`render_svg`]) at the [`ImageFrame`]'s scale with no margin or title, so the image is
 //! exactly the scene's extent and Label Studio's percent coordinates are the frame's.
 //!
-//! What the dataset has of a scene is drawn: the region grid, the requested regions shaded
-//! and outlined, and the model's detections as rotated boxes. The simulator writes no point
-//! cloud or map into the dataset, so there are none to draw; the scene key in the task says
-//! where the sensor data is.
+//! What Tessera has of a scene is drawn: the street map when one is given (`tessera export
+//! --map`, the `map` table), the region grid, the requested regions shaded and outlined, and
+//! the model's detections as rotated boxes. The simulator has no point cloud, so there are no
+//! points to draw; the scene key in the task says where the sensor data is.
 
 use tessera_labels::SceneRequest;
 use tessera_report::bev::{BevDetection, BevScene, BevStyle, render_svg};
+use tessera_store::tables::MapElement;
 
 use crate::Detection;
 use crate::frame::ImageFrame;
@@ -26,11 +27,12 @@ pub fn style(frame: &ImageFrame) -> BevStyle {
     }
 }
 
-/// The SVG document of `scene` with `detections` drawn.
+/// The SVG document of `scene` with `detections` drawn over its `map` (empty: none).
 pub fn scene_svg(
     frame: &ImageFrame,
     scene: &SceneRequest,
     detections: &[Detection],
+    map: &[MapElement],
     classes: &tessera_core::ClassVocabulary,
 ) -> String {
     let bev = BevScene {
@@ -44,6 +46,7 @@ pub fn scene_svg(
             .map(|d| BevDetection { class: classes.name(d.class).to_owned(), bbox: d.bbox, score: d.score })
             .collect(),
         sdv: None,
+        map: map.to_vec(),
     };
     let mut svg = render_svg(&bev, &style(frame));
     svg.push('\n');
@@ -77,7 +80,7 @@ mod tests {
             score: 0.9,
             bbox: RotatedBox::new(0.0, 0.0, 4.0, 2.0, 0.0).unwrap(),
         };
-        let svg = scene_svg(&frame, &scene, &[det], &tessera_core::ClassVocabulary::DEFAULT);
+        let svg = scene_svg(&frame, &scene, &[det], &[], &tessera_core::ClassVocabulary::DEFAULT);
         // 100 m × 50 m at 8 px/m.
         assert_eq!(PIXELS_PER_METRE, 8.0);
         assert!(svg.contains(r#"width="800" height="400""#), "{}", &svg[..200]);

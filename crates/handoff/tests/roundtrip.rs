@@ -109,7 +109,7 @@ fn label_studio_refusals_are_the_ingest_refusals() {
 fn the_exports_carry_the_request() {
     let req = request();
     let none = BTreeMap::new();
-    let ls = label_studio::export(&req, &none, &ClassVocabulary::DEFAULT);
+    let ls = label_studio::export(&req, &none, None, &ClassVocabulary::DEFAULT);
     let tasks: Value =
         serde_json::from_slice(&ls.iter().find(|f| f.path == "tasks.json").unwrap().bytes).unwrap();
     assert_eq!(tasks[0]["data"]["scene_key"], "k7");

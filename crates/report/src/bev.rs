@@ -1,6 +1,6 @@
-//! Bird's-eye views of one scene as SVG: the region grid, the region scores as a heat map,
-//! the selected regions shaded, every ground-truth actor as its rotated box (those the batch
-//! returned highlighted), the detections, and the SDV.
+//! Bird's-eye views of one scene as SVG: the street map, the region grid, the region scores
+//! as a heat map, the selected regions shaded, every ground-truth actor as its rotated box
+//! (those the batch returned highlighted), the detections, and the SDV.
 //!
 //! Hand-written SVG rather than a plotting crate: a BEV is geometry in metres, and each shape
 //! maps to one element whose coordinates follow from [`Projection`] in closed form (tested
@@ -16,6 +16,7 @@ use std::fmt::Write as _;
 
 use tessera_core::RegionId;
 use tessera_core::geometry::{Grid, RotatedBox};
+use tessera_store::tables::MapElement;
 
 /// One ground-truth actor in a view.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +61,8 @@ pub struct BevScene {
     pub detections: Vec<BevDetection>,
     /// The self-driving vehicle's position, if it lies in the view.
     pub sdv: Option<[f64; 2]>,
+    /// The street map (the `map` table's elements of the scene), drawn first; empty: none.
+    pub map: Vec<MapElement>,
 }
 
 /// How a view looks.
@@ -225,6 +228,7 @@ pub fn render_svg(scene: &BevScene, style: &BevStyle) -> String {
         s,
         r##"<rect x="{left:.2}" y="{top:.2}" width="{aw:.2}" height="{ah:.2}" fill="#fafafa" stroke="#999" stroke-width="1"/>"##
     );
+    map_layer(&mut s, &scene.map, &p);
     heat_map(&mut s, scene, style, &p);
     selected(&mut s, scene, &p);
     grid_lines(&mut s, &scene.grid, &p);
@@ -272,6 +276,8 @@ fn heat_map(s: &mut String, scene: &BevScene, style: &BevStyle, p: &Projection) 
     if max <= 0.0 || !max.is_finite() {
         return;
     }
+    // Over a map the heat map is translucent, so the streets show through.
+    let opacity = if scene.map.is_empty() { String::new() } else { r#" fill-opacity="0.6""#.to_owned() };
     for (region, &score) in scene.grid.regions().zip(&scene.region_scores) {
         if score <= 0.0 {
             continue;
@@ -281,7 +287,7 @@ fn heat_map(s: &mut String, scene: &BevScene, style: &BevStyle, p: &Projection) 
         let [x1, y1] = p.to_px(b.x_max, b.y_min);
         let _ = write!(
             s,
-            r#"<rect class="heat" x="{x0:.2}" y="{y0:.2}" width="{:.2}" height="{:.2}" fill="{}"><title>region ({}, {}) score {score:.3}</title></rect>"#,
+            r#"<rect class="heat" x="{x0:.2}" y="{y0:.2}" width="{:.2}" height="{:.2}" fill="{}"{opacity}><title>region ({}, {}) score {score:.3}</title></rect>"#,
             x1 - x0,
             y1 - y0,
             heat_colour(score as f64 / max),
@@ -289,6 +295,64 @@ fn heat_map(s: &mut String, scene: &BevScene, style: &BevStyle, p: &Projection) 
             region.col
         );
     }
+}
+
+/// How a map element of `kind` is drawn, and in which layer: `(layer, fill, stroke,
+/// stroke width px, dash)`. Areas come first, from the widest ground (sidewalks) up to the
+/// junction boxes; then lines. Kinds Tessera does not know get a neutral grey.
+pub fn map_style(kind: &str, closed: bool) -> (u8, &'static str, &'static str, f64, &'static str) {
+    match (kind, closed) {
+        ("sidewalk", true) => (0, "#ebe7df", "none", 0.0, ""),
+        ("parking_lot", true) => (1, "#e4e0d4", "#cfc9b8", 0.6, ""),
+        ("parking_lane", true) => (2, "#dcdcdc", "none", 0.0, ""),
+        ("road", true) => (3, "#cfd2d6", "none", 0.0, ""),
+        ("junction", true) => (4, "#c6c9ce", "none", 0.0, ""),
+        (_, true) => (5, "#e0e0e0", "#b0b0b0", 0.6, ""),
+        ("centre_line", false) => (6, "none", "#d9a400", 1.0, ""),
+        ("lane_line", false) => (6, "none", "#ffffff", 1.0, "4,3"),
+        (_, false) => (7, "none", "#9a9a9a", 0.8, ""),
+    }
+}
+
+/// The `points` attribute of a map element's vertices, in pixels with two decimals.
+pub fn map_points(e: &MapElement, p: &Projection) -> String {
+    let pts: Vec<String> = e
+        .points
+        .iter()
+        .map(|v| {
+            let [x, y] = p.to_px(v[0] as f64, v[1] as f64);
+            format!("{x:.2},{y:.2}")
+        })
+        .collect();
+    pts.join(" ")
+}
+
+/// The map, clipped to the drawing area, in [`map_style`]'s layers (elements of one layer in
+/// their order).
+fn map_layer(s: &mut String, map: &[MapElement], p: &Projection) {
+    if map.is_empty() {
+        return;
+    }
+    let [left, top, w, h] = p.area();
+    let _ = write!(
+        s,
+        r#"<clipPath id="map-clip"><rect x="{left:.2}" y="{top:.2}" width="{w:.2}" height="{h:.2}"/></clipPath><g class="map" clip-path="url(#map-clip)">"#
+    );
+    let mut order: Vec<&MapElement> = map.iter().collect();
+    order.sort_by_key(|e| map_style(&e.kind, e.closed).0);
+    for e in order {
+        let (_, fill, stroke, width, dash) = map_style(&e.kind, e.closed);
+        let tag = if e.closed { "polygon" } else { "polyline" };
+        let dash = if dash.is_empty() { String::new() } else { format!(r#" stroke-dasharray="{dash}""#) };
+        let _ = write!(
+            s,
+            r#"<{tag} class="map-{}" points="{}" fill="{fill}" stroke="{stroke}" stroke-width="{width}"{dash}><title>{}</title></{tag}>"#,
+            escape(&e.kind),
+            map_points(e, p),
+            escape(&e.kind)
+        );
+    }
+    s.push_str("</g>");
 }
 
 fn selected(s: &mut String, scene: &BevScene, p: &Projection) {

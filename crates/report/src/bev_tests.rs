@@ -20,6 +20,7 @@ fn scene(actors: Vec<BevActor>) -> BevScene {
             score: 0.9,
         }],
         sdv: Some([0.0, 0.0]),
+        map: Vec::new(),
     }
 }
 
@@ -130,4 +131,46 @@ fn projection_maps_the_extent_corners_to_the_drawing_area() {
     assert_eq!(p.to_px(40.0, -20.0), [210.0, 110.0]);
     assert_eq!(p.image_size(), [220.0, 120.0]);
     assert_eq!(p.scale(), 2.5);
+}
+
+fn map_element(kind: &str, closed: bool, points: &[[f32; 2]]) -> MapElement {
+    MapElement { kind: kind.into(), closed, points: points.to_vec() }
+}
+
+#[test]
+fn the_map_is_drawn_under_everything_in_its_layers_at_the_projected_vertices() {
+    let mut s = scene(vec![]);
+    // Given lines first and the sidewalk last: the view orders them by layer.
+    s.map = vec![
+        map_element("centre_line", false, &[[-40.0, 0.5], [40.0, 0.5]]),
+        map_element("road", true, &[[-40.0, -3.5], [40.0, -3.5], [40.0, 4.5], [-40.0, 4.5]]),
+        map_element("sidewalk", true, &[[-40.0, 4.5], [40.0, 4.5], [40.0, 7.7], [-40.0, 7.7]]),
+        map_element("hd_map_crossing", true, &[[0.0, 0.0], [2.0, 0.0], [1.0, 1.5]]),
+    ];
+    let style = BevStyle::default();
+    let svg = render_svg(&s, &style);
+    let pos = |needle: &str| svg.find(needle).unwrap_or_else(|| panic!("{needle} missing"));
+    let (sidewalk, road, other, centre) =
+        (pos("map-sidewalk"), pos("map-road"), pos("map-hd_map_crossing"), pos("map-centre_line"));
+    assert!(sidewalk < road && road < other && other < centre, "layer order");
+    assert!(centre < pos(r#"class="heat""#) && centre < pos(r#"class="selected""#), "under the heat map");
+    assert!(svg.contains(r#"<g class="map" clip-path="url(#map-clip)">"#));
+    // Closed form: px = left + (x − x_min)·scale, py = top + (y_max − y)·scale.
+    let scale = style.width_px / 80.0;
+    let (left, top) = (style.margin_px, style.margin_px + style.title_px);
+    let px = |x: f64, y: f64| [left + (x + 40.0) * scale, top + (20.0 - y) * scale];
+    let road_pts = polygons(&svg, "map-road");
+    assert_eq!(road_pts.len(), 1);
+    let want = [px(-40.0, -3.5), px(40.0, -3.5), px(40.0, 4.5), px(-40.0, 4.5)];
+    for (got, want) in road_pts[0].iter().zip(want) {
+        assert!((got[0] - want[0]).abs() < 0.006 && (got[1] - want[1]).abs() < 0.006, "{got:?} vs {want:?}");
+    }
+    let line = svg.split(r#"<polyline class="map-centre_line" points=""#).nth(1).unwrap();
+    let first = line.split(' ').next().unwrap();
+    let [x, y] = px(-40.0, 0.5);
+    assert_eq!(first, format!("{x:.2},{y:.2}"));
+    // Over a map the heat map is translucent; without one it is opaque.
+    assert!(svg.contains(r#"fill-opacity="0.6"><title>region"#));
+    let plain = render_svg(&scene(vec![]), &style);
+    assert!(!plain.contains("class=\"map") && !plain.contains(r#"fill-opacity="0.6"><title>region"#));
 }

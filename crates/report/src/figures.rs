@@ -205,6 +205,7 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
                     .map(|d| BevDetection { class: d.class.clone(), bbox: d.bbox, score: d.score })
                     .collect(),
                 sdv: Some([0.0, 0.0]),
+                map: input.maps.as_ref().and_then(|m| m.get(scene_id)).map(<[_]>::to_vec).unwrap_or_default(),
             };
             let svg = bev::render_svg(&bev, &style);
             let name = format!("views/scene-{scene_id}-{}.svg", s.name);
@@ -222,9 +223,10 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
         <span><span class=\"swatch\" style=\"background:#1f77b4;border:2px solid #000\"></span>actor returned by the batch</span>\
         <span><span class=\"swatch\" style=\"background:#1f77b4;opacity:.3\"></span>other ground-truth actor (blue vehicle, red pedestrian, green cyclist)</span>\
         <span><span class=\"swatch\" style=\"background:#fff;border:1px dashed #f0f\"></span>detection</span>\
+        <span><span class=\"swatch\" style=\"background:#cfd2d6\"></span>road (with the map: sidewalks lighter, lane lines white, centre line yellow)</span>\
         <span>▶ SDV</span></p>";
     let mut intro = vec![
-        "Bird's-eye views of sample scenes (rows) as each strategy (columns) labeled them: the region grid, \
+        "Bird's-eye views of sample scenes (rows) as each strategy (columns) labeled them: the street map, the region grid, \
          the region scores as a heat map, the selected regions shaded, every actor as its rotated box with a \
          heading tick, those the strategy's batches returned outlined in black, and the model's detections \
          dashed. An actor's fill opacity grows with its LiDAR points; hover a box for its track, class and \
@@ -232,6 +234,9 @@ pub fn views(input: &ReportInput, picks: &[(u64, Pick)]) -> (Section, Vec<(Strin
             .into(),
         "The simulator has no point cloud, only per-actor LiDAR point counts, so no points are drawn.".into(),
     ];
+    if input.maps.is_none() {
+        intro.push("No map was given (--map): no streets are drawn.".into());
+    }
     if input.truth.is_none() {
         intro.push(
             "No ground truth was given (--truth): only the actors some batch returned are drawn.".into(),

@@ -79,6 +79,9 @@ pub struct ReportInput {
     /// Ground truth of the scenes the views draw, by scene id (`None`: no ground truth was
     /// given; the views then draw what the batches returned).
     pub truth: Option<BTreeMap<u64, Vec<LabelRow>>>,
+    /// The street maps of the scenes the views draw (`None`: no map was given; the views
+    /// then draw no streets).
+    pub maps: Option<tessera_store::tables::SceneMaps>,
     /// The experiment's results, when given.
     pub experiment: Option<Vec<ExperimentRow>>,
     /// The dataset's class vocabulary (the ground truth's classes are ids of it).

@@ -148,6 +148,9 @@ fn describe(s: &Sources) -> Vec<String> {
     if let Some(t) = &s.truth {
         notes.push(format!("ground truth: {}", t.display()));
     }
+    if let Some(m) = &s.map {
+        notes.push(format!("map: {}", m.display()));
+    }
     if let Some(e) = &s.experiment {
         notes.push(format!("experiment: {}", e.display()));
     }

@@ -11,6 +11,7 @@ use tessera_core::{ClassVocabulary, Grid, RotatedBox};
 use tessera_labels::GroundTruth;
 use tessera_schema::Table;
 use tessera_select::{Criterion, Needs, Pool, Summary, no_progress};
+use tessera_store::tables::SceneMaps;
 use tessera_store::tables::ledger::{LABELS_SUBDIR, read_ledger_dir};
 use tessera_store::{LabelRow, layout, read_parquet, read_rows};
 
@@ -69,6 +70,9 @@ pub enum LoadError {
     /// The ground truth could not be read.
     #[error("ground truth: {0}")]
     Truth(#[from] tessera_labels::GroundTruthError),
+    /// The map could not be read, or does not cover a scene the views draw.
+    #[error("map: {0}")]
+    Map(#[from] tessera_store::tables::MapReadError),
     /// The experiment directory has no `results.parquet`, or it is malformed.
     #[error("experiment results {path}: {problem}")]
     Experiment {
@@ -306,6 +310,8 @@ pub struct Sources {
     pub ledgers: Vec<PathBuf>,
     /// Ground-truth directory (the `labels` table), for the views.
     pub truth: Option<PathBuf>,
+    /// Map directory (the `map` table), for the views.
+    pub map: Option<PathBuf>,
     /// An experiment's output directory (`results.parquet`).
     pub experiment: Option<PathBuf>,
     /// Most valuable scenes to view.
@@ -345,7 +351,7 @@ pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::
     };
     let strategies = ledgers(&sources.ledgers, &scenes, &classes)?;
     let experiment = sources.experiment.as_deref().map(experiment).transpose()?;
-    let mut input = crate::ReportInput { strategies, scenes, truth: None, experiment, classes };
+    let mut input = crate::ReportInput { strategies, scenes, truth: None, maps: None, experiment, classes };
     let views = crate::stats::sample_scenes(&input, sources.top_scenes, sources.random_scenes, sources.seed);
     // Detections only where they are drawn or counted: the labeled scenes and the views.
     let mut wanted: BTreeSet<u64> =
@@ -357,6 +363,14 @@ pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::
     {
         let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
         input.truth = Some(truth(dir, &only, &classes)?);
+    }
+    if let Some(dir) = &sources.map
+        && !views.is_empty()
+    {
+        let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
+        let maps = SceneMaps::read_dir(dir, Some(&only)).map_err(LoadError::Map)?;
+        maps.require(only.iter().copied()).map_err(LoadError::Map)?;
+        input.maps = Some(maps);
     }
     Ok((input, views))
 }

@@ -89,6 +89,7 @@ fn input() -> ReportInput {
             (3, SceneInput { grid, scores: vec![0.0; 4], detections: vec![] }),
         ]),
         truth: None,
+        maps: None,
         experiment: None,
         classes: ClassVocabulary::DEFAULT,
     }

@@ -46,11 +46,13 @@ pub enum Table {
     Batches,
     /// The partial-supervision manifest for a trainer: labeled-region masks per scene.
     Manifest,
+    /// The street map of each scene (areas and lines in the ego frame).
+    Map,
 }
 
 impl Table {
     /// Every table.
-    pub const ALL: [Table; 7] = [
+    pub const ALL: [Table; 8] = [
         Table::Scenes,
         Table::Regions,
         Table::Detections,
@@ -58,6 +60,7 @@ impl Table {
         Table::Ledger,
         Table::Batches,
         Table::Manifest,
+        Table::Map,
     ];
 
     /// The table name, as in `schemas/tables/<name>.json`.
@@ -70,6 +73,7 @@ impl Table {
             Table::Ledger => "ledger",
             Table::Batches => "batches",
             Table::Manifest => "manifest",
+            Table::Map => "map",
         }
     }
 
@@ -82,10 +86,11 @@ impl Table {
     /// (the scene key; `scenes` also the content hash): their readers read version-1 files,
     /// whose rows have no key. `regions`, `detections` and `labels` are at 2 (the class
     /// vocabulary: classes by name, per-class entropies as one list): their readers read
-    /// version-1 files, whose classes are codes of the default three.
+    /// version-1 files, whose classes are codes of the default three. `ledger` and `map` are
+    /// at 1.
     pub fn version(self) -> u32 {
         match self {
-            Table::Ledger => 1,
+            Table::Ledger | Table::Map => 1,
             _ => 2,
         }
     }
@@ -100,6 +105,7 @@ impl Table {
             Table::Ledger => include_str!("../../../schemas/tables/ledger.json"),
             Table::Batches => include_str!("../../../schemas/tables/batches.json"),
             Table::Manifest => include_str!("../../../schemas/tables/manifest.json"),
+            Table::Map => include_str!("../../../schemas/tables/map.json"),
         }
     }
 

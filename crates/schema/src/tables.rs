@@ -162,5 +162,12 @@ pub fn fields(table: Table) -> Vec<Field> {
                 opt("scene_key", Utf8),
             ],
         ]),
+        Table::Map => vec![
+            req("scene_id", UInt64),
+            req("kind", Utf8),
+            req("closed", Boolean),
+            req("x", list_type(Float32)),
+            req("y", list_type(Float32)),
+        ],
     }
 }

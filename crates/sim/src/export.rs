@@ -1,5 +1,6 @@
 //! `tessera sim`: the simulated pool written to disk — ground-truth labels as Parquet (the
-//! `labels` table), and on request the simulated predictions as prediction logs (`.tpl`).
+//! `labels` table), each scene's street map (the `map` table), and on request the simulated
+//! predictions as prediction logs (`.tpl`).
 //!
 //! Anchor maps are rendered only when predictions are requested, one scene at a time, so a
 //! paper-scale pool (100,000 scenes) of labels takes seconds and constant memory.
@@ -10,6 +11,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use tessera_message::{LogError, LogWriter, OwnedMessage, SceneEncoder};
 use tessera_schema::Table;
+use tessera_store::tables::MapBuilder;
 use tessera_store::{AtomicFile, LabelRow, LabelsBuilder, ParquetFile, StoreError, WriteOptions};
 
 use crate::message::{SIM_MODEL_VERSION, SimMessageError};
@@ -55,6 +57,10 @@ pub struct ExportSummary {
     pub actors: u64,
     /// Label files.
     pub label_files: Vec<PathBuf>,
+    /// Map files.
+    pub map_files: Vec<PathBuf>,
+    /// Map elements written.
+    pub map_elements: u64,
     /// Prediction-log files.
     pub prediction_files: Vec<PathBuf>,
 }
@@ -139,29 +145,28 @@ pub fn export(
     opts: &ExportOptions,
     progress: &mut dyn FnMut(u64),
 ) -> Result<ExportSummary, ExportError> {
-    let labels_dir = opts.out.join("labels");
     tessera_store::clean_in_progress(&opts.out)?;
     let mut summary = ExportSummary::default();
     let mut builder = LabelsBuilder::new(crate::SimClass::vocabulary());
-    let mut file: Option<ParquetFile> = None;
+    let mut map_builder = MapBuilder::new();
+    let mut labels = Rolling::new(Table::Labels, opts.out.join("labels"), opts.rows_per_file);
+    let mut map = Rolling::new(Table::Map, opts.out.join("map"), opts.rows_per_file);
     let mut log: Option<OpenLog> = None;
     let mut start = opts.scenes.start;
     while start < opts.scenes.end {
         let end = (start + CHUNK).min(opts.scenes.end);
         let scenes: Vec<SimScene> = (start..end).into_par_iter().map(|i| sim.scene(i)).collect();
+        let extent = sim.config().extent;
         for scene in &scenes {
             label_rows(scene).for_each(|r| builder.push(&r));
             summary.actors += scene.actors.len() as u64;
+            for e in scene.map.elements(&extent) {
+                map_builder.push(scene.scene_id.0, &e);
+                summary.map_elements += 1;
+            }
         }
-        if file.is_none() {
-            let name = format!("part-{:05}-{}.parquet", summary.label_files.len(), start);
-            file = Some(ParquetFile::create(Table::Labels, labels_dir.join(name), WriteOptions::default())?);
-        }
-        let f = file.as_mut().expect("just created");
-        f.write(&builder.finish()?)?;
-        if f.rows() >= opts.rows_per_file {
-            summary.label_files.push(file.take().expect("open").commit()?.path);
-        }
+        labels.write(&builder.finish()?, start)?;
+        map.write(&map_builder.finish()?, start)?;
         if opts.predictions {
             let messages: Result<Vec<OwnedMessage>, ExportError> = scenes
                 .par_iter()
@@ -187,15 +192,58 @@ pub fn export(
         progress(summary.scenes);
         start = end;
     }
-    if let Some(f) = file.take() {
-        summary.label_files.push(f.commit()?.path);
-    }
-    // Last: the labels files cover every exported scene, the empty ones too.
-    tessera_store::tables::write_coverage(&labels_dir, opts.scenes.start, opts.scenes.end)?;
+    // Last: the labels and map files cover every exported scene, the empty ones too.
+    summary.label_files = labels.finish(&opts.scenes)?;
+    summary.map_files = map.finish(&opts.scenes)?;
     if let Some(done) = log.take() {
         summary.prediction_files.push(finish_log(done)?);
     }
     Ok(summary)
+}
+
+/// One table's files of an export: `part-<n>-<first scene>.parquet`, a new one after every
+/// `rows_per_file` rows; the coverage declaration is written after the last.
+struct Rolling {
+    table: Table,
+    dir: PathBuf,
+    rows_per_file: u64,
+    open: Option<ParquetFile>,
+    done: Vec<PathBuf>,
+}
+
+impl Rolling {
+    fn new(table: Table, dir: PathBuf, rows_per_file: u64) -> Self {
+        Self { table, dir, rows_per_file, open: None, done: Vec::new() }
+    }
+
+    /// Appends the rows of a chunk whose first scene is `start`.
+    fn write(&mut self, batch: &arrow_array::RecordBatch, start: u64) -> Result<(), ExportError> {
+        let f = match &mut self.open {
+            Some(f) => f,
+            None => {
+                let name = format!("part-{:05}-{start}.parquet", self.done.len());
+                self.open.insert(ParquetFile::create(
+                    self.table,
+                    self.dir.join(name),
+                    WriteOptions::default(),
+                )?)
+            }
+        };
+        f.write(batch)?;
+        if f.rows() >= self.rows_per_file {
+            self.done.push(self.open.take().expect("open").commit()?.path);
+        }
+        Ok(())
+    }
+
+    /// Commits the open file and declares `scenes` covered; the files written.
+    fn finish(mut self, scenes: &Range<u64>) -> Result<Vec<PathBuf>, ExportError> {
+        if let Some(f) = self.open.take() {
+            self.done.push(f.commit()?.path);
+        }
+        tessera_store::tables::write_coverage(&self.dir, scenes.start, scenes.end)?;
+        Ok(self.done)
+    }
 }
 
 type OpenLog = (LogWriter<AtomicFile>, PathBuf);

@@ -65,6 +65,7 @@ mod config;
 mod detector;
 mod embedding;
 mod export;
+mod map;
 mod message;
 mod rng;
 mod scene;

@@ -17,9 +17,9 @@ use tessera_core::Extent;
 
 use crate::rng::SimRng;
 
-const LANE_W: f32 = 3.5;
-const PARKING_W: f32 = 2.5;
-const SIDEWALK_W: f32 = 3.2;
+pub(crate) const LANE_W: f32 = 3.5;
+pub(crate) const PARKING_W: f32 = 2.5;
+pub(crate) const SIDEWALK_W: f32 = 3.2;
 
 /// The road layout of a simulated scene.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

@@ -8,6 +8,7 @@ pub mod coverage;
 pub mod labels;
 pub mod ledger;
 pub mod manifest;
+pub mod map;
 
 pub use batches::{Batch, BatchFiles, BatchRow, read_batch, read_committed_batch};
 pub use coverage::{Coverage, read_coverage, write_coverage};
@@ -17,3 +18,4 @@ pub use ledger::{
     read_ledger_dir,
 };
 pub use manifest::{ManifestRow, manifest_batch, write_manifest};
+pub use map::{MapBuilder, MapElement, MapReadError, SceneMaps, read_map_file};
