@@ -61,7 +61,7 @@ class _Unacked:
         i = self.next_id
         self.next_id += 1
         self.entries[i] = {"header": header, "scene": scene_id, "payload": payload, "seqs": [], "sent": None,
-                           "instance": 0}
+                           "instance": 0, "kept": time.monotonic()}
         self.bytes += len(payload) + HEADER_SIZE
         return i
 
@@ -100,6 +100,12 @@ class _Unacked:
     def due(self, resend_s: float) -> List[int]:
         now = time.monotonic()
         return [i for i, e in self.entries.items() if e["sent"] is None or now - e["sent"] >= resend_s]
+
+    def oldest_wait(self, now: float) -> float:
+        """Seconds the oldest unsettled scene has been kept (0 when none is)."""
+        for e in self.entries.values():
+            return max(0.0, now - e["kept"])
+        return 0.0
 
     def first(self, n: int) -> List[str]:
         return [_name(e) for _, e in zip(range(n), self.entries.values())]

@@ -23,6 +23,13 @@ EVENT_PUBLISHER_DEAD = 4
 EVENT_CONNECTED = 1
 # A publisher waits for acknowledgements: the aggregator commits what it holds now.
 EVENT_COMMIT_REQUESTED = 5
+# Before exit, a publisher asks for a commit only once its oldest unacknowledged scene has
+# waited this long (s; the second while other publishers are on the service, whose scenes fill
+# the aggregator's rolls), then at most every IDLE_REQUEST_EVERY_S: each commit is files and
+# fsyncs (crates/transport/src/acked.rs, schemas/transport.md section 8, rule 4).
+IDLE_REQUEST_AGE_S = 1.0
+IDLE_REQUEST_AGE_SHARED_S = 5.0
+IDLE_REQUEST_EVERY_S = 0.5
 
 # The acknowledgement wire format (crates/transport/src/ack.rs, schemas/transport.md).
 ACK_MAX_ENTRIES = 1024

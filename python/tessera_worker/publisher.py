@@ -197,6 +197,13 @@ class ScenePublisher:
             self._notifier.notify_with_custom_event_id(iox2.EventId.new(_cfg.EVENT_COMMIT_REQUESTED))
             self._last_request = now
 
+    def _request_when_idle(self, now: float) -> None:
+        """``wait_acked``'s commit requests, as the Rust publisher's (``request_when_idle``)."""
+        shared = self._service.dynamic_config.number_of_publishers > 1
+        age = _cfg.IDLE_REQUEST_AGE_SHARED_S if shared else _cfg.IDLE_REQUEST_AGE_S
+        if self._acks.oldest_wait(now) >= age:
+            self._request_commit(_cfg.IDLE_REQUEST_EVERY_S)
+
     def _pump(self) -> None:
         self._read_acks()
         for i in self._acks.due(self.config.acks.resend_ms / 1000.0):
@@ -240,7 +247,7 @@ class ScenePublisher:
             now = time.monotonic()
             if not self._acks.entries or now - start >= timeout_s:
                 break
-            self._request_commit(0.1)
+            self._request_when_idle(now)
             if now - last_cleanup > 1.0:
                 self.cleanup_dead_nodes()
                 last_cleanup = now

@@ -74,6 +74,62 @@ class UnackedBuffer(unittest.TestCase):
         self.assertEqual(u.refused_scenes, ["scene 11 (sequence 1)"])
         self.assertTrue(u.fits(10**9), "an empty buffer takes any scene")
 
+    def test_the_oldest_wait_is_the_age_of_the_oldest_unsettled_scene(self):
+        u = _Unacked(limit=1 << 20)
+        self.assertEqual(u.oldest_wait(100.0), 0.0, "none waits")
+        a = u.insert(b"h", 1, b"x")
+        b = u.insert(b"h", 2, b"y")
+        u.entries[a]["kept"], u.entries[b]["kept"] = 10.0, 11.0
+        self.assertEqual(u.oldest_wait(12.5), 2.5)
+        u.sent(a, 0, 1)
+        u.ack(0, 1, ACK_COMMITTED)
+        self.assertEqual(u.oldest_wait(12.5), 1.5, "the next oldest once the first is settled")
+        self.assertEqual(u.oldest_wait(10.0), 0.0, "never negative")
+
+
+class IdleCommitRequests(unittest.TestCase):
+    """wait_acked asks for a commit only once the oldest unacknowledged scene has waited 1 s
+    (5 s with other publishers), then at most every 500 ms: the Rust publisher's rule
+    (crates/transport/src/acked.rs), with the constants of schemas/transport.md rule 4."""
+
+    def publisher(self, publishers):
+        from types import SimpleNamespace
+
+        from tessera_worker.publisher import ScenePublisher
+
+        p = ScenePublisher.__new__(ScenePublisher)
+        p._service = SimpleNamespace(dynamic_config=SimpleNamespace(number_of_publishers=publishers))
+        p._acks = _Unacked(limit=1 << 20)
+        p._last_request = 0.0
+        p.requests = []
+        p._request_commit = lambda every: p.requests.append(every)
+        return p
+
+    def test_alone_it_asks_after_one_second(self):
+        p = self.publisher(1)
+        i = p._acks.insert(b"h", 1, b"x")
+        kept = p._acks.entries[i]["kept"]
+        p._request_when_idle(kept + 0.99)
+        self.assertEqual(p.requests, [], "not before 1 s")
+        p._request_when_idle(kept + 1.0)
+        self.assertEqual(p.requests, [cfg.IDLE_REQUEST_EVERY_S])
+        self.assertEqual((cfg.IDLE_REQUEST_AGE_S, cfg.IDLE_REQUEST_EVERY_S), (1.0, 0.5))
+
+    def test_beside_other_publishers_it_waits_five_seconds(self):
+        p = self.publisher(2)
+        i = p._acks.insert(b"h", 1, b"x")
+        kept = p._acks.entries[i]["kept"]
+        p._request_when_idle(kept + 4.9)
+        self.assertEqual(p.requests, [])
+        p._request_when_idle(kept + 5.0)
+        self.assertEqual(p.requests, [0.5])
+        self.assertEqual(cfg.IDLE_REQUEST_AGE_SHARED_S, 5.0)
+
+    def test_nothing_unacknowledged_asks_nothing(self):
+        p = self.publisher(1)
+        p._request_when_idle(1e9)
+        self.assertEqual(p.requests, [])
+
 
 if __name__ == "__main__":
     unittest.main()
