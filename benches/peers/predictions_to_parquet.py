@@ -230,9 +230,25 @@ def tessera_regions(dataset, bound, data_dir):
     d = pads.dataset(root, format="parquet", partitioning="hive")
     models = pq.read_table(os.path.join(data_dir, "scenes.parquet"), columns=["model_version"])
     models = sorted(set(models["model_version"].to_pylist()))
-    columns = list(KEY_COLUMNS) + ["model_version"] + list(SCORE_COLUMNS)
     keep = (pc.field("scene_id") <= bound) & pc.field("model_version").isin(models)
-    return d.to_table(columns=columns, filter=keep)
+    if "det_entropy_by_class" not in d.schema.names:  # a version-1 table: per-class columns
+        return d.to_table(columns=list(KEY_COLUMNS) + ["model_version"] + list(SCORE_COLUMNS), filter=keep)
+    # Version 2: one list per region in the dataset's class vocabulary (_tessera/classes.json;
+    # a dataset without it has the default three), expanded into the peers' named columns.
+    names = ["vehicle", "pedestrian", "cyclist"]
+    vocab = os.path.join(dataset, "_tessera", "classes.json")
+    if os.path.exists(vocab):
+        with open(vocab) as fh:
+            names = json.load(fh)
+    per_class = [c for c in SCORE_COLUMNS if c.startswith("det_entropy_")]
+    if [f"det_entropy_{n}" for n in names] != per_class:
+        sys.exit(f"{vocab}: classes {names}, the peers compute {per_class}")
+    plain = [c for c in SCORE_COLUMNS if c not in per_class]
+    t = d.to_table(columns=list(KEY_COLUMNS) + ["model_version", "det_entropy_by_class"] + plain, filter=keep)
+    lists = t["det_entropy_by_class"]
+    for i, c in enumerate(per_class):
+        t = t.append_column(c, pc.list_element(lists, i))
+    return t.drop_columns(["det_entropy_by_class"]).select(list(KEY_COLUMNS) + ["model_version"] + list(SCORE_COLUMNS))
 
 
 def _sorted_numpy(table):

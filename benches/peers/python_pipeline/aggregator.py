@@ -74,9 +74,12 @@ REPO = Path(__file__).resolve().parents[3]
 SCHEMAS = REPO / "schemas"
 MSG_HEADER = 192
 MAGIC = 0x41525354
-SCHEMA_VERSIONS = (1, 2)  # version 2 adds the scene key; this peer takes keyless messages
+SCHEMA_VERSIONS = (1, 2)  # version 2 adds the scene key
+MAX_SCENE_KEY_LEN = 4096  # bytes of UTF-8 (schemas/prediction-message.json)
 FLAG_DET_EMBEDDINGS = 1
 CLASSES = 3
+# The simulator's class vocabulary, in code order: the tables store class names (version 2).
+CLASS_NAMES = ("vehicle", "pedestrian", "cyclist")
 DET_FIXED_WORDS = 9  # 36-byte fixed part of a detection record, in 4-byte words
 MIXTURE_SUM_TOLERANCE = 1e-3
 TOUCH_EPSILON = 1e-6
@@ -213,7 +216,7 @@ class Scored:
     """One scored scene: its scene row, region columns and detection columns (all copies)."""
 
     __slots__ = (
-        "scene_id", "model", "log_id", "timestamp_us", "worker_id", "sequence", "extent",
+        "scene_id", "model", "scene_key", "log_id", "timestamp_us", "worker_id", "sequence", "extent",
         "anchor_rows", "anchor_cols", "num_detections", "totals", "embedding",
         "by_class", "det_entropy", "pred_entropy", "est_actors", "est_cost", "predicted_loss",
         "det_ids", "det_class", "det_f32", "det_h", "det_loss", "centre", "centre_ok", "cells", "cell_counts",
@@ -257,8 +260,13 @@ class Scorer:
         if int(h["schema_version"]) not in SCHEMA_VERSIONS:
             raise refuse(f"unsupported schema version {int(h['schema_version'])}")
         flags = int(h["flags"])
-        if flags & ~FLAG_DET_EMBEDDINGS or int(h["scene_key_len"]) or int(h["scene_key_offset"]):
-            raise refuse("undefined flags, or a scene key (this peer does not carry keys)")
+        if flags & ~FLAG_DET_EMBEDDINGS:
+            raise refuse("undefined flags")
+        key_len = int(h["scene_key_len"])
+        if int(h["schema_version"]) == 1 and (key_len or int(h["scene_key_offset"])):
+            raise refuse("a version-1 header with a scene key")
+        if key_len > MAX_SCENE_KEY_LEN:
+            raise refuse(f"scene key of {key_len} bytes (at most {MAX_SCENE_KEY_LEN})")
         raw = bytes(h["model_version"])
         model_b = raw.rstrip(b"\0")
         if not model_b or b"\0" in model_b:
@@ -284,6 +292,7 @@ class Scorer:
             ("detections", n * (4 * DET_FIXED_WORDS + 4 * K)),
             ("det_embeddings", 4 * n * d_det),
             ("scene_embedding", 4 * d_scene),
+            ("scene_key", key_len),  # placed like the others (Tessera's decoder: one rule)
         )
         end = 0
         where = {}
@@ -305,8 +314,16 @@ class Scorer:
             off, ln = where[name]
             return payload[off : off + ln].view(dtype)
 
+        key = bytes(section("scene_key", np.uint8)) if key_len else b""
+        if b"\0" in key:
+            raise refuse("the scene key holds a NUL byte")
+        try:
+            scene_key = key.decode("utf-8") or None
+        except UnicodeDecodeError:
+            raise refuse("the scene key is not UTF-8") from None
         geo = self._geometry(extent, R, W)
         s = Scored()
+        s.scene_key = scene_key
         s.scene_id, s.model = scene_id, model
         s.log_id, s.timestamp_us = int(h["log_id"]), int(h["timestamp_us"])
         s.worker_id, s.sequence = int(h["worker_id"]), int(h["sequence"])
@@ -507,7 +524,7 @@ def build_tables(scenes, rows, cols):
                 pa.array(emb_off), pa.array(np.concatenate([s.embedding for s in scenes])),
                 type=sch.field("embedding").type,
             ),
-            pa.nulls(m, pa.string()),  # scene_key: the peer takes keyless messages only
+            pa.array([s.scene_key for s in scenes], pa.string()),  # null: the message had none
             pa.array(np.zeros(m, np.uint64)),  # content_hash 0: not recorded (no XXH3 here)
         ],
         schema=sch,
@@ -524,7 +541,12 @@ def build_tables(scenes, rows, cols):
             pa.array(np.tile(grid_r, m)),
             pa.array(np.tile(grid_c, m)),
             pa.array(cat("det_entropy")),
-            *(pa.array(by_class[:, c].ravel()) for c in range(CLASSES)),
+            # det_entropy_by_class: one list per region, in vocabulary order.
+            pa.ListArray.from_arrays(
+                pa.array(np.arange(0, m * G * CLASSES + 1, CLASSES, dtype=np.int32)),
+                pa.array(np.ascontiguousarray(by_class.transpose(0, 2, 1)).ravel()),
+                type=SCHEMAS_PA["regions"].field("det_entropy_by_class").type,
+            ),
             pa.array(cat("pred_entropy")),
             pa.array(cat("est_actors")),
             pa.array(cat("est_cost")),
@@ -547,7 +569,7 @@ def build_tables(scenes, rows, cols):
             pa.array(np.repeat(sid, ndet)),
             pa.repeat(pa.scalar(model, pa.string()), nd),
             pa.array(cat("det_ids")),
-            pa.array(cat("det_class")),
+            pa.array(np.asarray(CLASS_NAMES, dtype=object)[cat("det_class")], type=pa.string()),
             *(pa.array(f32[:, i]) for i in range(6)),
             pa.array(cat("det_h")),
             pa.array(cat("det_loss")),

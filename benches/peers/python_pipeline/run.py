@@ -52,13 +52,13 @@ REPO = HERE.parents[2]
 PY_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 REGION_KEYS = ["scene_id", "region_row", "region_col"]
-REGION_FLOATS = ["det_entropy", "det_entropy_vehicle", "det_entropy_pedestrian", "det_entropy_cyclist",
-                 "pred_entropy", "est_cost", "predicted_loss"]
+# det_entropy_by_class is a list per region: compared value by value (same lengths required).
+REGION_FLOATS = ["det_entropy", "det_entropy_by_class", "pred_entropy", "est_cost", "predicted_loss"]
 REGION_EXACT = ["model_version", "est_actors"]
 SCENE_FLOATS = ["det_entropy", "pred_entropy", "predicted_loss", "est_cost"]
 SCENE_EXACT = ["model_version", "log_id", "timestamp", "worker_id", "sequence", "grid_rows", "grid_cols",
                "extent_x_min", "extent_x_max", "extent_y_min", "extent_y_max", "anchor_rows", "anchor_cols",
-               "num_detections", "embedding"]
+               "num_detections", "embedding", "scene_key"]
 DET_KEYS = ["scene_id", "det_id"]
 DET_FLOATS = ["pred_entropy"]
 DET_EXACT = ["model_version", "class", "score", "x", "y", "length", "width", "heading", "predicted_loss",
@@ -328,16 +328,26 @@ def compare(py_root, ts_root, rtol, atol):
                 fail(f"{table}: key column {k} differs (different scenes or rows)")
         worst = []
         for c in floats:
-            x = a[c].to_numpy().astype(np.float64)
-            y = b[c].to_numpy().astype(np.float64)
+            x, y = a[c], b[c]
+            row_of = None  # flat value index -> row, for list columns
+            if pa.types.is_list(x.type):
+                lengths = pc.list_value_length(x)
+                if not lengths.equals(pc.list_value_length(y)):
+                    fail(f"{table}.{c}: list lengths differ")
+                    continue
+                row_of = np.repeat(np.arange(len(lengths)), lengths.to_numpy(zero_copy_only=False))
+                x, y = pc.list_flatten(x), pc.list_flatten(y)
+            x = x.to_numpy().astype(np.float64)
+            y = y.to_numpy().astype(np.float64)
             err = np.abs(x - y)
             bad = err > atol + rtol * np.abs(y)
             rel = float((err / np.maximum(np.abs(y), 1e-12)).max()) if len(y) else 0.0
             worst.append(f"{c} max abs {float(err.max()) if len(err) else 0:.1e} rel {rel:.1e}")
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
-                fail(f"{table}.{c}: {int(bad.sum())} rows beyond tolerance, e.g. row {i} "
-                     f"(keys {[a[k][i].as_py() for k in keys]}): python {x[i]!r} tessera {y[i]!r}")
+                r = i if row_of is None else int(row_of[i])
+                fail(f"{table}.{c}: {int(bad.sum())} values beyond tolerance, e.g. row {r} "
+                     f"(keys {[a[k][r].as_py() for k in keys]}): python {x[i]!r} tessera {y[i]!r}")
         for c in exact:
             if not a[c].equals(b[c]):
                 neq = pc.invert(pc.fill_null(pc.equal(a[c], b[c]), False)) if not pa.types.is_list(a[c].type) else None
