@@ -34,7 +34,8 @@ impl Format {
 /// model's detections inside the regions as pre-annotations (docs/labeling-tools.md).
 #[derive(Debug, Args)]
 pub struct ExportArgs {
-    /// The batch (`<batch_id>.parquet` written by `tessera select`).
+    /// The batch (`<batch_id>.parquet` written by `tessera select`; a path, or an object
+    /// store URI `s3://BUCKET/PREFIX/<batch_id>.parquet`).
     #[arg(long)]
     batch: PathBuf,
     /// The scored dataset(s) the batch was selected from (scene extents, detections).

@@ -13,7 +13,7 @@ use tessera_labels::{
 };
 use tessera_schema::Table;
 use tessera_select::{Needs, Pool, no_progress};
-use tessera_store::tables::read_committed_batch;
+use tessera_store::tables::read_committed_batch_at;
 use tessera_store::{LabelsBuilder, ParquetFile, WriteOptions};
 
 use crate::args::load_cost_model;
@@ -22,7 +22,8 @@ use crate::args::load_cost_model;
 /// requested region (the paper's experimental protocol, run without annotators).
 #[derive(Debug, Args)]
 pub struct OracleArgs {
-    /// The batch (`<batch_id>.parquet` written by `tessera select`).
+    /// The batch (`<batch_id>.parquet` written by `tessera select`; a path, or an object
+    /// store URI `s3://BUCKET/PREFIX/<batch_id>.parquet`).
     #[arg(long)]
     batch: PathBuf,
     /// Ground-truth labels of the pool (a directory of `labels` Parquet files, e.g. `tessera sim`'s OUT/labels).
@@ -87,7 +88,8 @@ enum LabelsCommand {
 /// The request of a batch file, with scene extents from the datasets it was selected from,
 /// and the datasets' class vocabulary.
 pub(crate) fn request(batch: &Path, data: &[PathBuf]) -> Result<(Request, ClassVocabulary)> {
-    let batch = read_committed_batch(batch).with_context(|| format!("reading batch {}", batch.display()))?;
+    let batch =
+        read_committed_batch_at(batch).with_context(|| format!("reading batch {}", batch.display()))?;
     let needs = Needs { scores: None, embeddings: false };
     let pool =
         Pool::load_datasets(data, Some(&batch.model_version), needs, &no_progress).with_context(|| {

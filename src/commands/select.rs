@@ -46,7 +46,8 @@ pub struct SelectArgs {
     /// --ledger) left of --budget; stops when no candidate fits, and reports any overshoot.
     #[arg(long = "continue", requires = "ledger")]
     top_up: bool,
-    /// Output directory for the batch files.
+    /// Output directory for the batch files, or an object store prefix (`s3://BUCKET/PREFIX`;
+    /// endpoint and credentials from the AWS_* environment variables).
     #[arg(long)]
     out: PathBuf,
     #[command(flatten)]

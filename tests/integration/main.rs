@@ -17,6 +17,7 @@ mod metrics;
 mod multi_data;
 mod pipeline;
 mod readme;
+mod remote_batches;
 mod report;
 mod scene_key;
 mod schema_cli;

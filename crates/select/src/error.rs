@@ -353,13 +353,16 @@ pub enum OutputError {
     /// A file of the batch exists already: batches are never overwritten.
     #[error("{0} already exists; batches are never overwritten")]
     Exists(PathBuf),
+    /// The output location (`--out`) is not a path or a supported URI.
+    #[error("--out: {0}")]
+    Location(#[from] tessera_store::LocationError),
 }
 
 impl ErrorDomain for OutputError {
     fn domain(&self) -> Domain {
         match self {
             OutputError::Store(e) => e.domain(),
-            OutputError::Exists(_) => Domain::User,
+            OutputError::Exists(_) | OutputError::Location(_) => Domain::User,
         }
     }
 }

@@ -62,7 +62,7 @@ pub use error::{
 pub use files::{Progress, ProgressEvent, no_progress};
 pub use inputs::BatchInputs;
 pub use ledger::{Exclusion, Ledger};
-pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch};
+pub use output::{ActorsByClass, PoolStats, Summary, batch_of, write_batch, write_batch_at};
 pub use pool::{Detections, Embeddings, Labeled, Needs, Pool, PoolBuilder, SceneKeys, SceneSpec, Scenes};
 pub use read::{model_versions, model_versions_of};
 pub use reserve::{

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 use tessera_core::{CostModel, Grid, RegionId};
-use tessera_store::StoreError;
 use tessera_store::tables::{Batch, BatchFiles, BatchRow};
+use tessera_store::{Location, StoreError};
 
 use crate::config::SelectConfig;
 use crate::error::OutputError;
@@ -52,9 +52,19 @@ pub fn batch_of(pool: &Pool, sel: &Selection, batch_id: &str, iteration: u32, st
 
 /// Writes the batch's files and its summary into `dir`, as one unit (nothing is overwritten).
 pub fn write_batch(batch: &Batch, dir: &Path, summary: &Summary) -> Result<BatchFiles, OutputError> {
+    write_batch_at(batch, &Location::Local(dir.to_owned()), summary)
+}
+
+/// [`write_batch`] into a local directory or an object store prefix (the same three files,
+/// the summary last: `tessera_store::tables::batches_remote`).
+pub fn write_batch_at(batch: &Batch, out: &Location, summary: &Summary) -> Result<BatchFiles, OutputError> {
     let mut json = serde_json::to_vec_pretty(summary).expect("a summary serialises");
     json.push(b'\n');
-    batch.write(dir, &json).map_err(|e| match e {
+    let written = match out {
+        Location::Local(dir) => batch.write(dir, &json),
+        Location::Remote(remote) => batch.write_remote(remote, &json),
+    };
+    written.map_err(|e| match e {
         StoreError::Exists(p) => OutputError::Exists(p),
         e => OutputError::Store(e),
     })

@@ -2,12 +2,13 @@
 //! identical run wrote the batch already.
 
 use std::collections::HashMap;
-use std::path::Path;
 
 use tessera_core::{Budget, CostModel};
 
-use tessera_store::TableReadError;
-use tessera_store::tables::{Batch, BatchFiles, read_batch};
+use tessera_store::tables::{
+    Batch, BatchFiles, read_batch, read_committed_batch_remote, remote_files, remote_summary,
+};
+use tessera_store::{Location, TableReadError};
 
 use crate::config::SelectConfig;
 use crate::cost::SceneCoster;
@@ -15,7 +16,7 @@ use crate::error::{SelectConfigError, SelectError};
 use crate::files::{Progress, ProgressEvent};
 use crate::inputs::BatchInputs;
 use crate::ledger::{Exclusion, Ledger};
-use crate::output::{Summary, batch_of, write_batch};
+use crate::output::{Summary, batch_of, write_batch_at};
 use crate::pool::Pool;
 use crate::reserve::{Calibration, ReservePlan};
 use crate::strategies::{self, SelectContext, Selection, Strategy};
@@ -120,15 +121,31 @@ fn existing(
     batch_id: &str,
     inputs: &BatchInputs,
 ) -> Result<Option<SelectOutcome>, SelectError> {
-    let files = BatchFiles::in_dir(&config.out_dir, batch_id);
-    if !files.is_complete() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(&files.summary).map_err(|source| TableReadError::Io {
-        action: "reading",
-        path: files.summary.clone(),
-        source,
-    })?;
+    let out = Location::of_path(&config.out_dir).map_err(TableReadError::from)?;
+    let (files, text) = match &out {
+        Location::Local(dir) => {
+            let files = BatchFiles::in_dir(dir, batch_id);
+            if !files.is_complete() {
+                return Ok(None);
+            }
+            let text = std::fs::read_to_string(&files.summary).map_err(|source| TableReadError::Io {
+                action: "reading",
+                path: files.summary.clone(),
+                source,
+            })?;
+            (files, text)
+        }
+        Location::Remote(remote) => {
+            let Some(bytes) = remote_summary(remote, batch_id)? else { return Ok(None) };
+            let files = remote_files(remote, batch_id);
+            let text = String::from_utf8(bytes.to_vec()).map_err(|_| TableReadError::Invalid {
+                path: files.summary.clone(),
+                row: 0,
+                problem: "not UTF-8".into(),
+            })?;
+            (files, text)
+        }
+    };
     let summary: Summary = serde_json::from_str(&text).map_err(|e| TableReadError::Invalid {
         path: files.summary.clone(),
         row: 0,
@@ -138,7 +155,11 @@ fn existing(
     if !fields.is_empty() {
         return Err(SelectError::Clash { batch_id: batch_id.to_owned(), path: files.summary, fields });
     }
-    let batch = match read_batch(&files.parquet) {
+    let read = match &out {
+        Location::Local(_) => read_batch(&files.parquet),
+        Location::Remote(remote) => read_committed_batch_remote(remote, batch_id),
+    };
+    let batch = match read {
         Ok(batch) => batch,
         // A batch of no rows has no identity in its Parquet file; its summary has it.
         Err(TableReadError::Empty(_)) => Batch {
@@ -197,7 +218,8 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
     summary.charged_spend = charged;
     summary.overshoot_risk = plan.overshoot_risk(charged, summary.regions);
     summary.reserve = Some(plan);
-    let files = write_batch(&batch, Path::new(&config.out_dir), &summary)?;
+    let out = Location::of_path(&config.out_dir).map_err(|e| SelectError::Output(e.into()))?;
+    let files = write_batch_at(&batch, &out, &summary)?;
     tracing::info!(batch = %batch_id, regions = summary.regions, spend = summary.estimated_spend, "batch written");
     Ok(SelectOutcome { batch, summary, files, rerun: false })
 }

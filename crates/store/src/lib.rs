@@ -23,6 +23,7 @@
 mod atomic;
 pub mod classes;
 pub mod layout;
+pub mod location;
 mod narrow;
 mod parquet_file;
 mod read;
@@ -34,6 +35,9 @@ pub use atomic::{
     remove_stale_in_progress, replace_atomic, stage_bytes, sync_dir, write_atomic,
 };
 pub use classes::{CLASSES_FILE, DatasetClassesError, dataset_classes, record_dataset_classes};
-pub use parquet_file::{ParquetFile, StoreError, WriteOptions};
-pub use read::{Columns, TableReadError, read_key_value, read_parquet, read_rows};
+pub use location::{Location, LocationError, Remote, RemoteError};
+pub use parquet_file::{ParquetFile, StoreError, WriteOptions, parquet_bytes};
+pub use read::{
+    Columns, TableReadError, read_key_value, read_parquet, read_parquet_bytes, read_rows, rows_of,
+};
 pub use tables::{LabelReadError, LabelRow, LabelsBuilder, class_of};

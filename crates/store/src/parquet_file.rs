@@ -54,6 +54,9 @@ pub enum StoreError {
         /// Arrow's error.
         source: arrow_schema::ArrowError,
     },
+    /// An object store refused or failed a write.
+    #[error(transparent)]
+    Remote(#[from] crate::RemoteError),
 }
 
 impl ErrorDomain for StoreError {
@@ -61,6 +64,7 @@ impl ErrorDomain for StoreError {
         match self {
             StoreError::Io { .. } | StoreError::Parquet { .. } | StoreError::Exists(_) => Domain::External,
             StoreError::SchemaMismatch { .. } | StoreError::Arrow { .. } => Domain::Internal,
+            StoreError::Remote(e) => e.domain(),
         }
     }
 }
@@ -78,6 +82,43 @@ impl Default for WriteOptions {
     fn default() -> Self {
         Self { row_group_rows: 256 * 1024, zstd_level: 1 }
     }
+}
+
+/// How every Parquet file of `table` is encoded.
+fn writer_properties(
+    table: Table,
+    options: WriteOptions,
+) -> Result<WriterProperties, parquet::errors::ParquetError> {
+    let zstd = ZstdLevel::try_new(options.zstd_level)?;
+    // Dictionary encoding pays off for the repetitive string columns (model version,
+    // strategy, batch id) and is wasted work on scores and coordinates: the aggregator's
+    // profile showed 13 % of its time in the dictionary encoder of float columns.
+    let mut props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(zstd))
+        .set_statistics_enabled(EnabledStatistics::Page)
+        .set_max_row_group_row_count(Some(options.row_group_rows.max(1)))
+        .set_created_by(format!("tessera {}", env!("CARGO_PKG_VERSION")))
+        .set_dictionary_enabled(false);
+    for field in table.schema().fields() {
+        if field.data_type() == &arrow_schema::DataType::Utf8 {
+            props = props.set_column_dictionary_enabled(ColumnPath::from(field.name().as_str()), true);
+        }
+    }
+    Ok(props.build())
+}
+
+/// The bytes of a Parquet file of `table` holding `batch`, encoded exactly as a
+/// [`ParquetFile`] would write it (for an object store, where the upload is the commit);
+/// `name` names the file in errors.
+pub fn parquet_bytes(table: Table, batch: &RecordBatch, name: &str) -> Result<Vec<u8>, StoreError> {
+    let fail = |source| StoreError::Parquet { path: PathBuf::from(name), source };
+    if batch.schema().fields() != table.schema().fields() {
+        return Err(StoreError::SchemaMismatch { table: table.name(), detail: "columns differ".into() });
+    }
+    let props = writer_properties(table, WriteOptions::default()).map_err(fail)?;
+    let mut w = ArrowWriter::try_new(Vec::new(), table.schema(), Some(props)).map_err(fail)?;
+    w.write(batch).map_err(fail)?;
+    w.into_inner().map_err(fail)
 }
 
 /// A Parquet file of one table, being written under a hidden name.
@@ -136,29 +177,15 @@ impl ParquetFile {
     ) -> Result<Self, StoreError> {
         let temp = file.temp_path().to_owned();
         let dest = file.dest().to_owned();
-        let zstd = ZstdLevel::try_new(options.zstd_level)
+        let props = writer_properties(table, options)
             .map_err(|source| StoreError::Parquet { path: temp.clone(), source })?;
-        // Dictionary encoding pays off for the repetitive string columns (model version,
-        // strategy, batch id) and is wasted work on scores and coordinates: the aggregator's
-        // profile showed 13 % of its time in the dictionary encoder of float columns.
-        let mut props = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(zstd))
-            .set_statistics_enabled(EnabledStatistics::Page)
-            .set_max_row_group_row_count(Some(options.row_group_rows.max(1)))
-            .set_created_by(format!("tessera {}", env!("CARGO_PKG_VERSION")))
-            .set_dictionary_enabled(false);
-        for field in table.schema().fields() {
-            if field.data_type() == &arrow_schema::DataType::Utf8 {
-                props = props.set_column_dictionary_enabled(ColumnPath::from(field.name().as_str()), true);
-            }
-        }
         let mut schema = table.schema();
         if !metadata.is_empty() {
             let mut all = schema.metadata().clone();
             all.extend(metadata);
             schema = std::sync::Arc::new(schema.as_ref().clone().with_metadata(all));
         }
-        let writer = ArrowWriter::try_new(file, schema, Some(props.build()))
+        let writer = ArrowWriter::try_new(file, schema, Some(props))
             .map_err(|source| StoreError::Parquet { path: temp, source })?;
         Ok(Self { table, dest, writer, rows: 0 })
     }

@@ -65,12 +65,19 @@ pub enum TableReadError {
     /// one).
     #[error("{0}: no rows")]
     Empty(PathBuf),
+    /// An object store refused or failed a read.
+    #[error(transparent)]
+    Remote(#[from] crate::RemoteError),
+    /// A location could not be parsed or opened.
+    #[error(transparent)]
+    Location(#[from] crate::LocationError),
 }
 
 impl ErrorDomain for TableReadError {
     fn domain(&self) -> Domain {
         match self {
             TableReadError::Io { .. } => Domain::External,
+            TableReadError::Remote(e) => e.domain(),
             _ => Domain::User,
         }
     }
@@ -89,8 +96,23 @@ fn open_parquet(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, Ta
 
 /// Every record batch of a Parquet file.
 pub fn read_parquet(path: &Path) -> Result<Vec<RecordBatch>, TableReadError> {
+    batches_of(path, open_parquet(path)?)
+}
+
+/// Every record batch of a Parquet file held in memory (an object fetched from a store);
+/// `name` names it in errors.
+pub fn read_parquet_bytes(name: &Path, bytes: bytes::Bytes) -> Result<Vec<RecordBatch>, TableReadError> {
+    let builder = ParquetRecordBatchReaderBuilder::try_new(bytes)
+        .map_err(|source| TableReadError::Parquet { path: name.to_owned(), source })?;
+    batches_of(name, builder)
+}
+
+fn batches_of<R: parquet::file::reader::ChunkReader + 'static>(
+    path: &Path,
+    builder: ParquetRecordBatchReaderBuilder<R>,
+) -> Result<Vec<RecordBatch>, TableReadError> {
     let pq = |source| TableReadError::Parquet { path: path.to_owned(), source };
-    let reader = open_parquet(path)?.with_batch_size(64 * 1024).build().map_err(pq)?;
+    let reader = builder.with_batch_size(64 * 1024).build().map_err(pq)?;
     // Other writers' string and list layouts (Polars: large_string, large_list) are read as
     // the table types (`narrow`).
     reader.map(|b| b.and_then(crate::narrow::narrow_batch).map_err(|e| pq(e.into()))).collect()
@@ -242,11 +264,20 @@ impl<'a> Columns<'a> {
 /// Reads every batch of `path`, calling `rows` with typed columns; returns what it gathered.
 pub fn read_rows<T>(
     path: &Path,
+    rows: impl FnMut(&Columns<'_>, &mut Vec<T>) -> Result<(), TableReadError>,
+) -> Result<Vec<T>, TableReadError> {
+    rows_of(path, read_parquet(path)?, rows)
+}
+
+/// [`read_rows`] of record batches already read (from `path`, which names them in errors).
+pub fn rows_of<T>(
+    path: &Path,
+    batches: Vec<RecordBatch>,
     mut rows: impl FnMut(&Columns<'_>, &mut Vec<T>) -> Result<(), TableReadError>,
 ) -> Result<Vec<T>, TableReadError> {
     let mut out = Vec::new();
     let mut first = 0u64;
-    for b in read_parquet(path)? {
+    for b in batches {
         rows(&Columns::new(&b, path, first), &mut out)?;
         first += b.num_rows() as u64;
     }

@@ -26,8 +26,7 @@ use tessera_core::{Rect, RegionId};
 use tessera_schema::Table;
 
 use crate::{
-    AtomicFile, ParquetFile, StagedFile, StoreError, TableReadError, WriteOptions, publish_all, read_rows,
-    stage_bytes,
+    AtomicFile, ParquetFile, StagedFile, StoreError, TableReadError, WriteOptions, publish_all, stage_bytes,
 };
 
 /// One region to label.
@@ -291,8 +290,13 @@ pub fn read_committed_batch(path: &Path) -> Result<Batch, TableReadError> {
 /// read as keyless). Every row must agree on the per-batch fields (batch id, iteration,
 /// strategy, model version, grid), and the file must have a row.
 pub fn read_batch(path: &Path) -> Result<Batch, TableReadError> {
+    batch_from(path, crate::read_parquet(path)?)
+}
+
+/// [`read_batch`] of record batches already read (from `path`, which names them in errors).
+pub(crate) fn batch_from(path: &Path, batches: Vec<RecordBatch>) -> Result<Batch, TableReadError> {
     let mut header: Option<Batch> = None;
-    let rows = read_rows(path, |c, out| {
+    let rows = crate::rows_of(path, batches, |c, out| {
         let (id, it, strat, model) = (
             c.string("batch_id")?,
             c.prim::<UInt32Type>("iteration")?,

@@ -4,6 +4,7 @@
 //! (`tessera_aggregate::ScoreTablesBuilder`), which only writes them.
 
 pub mod batches;
+pub mod batches_remote;
 pub mod coverage;
 pub mod labels;
 pub mod ledger;
@@ -11,6 +12,9 @@ pub mod manifest;
 pub mod map;
 
 pub use batches::{Batch, BatchFiles, BatchRow, read_batch, read_committed_batch};
+pub use batches_remote::{
+    read_committed_batch_at, read_committed_batch_remote, remote_files, remote_summary,
+};
 pub use coverage::{Coverage, read_coverage, write_coverage};
 pub use labels::{LabelReadError, LabelRow, LabelsBuilder, class_of, read_labels};
 pub use ledger::{
