@@ -191,6 +191,49 @@ fn issue_19_a_batch_goes_through_an_object_store_whole_and_comes_back_by_uri() {
     let err = ok(&select(tessera_s3(&server), &data, &remote), "select after a torn batch");
     assert!(!err.contains("already"), "written again: {err}");
     assert!(object(&server, "run-1/batches/it1.summary.json", &dir).is_some());
+    // Torn again, and rerun with other inputs: nothing is deleted or overwritten; the error
+    // says what is there and what to do.
+    let parquet_before = object(&server, "run-1/batches/it1.parquet", &dir).unwrap();
+    ok(&s3(&server, &["delete", &server.url, BUCKET, "run-1/batches/it1.summary.json"]), "delete");
+    let mut other = tessera_s3(&server);
+    other.args(["select", "--data", s(&data), "--budget", "12", "--strategy", "fine", "--no-reserve"]);
+    let o = other.args(["--batch-id", "it1", "--out", &remote]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("exists without its batch's summary"), "{stderr}");
+    assert_eq!(object(&server, "run-1/batches/it1.parquet", &dir).unwrap(), parquet_before, "left as it was");
+
+    // Two selections race for one batch id with different budgets: put-if-absent lets exactly
+    // one commit; the other is refused, and what is there is the winner's whole batch.
+    let race = format!("s3://{BUCKET}/run-3/batches");
+    let racer = |budget: &str| {
+        let mut c = tessera_s3(&server);
+        c.args(["select", "--data", s(&data), "--budget", budget, "--strategy", "fine", "--no-reserve"])
+            .args(["--batch-id", "it1", "--out", &race])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        c.spawn().unwrap()
+    };
+    let (a, b) = (racer("20"), racer("25"));
+    let (a, b) = (wait(a, "racer a"), wait(b, "racer b"));
+    assert_eq!(
+        [a.status.success(), b.status.success()].iter().filter(|w| **w).count(),
+        1,
+        "exactly one commits:\n{}\n{}",
+        String::from_utf8_lossy(&a.stderr),
+        String::from_utf8_lossy(&b.stderr)
+    );
+    let loser = if a.status.success() { &b } else { &a };
+    let why = String::from_utf8_lossy(&loser.stderr);
+    assert!(
+        why.contains("exists without its batch's summary")
+            || why.contains("already exists")
+            || why.contains("clash"),
+        "{why}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_slice(&object(&server, "run-3/batches/it1.summary.json", &dir).unwrap()).unwrap();
+    let won = if a.status.success() { 20.0 } else { 25.0 };
+    assert_eq!(summary["budget"].as_f64(), Some(won), "the summary is the winner's");
 
     // The server restarted just as a selection writes: its requests are retried and the
     // batch lands whole.

@@ -269,21 +269,6 @@ impl Remote {
             }),
         }
     }
-
-    /// Deletes `name` (nothing if it does not exist).
-    pub fn delete(&self, name: &str) -> Result<(), RemoteError> {
-        let path = self.path(name);
-        runtime().block_on(async {
-            match self.store.delete(&path).await {
-                Ok(()) | Err(object_store::Error::NotFound { .. }) => Ok(()),
-                Err(source) => Err(RemoteError::Store {
-                    action: "deleting",
-                    url: self.url_of(name),
-                    source: Box::new(source),
-                }),
-            }
-        })
-    }
 }
 
 #[cfg(test)]

@@ -57,6 +57,13 @@ pub enum StoreError {
     /// An object store refused or failed a write.
     #[error(transparent)]
     Remote(#[from] crate::RemoteError),
+    /// A file of a unit is there, with other contents, and the unit's commit point is not: a
+    /// writer still at work, or a killed one with other inputs (object stores have no lease
+    /// to tell which).
+    #[error(
+        "{0} exists without its batch's summary: another selection is writing this batch, or one with other inputs was killed; if none is running, delete the batch's objects and rerun"
+    )]
+    Uncommitted(PathBuf),
 }
 
 impl ErrorDomain for StoreError {
@@ -65,6 +72,7 @@ impl ErrorDomain for StoreError {
             StoreError::Io { .. } | StoreError::Parquet { .. } | StoreError::Exists(_) => Domain::External,
             StoreError::SchemaMismatch { .. } | StoreError::Arrow { .. } => Domain::Internal,
             StoreError::Remote(e) => e.domain(),
+            StoreError::Uncommitted(_) => Domain::External,
         }
     }
 }

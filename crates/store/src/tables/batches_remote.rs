@@ -4,9 +4,15 @@
 //! An object is visible whole once its upload completes, so no in-progress names are needed;
 //! what makes the three files one unit is their order and the commit point: `<id>.parquet`,
 //! then `<id>.jsonl`, then `<id>.summary.json`, each put-if-absent. A reader refuses a batch
-//! whose summary is missing ([`read_committed_batch_remote`]); a writer that finds the first
-//! two without the summary (a killed writer's) deletes them and writes again; two writers of
-//! one batch id race on the put-if-absent of its Parquet file, and the loser is refused.
+//! whose summary is missing ([`read_committed_batch_remote`]).
+//!
+//! A writer never deletes: objects it finds without a summary may be a killed writer's or
+//! those of a writer still uploading, and an object store cannot tell the two apart without a
+//! lease. An object with exactly the bytes this writer would put is taken as its own (a rerun
+//! of the same selection after a crash: selection is deterministic, so it completes the
+//! batch); one with other bytes refuses the write ([`StoreError::Uncommitted`], naming it). So two
+//! writers of one batch id race on the put-if-absent of its Parquet file, the loser is
+//! refused, and what is there is always one writer's whole batch.
 
 use std::path::{Path, PathBuf};
 
@@ -34,12 +40,6 @@ impl Batch {
         if remote.exists(&summary_name)? {
             return Err(StoreError::Exists(PathBuf::from(remote.url_of(&summary_name))));
         }
-        for name in [&parquet, &jsonl] {
-            if remote.exists(name)? {
-                remote.delete(name)?;
-                tracing::warn!(url = %remote.url_of(name), "removed an object of a batch that was never committed");
-            }
-        }
         let pq = parquet_bytes(Table::Batches, &self.to_record_batch()?, &remote.url_of(&parquet))?;
         let mut lines = Vec::new();
         self.write_jsonl(&mut lines).map_err(|source| StoreError::Io {
@@ -47,15 +47,16 @@ impl Batch {
             path: PathBuf::from(remote.url_of(&jsonl)),
             source,
         })?;
-        let put = |name: &str, bytes: Vec<u8>| {
+        let put = |name: &str, bytes: Vec<u8>, torn: bool| {
             remote.put_new(name, Bytes::from(bytes)).map_err(|e| match e {
+                crate::RemoteError::Exists(url) if torn => StoreError::Uncommitted(PathBuf::from(url)),
                 crate::RemoteError::Exists(url) => StoreError::Exists(PathBuf::from(url)),
                 e => StoreError::Remote(e),
             })
         };
-        put(&parquet, pq)?;
-        put(&jsonl, lines)?;
-        put(&summary_name, summary.to_vec())?;
+        put(&parquet, pq, true)?;
+        put(&jsonl, lines, true)?;
+        put(&summary_name, summary.to_vec(), false)?;
         Ok(remote_files(remote, &self.batch_id))
     }
 }
