@@ -49,7 +49,9 @@ pub struct ExportArgs {
     /// Only for `--format label-studio` (CVAT and Segments.ai tasks carry no image).
     #[arg(long)]
     map: Option<PathBuf>,
-    /// Output directory (created; files already there with the same contents are kept).
+    /// Output directory (created; files already there with the same contents are kept), or
+    /// an object store prefix (`s3://BUCKET/PREFIX`, e.g. the bucket a labeling tool's cloud
+    /// storage imports from).
     #[arg(long)]
     out: PathBuf,
 }
@@ -80,7 +82,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
         Format::Cvat => cvat::export(&request, &detections, &classes),
         Format::Segments => segments::export(&request, &detections, &classes),
     };
-    let done = files::write_export(&args.out, &out)?;
+    let done = files::write_export_at(&args.out, &out)?;
     let what = format!(
         "{} regions of {} scenes of batch {}",
         request.region_count(),

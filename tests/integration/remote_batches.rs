@@ -178,6 +178,25 @@ fn issue_19_a_batch_goes_through_an_object_store_whole_and_comes_back_by_uri() {
     assert_eq!(from_remote.entries, from_local.entries, "the same ledger rows");
     assert_eq!(from_remote.labels, from_local.labels, "the same labels");
 
+    // A labeling tool's tasks straight into the bucket its cloud storage imports from: the
+    // same files as a local export; a rerun writes nothing.
+    let export = |batch: &str, out: &str| {
+        let o = tessera_s3(&server)
+            .args(["export", "--batch", batch, "--data", s(&data), "--format", "label-studio", "--out", out])
+            .output()
+            .unwrap();
+        ok(&o, "export")
+    };
+    let tasks = dir.join("tasks");
+    export(s(&local.join("it1.parquet")), s(&tasks));
+    let remote_tasks = format!("s3://{BUCKET}/run-1/tasks");
+    export(&remote_batch, &remote_tasks);
+    for name in ["tasks.json", "labeling-config.xml"] {
+        let there = object(&server, &format!("run-1/tasks/{name}"), &dir).expect(name);
+        assert_eq!(there, std::fs::read(tasks.join(name)).unwrap(), "{name}");
+    }
+    assert!(export(&remote_batch, &remote_tasks).contains("unchanged"), "a rerun writes nothing");
+
     // A batch without its summary was never committed: refused by readers, rewritten by a
     // rerun of the selection.
     ok(&s3(&server, &["delete", &server.url, BUCKET, "run-1/batches/it1.summary.json"]), "delete");

@@ -93,6 +93,12 @@ pub enum WriteError {
     /// The file system refused.
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// An object store refused or failed.
+    #[error(transparent)]
+    Remote(#[from] tessera_store::RemoteError),
+    /// `--out` is not a path or a supported URI.
+    #[error("--out: {0}")]
+    Location(#[from] tessera_store::LocationError),
     /// A directory could not be created or a file read.
     #[error("{action} {path}: {source}")]
     Io {
@@ -128,6 +134,33 @@ pub fn write_export(out: &Path, files: &[OutFile]) -> Result<Written, WriteError
             source,
         })?;
         write_atomic(&path, &f.bytes)?;
+        done.written += 1;
+    }
+    Ok(done)
+}
+
+/// [`write_export`] into a local directory or an object store prefix (`s3://…`: each
+/// object put-if-absent, with the same rule: same bytes left alone, other bytes refused
+/// before anything is written).
+pub fn write_export_at(out: &Path, files: &[OutFile]) -> Result<Written, WriteError> {
+    let remote = match tessera_store::Location::of_path(out)? {
+        tessera_store::Location::Local(dir) => return write_export(&dir, files),
+        tessera_store::Location::Remote(r) => r,
+    };
+    let mut todo = Vec::new();
+    let mut done = Written::default();
+    for f in files {
+        match remote.get(&f.path)? {
+            Some(old) if old == f.bytes => done.unchanged += 1,
+            Some(_) => return Err(WriteError::Exists { path: PathBuf::from(remote.url_of(&f.path)) }),
+            None => todo.push(f),
+        }
+    }
+    for f in todo {
+        remote.put_new(&f.path, bytes::Bytes::from(f.bytes.clone())).map_err(|e| match e {
+            tessera_store::RemoteError::Exists(url) => WriteError::Exists { path: PathBuf::from(url) },
+            e => WriteError::Remote(e),
+        })?;
         done.written += 1;
     }
     Ok(done)
