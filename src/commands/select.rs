@@ -51,6 +51,13 @@ pub struct SelectArgs {
     out: PathBuf,
     #[command(flatten)]
     reserve: ReserveArgs,
+    /// Select by streaming the score tables (per-scene summaries, bounded memory; the same
+    /// batch). Default: above `select.stream_above_scenes` scenes, when the strategy can.
+    #[arg(long, conflicts_with = "in_memory")]
+    streaming: bool,
+    /// Load the whole pool into memory, whatever its size.
+    #[arg(long)]
+    in_memory: bool,
 }
 
 impl SelectArgs {
@@ -72,6 +79,14 @@ impl SelectArgs {
             batch_id: self.batch_id.clone(),
             cost_model: load_cost_model(self.cost_model.as_ref(), cfg)?,
             reserve: self.reserve.config(&cfg.select)?,
+            execution: tessera_select::Execution {
+                mode: match (self.streaming, self.in_memory) {
+                    (true, _) => tessera_select::ExecutionMode::Streaming,
+                    (_, true) => tessera_select::ExecutionMode::InMemory,
+                    _ => tessera_select::ExecutionMode::Auto,
+                },
+                stream_above_scenes: cfg.select.stream_above_scenes,
+            },
         })
     }
 }

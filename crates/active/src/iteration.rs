@@ -102,6 +102,7 @@ pub fn run_iteration(ctx: &LoopContext<'_>, iteration: u32) -> Result<IterationR
             batch_id: Some(format!("{name}-it{iteration}-part{part}")),
             cost_model: ctx.cost_model,
             reserve: ctx.reserve,
+            execution: Default::default(),
         };
         let outcome = tessera_select::run(&config, &no_progress)
             .map_err(|source| ActiveError::Select { strategy: name, source })?;

@@ -135,11 +135,20 @@ pub struct SelectSection {
     /// Probability that an iteration's true cost stays within its budget, in [0.5, 1),
     /// default 0.9.
     pub reserve_quantile: f64,
+    /// `tessera select` streams the tables above this many scenes (when the strategy can),
+    /// default 1,000,000.
+    pub stream_above_scenes: u64,
 }
 
 impl Default for SelectSection {
     fn default() -> Self {
-        Self { strategy: "fine".into(), min_actors: 5, seed: 0, reserve_quantile: 0.9 }
+        Self {
+            strategy: "fine".into(),
+            min_actors: 5,
+            seed: 0,
+            reserve_quantile: 0.9,
+            stream_above_scenes: 1_000_000,
+        }
     }
 }
 

@@ -9,7 +9,10 @@
 //! ```
 //!
 //! * STRATEGY: `fine` (M = 5, the default of `tessera select`), `fine-m0`, `coarse`,
-//!   `coreset`, `random-regions`; default `fine coarse coreset`.
+//!   `coreset`, `random-regions`, `random-scenes`, `learnloss`; default `fine coarse
+//!   coreset`. A suffix `@stream` or `@memory` forces the streaming or the in-memory selector
+//!   (`fine@stream`); without one, `tessera select`'s default (streaming above a million
+//!   scenes). Each result also reports the bytes the child read per run (`rchar`).
 //! * `--scenes`: pool sizes (default 100000); one dataset per size, generated once into
 //!   `$TESSERA_BENCH_DIR` (default `<temp>/tessera-select-paper-scale-v2`) with the suffix
 //!   `-<N>` for sizes other than 100,000, reused while its `_complete` marker exists; one
@@ -43,8 +46,8 @@ use tessera_core::rng::Rng;
 use tessera_core::{Budget, ClassId, CostModel};
 use tessera_select::testing::{DetectionRow, RegionScores, SceneRows, write_dataset};
 use tessera_select::{
-    Coarse, CoreSet, Criterion, Fine, ProgressEvent, RandomRegions, SceneRanking, SelectConfig,
-    StrategyConfig, load_pool, no_progress, run, select,
+    Coarse, CoreSet, Criterion, Execution, ExecutionMode, Fine, ProgressEvent, RandomRegions, SceneRanking,
+    SelectConfig, StrategyConfig, load_pool, no_progress, run, select,
 };
 
 const PAPER_SCENES: usize = 100_000;
@@ -140,8 +143,26 @@ fn dir_bytes(dir: &Path) -> u64 {
         .sum()
 }
 
+/// A strategy name with an optional `@stream` / `@memory` suffix: how the job holds the pool.
+fn execution(name: &str) -> (&str, Execution) {
+    let (base, mode) = match name.split_once('@') {
+        Some((b, "stream")) => (b, ExecutionMode::Streaming),
+        Some((b, "memory")) => (b, ExecutionMode::InMemory),
+        Some((_, other)) => panic!("unknown mode @{other} (stream, memory)"),
+        None => (name, ExecutionMode::Auto),
+    };
+    (base, Execution { mode, ..Execution::default() })
+}
+
+/// Bytes this process read through `read(2)` and friends (`rchar` of `/proc/self/io`, page
+/// cache hits included).
+fn bytes_read() -> u64 {
+    let io = std::fs::read_to_string("/proc/self/io").unwrap_or_default();
+    io.lines().find_map(|l| l.strip_prefix("rchar:")).and_then(|v| v.trim().parse().ok()).unwrap_or(0)
+}
+
 fn strategy(name: &str) -> StrategyConfig {
-    match name {
+    match execution(name).0 {
         "fine" => StrategyConfig::Fine(Fine {
             criterion: Criterion::Prediction,
             m: 5,
@@ -157,6 +178,8 @@ fn strategy(name: &str) -> StrategyConfig {
         "coarse" => StrategyConfig::Coarse(Coarse { criterion: Criterion::Prediction }),
         "coreset" => StrategyConfig::Coreset(CoreSet),
         "random-regions" => StrategyConfig::RandomRegions(RandomRegions { density: 0.25 }),
+        "random-scenes" => StrategyConfig::RandomScenes(tessera_select::RandomScenes),
+        "learnloss" => StrategyConfig::Learnloss(tessera_select::LearnLoss::default()),
         other => panic!("unknown strategy {other}"),
     }
 }
@@ -189,6 +212,7 @@ fn child(job: &Job) {
     let mut summary = String::new();
     let mut regions = 0;
     let mut last_batch = None;
+    let read_before = bytes_read();
     for it in 0..job.iters {
         let cfg = SelectConfig {
             data_dir: dir.clone(),
@@ -204,6 +228,7 @@ fn child(job: &Job) {
             cost_model: CostModel::PAPER,
             // The benchmark times the selection of the whole budget (as in benches/RESULTS.md).
             reserve: tessera_select::ReserveConfig::Off,
+            execution: execution(name).1,
         };
         let t = Instant::now();
         if std::env::var_os("TESSERA_BENCH_PHASES").is_some() {
@@ -245,13 +270,15 @@ fn child(job: &Job) {
     sorted.sort_by(f64::total_cmp);
     let median = sorted[sorted.len() / 2];
     let hwm = vm_hwm_kib();
+    let read_per_run = (bytes_read() - read_before) / job.iters.max(1) as u64;
     let runs: Vec<String> = times.iter().map(|t| format!("{t:.3}")).collect();
     println!(
         "RESULT {name:<15} {:>9} scenes  median {median:>7.3} s  {:>6.2} µs/scene  peak RSS {:>6} MiB  \
-         runs [{}]  {summary}",
+         read {:>6} MiB/run  runs [{}]  {summary}",
         job.scenes,
         median * 1e6 / job.scenes as f64,
         hwm / 1024,
+        read_per_run >> 20,
         runs.join(", ")
     );
     let json = serde_json::json!({
@@ -267,6 +294,8 @@ fn child(job: &Job) {
         "runs": times,
         "us_per_scene": median * 1e6 / job.scenes as f64,
         "peak_rss_kib": hwm,
+        "bytes_read_per_run": read_per_run,
+        "mode": format!("{:?}", execution(name).1.mode),
         "batch_regions": regions,
         "batch": kept,
         "loadavg_1m": loadavg(),
@@ -510,7 +539,7 @@ fn main() {
         );
         for name in &names {
             let job = Job { strategy: name.clone(), scenes, budget, iters, keep: keep.clone() };
-            let m = match name.as_str() {
+            let m = match execution(name).0 {
                 "fine" => Some(5),
                 "fine-m0" => Some(0),
                 _ => None,

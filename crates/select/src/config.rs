@@ -207,6 +207,39 @@ impl Strategy for StrategyConfig {
     }
 }
 
+/// How a job holds the pool: in memory, or by streaming the tables (module `stream`). The
+/// batch is the same either way; only memory and time differ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExecutionMode {
+    /// Stream when the strategy has a streaming form and the pool has more than
+    /// [`Execution::stream_above_scenes`] scenes; in memory otherwise.
+    #[default]
+    Auto,
+    /// Always in memory.
+    InMemory,
+    /// Always streaming (a strategy without a streaming form — `fine` with M = 0, Core-Set —
+    /// is refused).
+    Streaming,
+}
+
+/// [`ExecutionMode`] and the pool size above which `Auto` streams.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Execution {
+    /// In memory, streaming, or chosen by pool size.
+    pub mode: ExecutionMode,
+    /// `Auto` streams above this many scenes (default 1,000,000: the in-memory pool's region
+    /// scores alone are 1.6 GB there on a 20×20 grid).
+    pub stream_above_scenes: u64,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Self { mode: ExecutionMode::Auto, stream_above_scenes: 1_000_000 }
+    }
+}
+
 /// A whole selection job, as the CLI (or a configuration file) gives it to [`run`](crate::run).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -246,6 +279,10 @@ pub struct SelectConfig {
     /// ([`ReserveConfig`], module `reserve`); default: calibrated, 90 % of iterations.
     #[serde(default)]
     pub reserve: ReserveConfig,
+    /// In memory or streaming ([`Execution`]; default: streaming above a million scenes).
+    /// Does not change the batch, so it is not among the batch's inputs.
+    #[serde(default)]
+    pub execution: Execution,
 }
 
 impl SelectConfig {

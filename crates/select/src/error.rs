@@ -7,6 +7,7 @@
 //! | reading and applying the ledger ([`Ledger`](crate::Ledger)) | [`ExcludeError`] |
 //! | running a strategy ([`Strategy::select`](crate::Strategy::select)) | [`StrategyError`] |
 //! | writing a batch ([`write_batch`](crate::write_batch)) | [`OutputError`] |
+//! | selecting by streaming the tables ([`select_streaming`](crate::select_streaming)) | [`StreamError`] |
 //! | the whole job ([`run`](crate::run)) | [`SelectError`] |
 
 use std::path::PathBuf;
@@ -364,6 +365,76 @@ impl ErrorDomain for OutputError {
     }
 }
 
+/// Why the streaming path could not select (module `stream`).
+#[derive(Debug, thiserror::Error)]
+pub enum StreamError {
+    /// The strategy (or its configuration) has no streaming form.
+    #[error("strategy {strategy} cannot select by streaming: {why}; select in memory (--in-memory)")]
+    NotStreamable {
+        /// The strategy.
+        strategy: &'static str,
+        /// What it needs that streaming does not keep.
+        why: &'static str,
+    },
+    /// A detections or regions row names a scene of this dataset that its file's scenes file
+    /// (the scenes file of the same name) does not hold: the tables are not grouped by file as
+    /// the aggregator writes them.
+    #[error(
+        "{path}: row {row}: scene {scene_id} is in another scenes file than the one named like this          file; streaming needs every row of a scene in the files named like its scenes file (as the          aggregator writes them); select in memory (--in-memory)"
+    )]
+    SceneOutsideGroup {
+        /// The detections or regions file.
+        path: PathBuf,
+        /// Its row.
+        row: u64,
+        /// The scene.
+        scene_id: u64,
+    },
+    /// A scene lacks region rows in the regions file named like its scenes file.
+    #[error(
+        "scene {scene_id}: region ({region_row}, {region_col}) has no row in {path}, the regions file          named like its scenes file (streaming needs every row of a scene there; select in memory          with --in-memory if its rows are elsewhere)"
+    )]
+    IncompleteScene {
+        /// The regions file.
+        path: PathBuf,
+        /// The scene.
+        scene_id: u64,
+        /// Region row.
+        region_row: u16,
+        /// Region column.
+        region_col: u16,
+    },
+    /// A detections or regions file has no scenes file of the same name, or a scenes file no
+    /// regions or detections file of its name.
+    #[error(
+        "{path}: no {missing} file of the same name at {expected} (streaming reads the three tables file by file)"
+    )]
+    Ungrouped {
+        /// The file found.
+        path: PathBuf,
+        /// The table whose file is missing.
+        missing: &'static str,
+        /// Where it was expected.
+        expected: PathBuf,
+    },
+    /// Reading the tables failed.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The ledger could not be applied.
+    #[error(transparent)]
+    Ledger(#[from] ExcludeError),
+}
+
+impl ErrorDomain for StreamError {
+    fn domain(&self) -> Domain {
+        match self {
+            StreamError::Read(e) => e.domain(),
+            StreamError::Ledger(e) => e.domain(),
+            _ => Domain::User,
+        }
+    }
+}
+
 /// Why a selection job ([`run`](crate::run)) failed: the error of the step that failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SelectError {
@@ -379,6 +450,9 @@ pub enum SelectError {
     /// The strategy failed.
     #[error("selection: {0}")]
     Strategy(#[from] StrategyError),
+    /// Selecting by streaming the tables failed.
+    #[error("streaming selection: {0}")]
+    Stream(#[from] StreamError),
     /// The batch could not be written.
     #[error("output: {0}")]
     Output(#[from] OutputError),
@@ -404,6 +478,7 @@ impl ErrorDomain for SelectError {
             SelectError::Read(e) => e.domain(),
             SelectError::Ledger(e) => e.domain(),
             SelectError::Strategy(e) => e.domain(),
+            SelectError::Stream(e) => e.domain(),
             SelectError::Output(e) => e.domain(),
             SelectError::Files(e) => e.domain(),
             SelectError::Clash { .. } => Domain::User,

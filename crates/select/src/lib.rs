@@ -30,6 +30,16 @@
 //!    (`batches` table), JSONL with the same fields, and a JSON summary — are
 //!    `tessera_store::tables::batches`'s, published as one unit.
 //!
+//! **Streaming** ([`select_streaming`], module `stream`). Above a pool size
+//! ([`Execution`], default a million scenes; `tessera select --streaming` / `--in-memory`
+//! force either) the job never holds the region scores of the whole pool: it reads the tables
+//! scene group by scene group (a scenes file and the regions and detections files of the same
+//! name, as the aggregator commits them), runs each strategy's own per-scene code on the group
+//! (scene score, M-chunk cost, whole-scene value, random set cost) and keeps only those
+//! summaries; the strategy's own walk then runs on the summaries, and a second pass loads just
+//! the scenes it opens, for their exact marginal costs and the fill phase. The batch is the
+//! in-memory selector's, row for row. `fine` with M = 0 and Core-Set stay in memory.
+//!
 //! [`run`] does all four from a [`SelectConfig`]. A top-up after labels returned with true
 //! costs (`--continue`) is the same call with the remaining budget: the ledger then holds
 //! the first part of the batch, so it is excluded and its actors cost nothing.
@@ -52,12 +62,15 @@ mod run;
 // The random streams are the core's (`tessera_core::rng`); strategies name them `crate::rng`.
 pub(crate) use tessera_core::rng;
 mod strategies;
+mod stream;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
 
-pub use config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy};
+pub use config::{
+    Criterion, Execution, ExecutionMode, Level, SceneRanking, SelectConfig, StrategyConfig, UnknownStrategy,
+};
 pub use error::{
-    Copies, ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError,
+    Copies, ExcludeError, OutputError, ReadError, SelectConfigError, SelectError, StrategyError, StreamError,
 };
 pub use files::{Progress, ProgressEvent, no_progress};
 pub use inputs::BatchInputs;
@@ -73,4 +86,5 @@ pub use strategies::{
     Coarse, CoreSet, Fine, LearnLoss, Pick, RandomRegions, RandomScenes, SelectContext, Selection, Strategy,
     StrategyParams, sq_dist, verify,
 };
+pub use stream::{StreamStats, Streamed, select_streaming, streamable};
 pub use tessera_store::tables::{Batch, BatchFiles, BatchRow};

@@ -410,3 +410,66 @@ impl PoolBuilder {
         pool
     }
 }
+
+impl Pool {
+    /// A pool of the scenes `picked` — `(pool, scene index)` pairs in ascending scene id —
+    /// with their detections, exclusion state and (when `criterion` is given, which every
+    /// part was loaded with) scores; model version, grid, classes and datasets are `like`'s
+    /// (every part shares them). No embeddings. (The streaming path's group pools, and its
+    /// pool of the scenes a walk opens.)
+    pub(crate) fn gather<'a>(
+        like: &Pool,
+        criterion: Option<Criterion>,
+        picked: impl IntoIterator<Item = (&'a Pool, usize)>,
+    ) -> Pool {
+        let hw = like.hw();
+        let mut out = Pool {
+            model_version: like.model_version.clone(),
+            datasets: like.datasets.clone(),
+            classes: like.classes.clone(),
+            grid: like.grid,
+            scenes: Scenes::default(),
+            index: HashMap::new(),
+            criterion,
+            scores: criterion.map(|_| Vec::new()),
+            dets: Detections { scene_off: vec![0], cell_off: vec![0], ..Default::default() },
+            embeddings: None,
+            labeled: Labeled::default(),
+        };
+        let (mut labeled_cells, mut returned) = (Vec::new(), Vec::new());
+        for (p, s) in picked {
+            let i = out.scenes.id.len();
+            debug_assert!(out.scenes.id.last().is_none_or(|&last| last < p.scenes.id[s]), "ascending ids");
+            out.index.insert(p.scenes.id[s], i as u32);
+            out.scenes.id.push(p.scenes.id[s]);
+            out.scenes.log.push(p.scenes.log[s]);
+            out.scenes.timestamp.push(p.scenes.timestamp[s]);
+            out.scenes.extent.push(p.scenes.extent[s]);
+            out.scenes.key.push(p.scenes.key.get(s));
+            if let Some(all) = &mut out.scores {
+                all.extend_from_slice(p.scene_scores(s).expect("every part has scores"));
+            }
+            // A scenes-only pool (the streaming path's scenes table) has no detections or
+            // exclusion state yet.
+            let dets = if p.dets.scene_off.is_empty() { 0..0 } else { p.dets.of_scene(s) };
+            for d in dets {
+                out.dets.class.push(p.dets.class[d]);
+                out.dets.cells.extend_from_slice(p.dets.cells_of(d));
+                out.dets.cell_off.push(out.dets.cells.len() as u32);
+                returned.push(p.labeled.detection(d));
+            }
+            out.dets.scene_off.push(out.dets.class.len() as u32);
+            if !p.labeled.per_scene.is_empty() {
+                labeled_cells.extend((0..hw).filter(|&c| p.is_labeled(s, c)).map(|c| (i, c)));
+            }
+        }
+        out.labeled = Labeled::new(out.len(), hw, out.dets.class.len());
+        for (i, c) in labeled_cells {
+            out.labeled.mark(i, i * hw + c);
+        }
+        for (d, _) in returned.iter().enumerate().filter(|(_, r)| **r) {
+            out.labeled.mark_detection(d);
+        }
+        out
+    }
+}

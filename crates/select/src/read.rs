@@ -56,7 +56,7 @@ pub fn model_versions_of(data_dirs: &[PathBuf]) -> Result<Vec<String>, ReadError
 
 /// The committed files of `table` for `model` in every dataset, in dataset order, and the
 /// dataset index of each. A dataset without any is an error naming it.
-fn table_files(
+pub(crate) fn table_files(
     data_dirs: &[PathBuf],
     table: Table,
     model: &str,
@@ -156,29 +156,74 @@ impl Pool {
         needs: Needs,
         progress: Progress<'_>,
     ) -> Result<Pool, ReadError> {
-        check_datasets(data_dirs)?;
-        let classes = classes_of(data_dirs)?;
-        let available = model_versions_of(data_dirs)?;
-        let model = match model_version {
-            Some(m) if available.iter().any(|v| v == m) => m.to_owned(),
-            Some(m) => return Err(ReadError::UnknownModel { requested: m.into(), available }),
-            None if available.len() == 1 => available[0].clone(),
-            None if available.is_empty() => {
-                return Err(ReadError::NoFiles { table: "scenes", dir: data_dirs[0].join("scenes") });
-            }
-            None => return Err(ReadError::AmbiguousModel { available }),
-        };
-        let (mut pool, owner) = read_scenes(data_dirs, &model, needs.embeddings, progress)?;
-        pool.classes = classes;
-        pool.dets = read_detections(data_dirs, &pool, &owner, progress)?;
+        let SceneTable { mut pool, owner, .. } =
+            read_scene_table(data_dirs, model_version, needs.embeddings, progress)?;
+        let model = pool.model_version.clone();
+        let (paths, dataset) = table_files(data_dirs, Table::Detections, &model)?;
+        pool.dets = read_detections(&paths, &dataset, &pool, &owner, None, progress)?;
         if let Some(criterion) = needs.scores {
-            pool.scores = Some(read_regions(data_dirs, &pool, &owner, criterion, progress)?);
+            let (paths, dataset) = table_files(data_dirs, Table::Regions, &model)?;
+            pool.scores = Some(read_regions(&paths, &dataset, &pool, &owner, None, criterion, progress)?);
             pool.criterion = Some(criterion);
         }
         pool.labeled = Labeled::new(pool.len(), pool.hw(), pool.dets.class.len());
-        pool.datasets = data_dirs.to_vec();
         Ok(pool)
     }
+}
+
+/// The scenes table of a pool as read, before detections and regions (the streaming path
+/// keeps only this in memory for the whole pool).
+pub(crate) struct SceneTable {
+    /// Scenes, index, grid, classes and datasets; no detections, scores or exclusion yet.
+    pub pool: Pool,
+    /// Which dataset's copy of each scene is kept.
+    pub owner: Vec<u16>,
+    /// The scenes file (index into `paths`) each scene was read from.
+    pub file: Vec<u32>,
+    /// The scenes table's files, in dataset order.
+    pub paths: Vec<PathBuf>,
+    /// The dataset of each of `paths`.
+    pub dataset: Vec<u16>,
+}
+
+/// The model version `model_version` asks for among those of the datasets.
+fn resolve_model(data_dirs: &[PathBuf], model_version: Option<&str>) -> Result<String, ReadError> {
+    let available = model_versions_of(data_dirs)?;
+    match model_version {
+        Some(m) if available.iter().any(|v| v == m) => Ok(m.to_owned()),
+        Some(m) => Err(ReadError::UnknownModel { requested: m.into(), available }),
+        None if available.len() == 1 => Ok(available[0].clone()),
+        None if available.is_empty() => {
+            Err(ReadError::NoFiles { table: "scenes", dir: data_dirs[0].join("scenes") })
+        }
+        None => Err(ReadError::AmbiguousModel { available }),
+    }
+}
+
+/// The number of scene rows of the model version `model_version` resolves to, from the
+/// scenes files' footers (nothing else is read).
+pub(crate) fn scene_count(data_dirs: &[PathBuf], model_version: Option<&str>) -> Result<u64, ReadError> {
+    check_datasets(data_dirs)?;
+    let model = resolve_model(data_dirs, model_version)?;
+    let (paths, _) = table_files(data_dirs, Table::Scenes, &model)?;
+    Ok(files::total_rows(&files::open(Table::Scenes, &paths, &["scene_id"])?))
+}
+
+/// Checks the datasets, resolves the model version and reads the scenes table (pass 1 of
+/// [`Pool::load_datasets`]).
+pub(crate) fn read_scene_table(
+    data_dirs: &[PathBuf],
+    model_version: Option<&str>,
+    embeddings: bool,
+    progress: Progress<'_>,
+) -> Result<SceneTable, ReadError> {
+    check_datasets(data_dirs)?;
+    let classes = classes_of(data_dirs)?;
+    let model = resolve_model(data_dirs, model_version)?;
+    let mut table = read_scenes(data_dirs, &model, embeddings, progress)?;
+    table.pool.classes = classes;
+    table.pool.datasets = data_dirs.to_vec();
+    Ok(table)
 }
 
 /// The one class vocabulary of `data_dirs` (each dataset's `_tessera/classes.json`, the
@@ -218,7 +263,7 @@ fn read_scenes(
     model: &str,
     embeddings: bool,
     progress: Progress<'_>,
-) -> Result<(Pool, Vec<u16>), ReadError> {
+) -> Result<SceneTable, ReadError> {
     let (paths, dataset) = table_files(data_dirs, Table::Scenes, model)?;
     let mut cols = vec!["scene_id", "model_version", "log_id", "timestamp", "grid_rows", "grid_cols"];
     cols.extend(EXTENT);
@@ -229,7 +274,8 @@ fn read_scenes(
     let chunks = files::scan("scenes", &files, progress, SceneChunk::default, |acc, o, b| {
         scene_batch(acc, o, b, model, embeddings)
     })?;
-    merge_scenes(model, &files, &dataset, chunks)
+    let (pool, owner, file) = merge_scenes(model, &files, &dataset, chunks)?;
+    Ok(SceneTable { pool, owner, file, paths, dataset })
 }
 
 fn scene_batch(
@@ -345,7 +391,7 @@ fn merge_scenes(
     files: &[OpenFile],
     dataset: &[u16],
     chunks: Vec<SceneChunk>,
-) -> Result<(Pool, Vec<u16>), ReadError> {
+) -> Result<(Pool, Vec<u16>, Vec<u32>), ReadError> {
     let mut grid: Option<(GridShape, usize)> = None;
     let mut dim: Option<(usize, usize)> = None; // (dim, chunk)
     for (ci, c) in chunks.iter().enumerate() {
@@ -390,6 +436,7 @@ fn merge_scenes(
     let mut scenes = Scenes::default();
     let mut index = HashMap::with_capacity(n);
     let mut owner = Vec::with_capacity(n);
+    let mut origin_file = Vec::with_capacity(n);
     let mut emb = dim.map(|(d, _)| Embeddings { dim: d, data: Vec::with_capacity(n * d) });
     for (k, &(id, ci, i)) in keyed.iter().enumerate() {
         let c = &chunks[ci as usize];
@@ -426,6 +473,7 @@ fn merge_scenes(
         }
         index.insert(id, scenes.id.len() as u32);
         owner.push(dataset[f as usize]);
+        origin_file.push(f);
         scenes.id.push(id);
         scenes.log.push(c.log[i]);
         scenes.timestamp.push(c.ts[i]);
@@ -448,31 +496,43 @@ fn merge_scenes(
         embeddings: emb,
         labeled: Labeled::default(),
     };
-    Ok((pool, owner))
+    Ok((pool, owner, origin_file))
 }
+
+/// Scenes outside a pool whose rows are skipped rather than refused (the streaming path's
+/// group pools: scenes whose kept copy is another dataset's).
+pub(crate) type Foreign<'a> = Option<&'a (dyn Fn(u64) -> bool + Sync)>;
 
 /// Run-length cached scene lookup: rows of one scene are usually consecutive.
 struct SceneLookup<'p> {
     index: &'p HashMap<u64, u32>,
-    last: Option<(u64, u32)>,
+    foreign: Foreign<'p>,
+    last: Option<(u64, Option<u32>)>,
 }
 
 impl<'p> SceneLookup<'p> {
-    fn new(index: &'p HashMap<u64, u32>) -> Self {
-        Self { index, last: None }
+    fn new(index: &'p HashMap<u64, u32>, foreign: Foreign<'p>) -> Self {
+        Self { index, foreign, last: None }
     }
 
-    fn get(&mut self, id: u64, o: &BatchOrigin<'_>, i: usize) -> Result<u32, ReadError> {
+    /// The scene's index, `None` for a foreign scene (its rows are skipped).
+    fn get(&mut self, id: u64, o: &BatchOrigin<'_>, i: usize) -> Result<Option<u32>, ReadError> {
         if let Some((l, s)) = self.last
             && l == id
         {
             return Ok(s);
         }
-        let s = *self.index.get(&id).ok_or_else(|| ReadError::UnknownScene {
-            path: o.path.to_owned(),
-            row: o.first_row + i as u64,
-            scene_id: id,
-        })?;
+        let s = match self.index.get(&id) {
+            Some(&s) => Some(s),
+            None if self.foreign.is_some_and(|f| f(id)) => None,
+            None => {
+                return Err(ReadError::UnknownScene {
+                    path: o.path.to_owned(),
+                    row: o.first_row + i as u64,
+                    scene_id: id,
+                });
+            }
+        };
         self.last = Some((id, s));
         Ok(s)
     }
@@ -486,15 +546,18 @@ struct DetChunk {
     cells: Vec<u32>,
 }
 
-fn read_detections(
-    data_dirs: &[PathBuf],
+/// Reads the detections of `pool`'s scenes from `paths` (of datasets `dataset`), grouped by
+/// scene; rows of `foreign` scenes are skipped.
+pub(crate) fn read_detections(
+    paths: &[PathBuf],
+    dataset: &[u16],
     pool: &Pool,
     owner: &[u16],
+    foreign: Foreign<'_>,
     progress: Progress<'_>,
 ) -> Result<Detections, ReadError> {
-    let (paths, dataset) = table_files(data_dirs, Table::Detections, &pool.model_version)?;
-    let owners = Owners { scene: owner, file: &dataset };
-    let files = files::open(Table::Detections, &paths, &["scene_id", "class", "cells"])?;
+    let owners = Owners { scene: owner, file: dataset };
+    let files = files::open(Table::Detections, paths, &["scene_id", "class", "cells"])?;
     let hw = pool.hw() as u32;
     let chunks = files::scan("detections", &files, progress, DetChunk::default, |acc, o, b| {
         let id = column::<UInt64Type>(b, o, "scene_id")?;
@@ -513,13 +576,13 @@ fn read_detections(
             expected: "UInt32".into(),
         })?;
         let offsets = list.value_offsets();
-        let mut lookup = SceneLookup::new(&pool.index);
+        let mut lookup = SceneLookup::new(&pool.index, foreign);
         // Names (version 2): each distinct string looked up once per batch; codes (version
         // 1) through `class_of`.
         let names = class.as_any().downcast_ref::<arrow_array::StringArray>();
         let mut seen: Vec<(&str, ClassId)> = Vec::with_capacity(pool.classes.len());
         for i in 0..b.num_rows() {
-            let s = lookup.get(id.value(i), o, i)?;
+            let Some(s) = lookup.get(id.value(i), o, i)? else { continue };
             if !owners.keeps(s, o.file) {
                 continue; // another dataset's copy of the scene is read
             }
@@ -616,19 +679,22 @@ fn score_columns(c: Criterion) -> Vec<&'static str> {
     }
 }
 
-fn read_regions(
-    data_dirs: &[PathBuf],
+/// Reads the `criterion` score of every region of `pool`'s scenes from `paths` (of datasets
+/// `dataset`) into the dense per-region array; rows of `foreign` scenes are skipped.
+pub(crate) fn read_regions(
+    paths: &[PathBuf],
+    dataset: &[u16],
     pool: &Pool,
     owner: &[u16],
+    foreign: Foreign<'_>,
     criterion: Criterion,
     progress: Progress<'_>,
 ) -> Result<Vec<f32>, ReadError> {
-    let (paths, dataset) = table_files(data_dirs, Table::Regions, &pool.model_version)?;
-    let owners = Owners { scene: owner, file: &dataset };
+    let owners = Owners { scene: owner, file: dataset };
     let score_cols = score_columns(criterion);
     let mut cols = vec!["scene_id", "region_row", "region_col"];
     cols.extend(&score_cols);
-    let files = files::open(Table::Regions, &paths, &cols)?;
+    let files = files::open(Table::Regions, paths, &cols)?;
     let hw = pool.hw();
     let (h, w) = (pool.grid.rows(), pool.grid.cols());
     let mut raw = vec![0u32; pool.len() * hw];
@@ -654,10 +720,10 @@ fn read_regions(
                 non_negative(a.values(), o, name)?;
                 score_arrays.push(a.values());
             }
-            let mut lookup = SceneLookup::new(&pool.index);
+            let mut lookup = SceneLookup::new(&pool.index, foreign);
             let mut kept = 0u64;
             for i in 0..b.num_rows() {
-                let s = lookup.get(id.value(i), o, i)?;
+                let Some(s) = lookup.get(id.value(i), o, i)? else { continue };
                 if !owners.keeps(s, o.file) {
                     continue; // another dataset's copy of the scene is read
                 }
@@ -712,7 +778,7 @@ fn find_duplicate_region(files: &[OpenFile], pool: &Pool, owners: &Owners<'_>) -
             let col = column::<UInt16Type>(b, o, "region_col")?;
             let mut seen = seen.lock().unwrap_or_else(|e| e.into_inner());
             for i in 0..b.num_rows() {
-                let s = pool.index[&id.value(i)];
+                let Some(&s) = pool.index.get(&id.value(i)) else { continue }; // foreign
                 if !owners.keeps(s, o.file) {
                     continue;
                 }

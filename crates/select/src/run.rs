@@ -9,7 +9,7 @@ use tessera_core::{Budget, CostModel};
 use tessera_store::TableReadError;
 use tessera_store::tables::{Batch, BatchFiles, read_batch};
 
-use crate::config::SelectConfig;
+use crate::config::{ExecutionMode, SelectConfig};
 use crate::cost::SceneCoster;
 use crate::error::{SelectConfigError, SelectError};
 use crate::files::{Progress, ProgressEvent};
@@ -39,14 +39,18 @@ pub fn load_pool(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool,
     load(config, progress).map(|(pool, exclusion, _)| (pool, exclusion))
 }
 
+fn read_ledger(config: &SelectConfig) -> Result<Ledger, SelectError> {
+    Ok(match &config.ledger_dir {
+        Some(dir) => Ledger::read(dir)?,
+        None => Ledger::empty(),
+    })
+}
+
 fn load(config: &SelectConfig, progress: Progress<'_>) -> Result<(Pool, Exclusion, Ledger), SelectError> {
     let needs = config.strategy.needs();
     let mut pool =
         Pool::load_datasets(&config.data_dirs(), config.model_version.as_deref(), needs, progress)?;
-    let ledger = match &config.ledger_dir {
-        Some(dir) => Ledger::read(dir)?,
-        None => Ledger::empty(),
-    };
+    let ledger = read_ledger(config)?;
     let exclusion = pool.exclude(&ledger, progress)?;
     Ok((pool, exclusion, ledger))
 }
@@ -81,6 +85,17 @@ pub fn select_with_reserve(
     config: &SelectConfig,
     progress: Progress<'_>,
 ) -> Result<(ReservePlan, Selection, f64), SelectError> {
+    let (plan, ctx) = reserve_context(ledger, config)?;
+    let sel = select_in(pool, config, &ctx, progress)?;
+    let charged = sel.spend();
+    Ok((plan, reprice(pool, &config.cost_model, sel), charged))
+}
+
+/// The reserve's plan from the ledger, and the context the strategy selects in under it.
+fn reserve_context(
+    ledger: &Ledger,
+    config: &SelectConfig,
+) -> Result<(ReservePlan, SelectContext), SelectError> {
     let calibration = Calibration::from_ledger(ledger, config.strategy.name(), &config.cost_model)?;
     let plan = ReservePlan::plan(&config.reserve, config.budget.get(), calibration);
     let ctx = SelectContext {
@@ -88,9 +103,22 @@ pub fn select_with_reserve(
         cost_model: plan.charging(&config.cost_model),
         seed: config.seed,
     };
-    let sel = select_in(pool, config, &ctx, progress)?;
-    let charged = sel.spend();
-    Ok((plan, reprice(pool, &config.cost_model, sel), charged))
+    Ok((plan, ctx))
+}
+
+/// Whether `config` selects by streaming ([`Execution`]): forced either way, or, by default,
+/// when the strategy can and the pool has more scenes than the threshold (counted from the
+/// scenes files' footers, before anything is loaded).
+fn streams(config: &SelectConfig) -> Result<bool, SelectError> {
+    Ok(match config.execution.mode {
+        ExecutionMode::InMemory => false,
+        ExecutionMode::Streaming => true,
+        ExecutionMode::Auto => {
+            crate::stream::streamable(&config.strategy)
+                && crate::read::scene_count(&config.data_dirs(), config.model_version.as_deref())?
+                    > config.execution.stream_above_scenes
+        }
+    })
 }
 
 /// The selection's marginal costs under `cm`, each scene's regions added in selection order.
@@ -160,7 +188,8 @@ fn existing(
 
 /// The whole job: validate the configuration, load the pool (only the columns the strategy
 /// needs), apply the ledger, calibrate the budget reserve from it, select, verify, and write
-/// the batch into `out_dir`.
+/// the batch into `out_dir`. Large pools are selected by streaming the tables instead of
+/// loading them (`config.execution`, module `stream`): the same batch, in bounded memory.
 ///
 /// The batch id defaults to [`BatchInputs::batch_id`]. If a run with the same inputs wrote
 /// the batch already, nothing is done ([`SelectOutcome::rerun`]); if a batch of that id was
@@ -185,15 +214,29 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
         tracing::info!(batch = %done.batch.batch_id, "batch already written by an identical run");
         return Ok(done);
     }
-    let (pool, exclusion, ledger) = load(config, progress)?;
+    let (pool, exclusion, plan, sel, charged, stats) = if streams(config)? {
+        let ledger = read_ledger(config)?;
+        let (plan, ctx) = reserve_context(&ledger, config)?;
+        let s = crate::stream::select_streaming(config, &ledger, &ctx, progress)?;
+        strategies::verify(&s.pool, &ctx, config.strategy.name(), &s.selection)?;
+        let charged = s.selection.spend();
+        let sel = reprice(&s.pool, &config.cost_model, s.selection);
+        (s.pool, s.exclusion, plan, sel, charged, Some(s.pool_stats))
+    } else {
+        let (pool, exclusion, ledger) = load(config, progress)?;
+        let (plan, sel, charged) = select_with_reserve(&pool, &ledger, config, progress)?;
+        (pool, exclusion, plan, sel, charged, None)
+    };
     let inputs = match early {
         Some(inputs) => inputs,
         None => BatchInputs::of(config, pool.model_version())?,
     };
     let batch_id = id_of(&inputs);
-    let (plan, sel, charged) = select_with_reserve(&pool, &ledger, config, progress)?;
     let batch = batch_of(&pool, &sel, &batch_id, config.iteration, config.strategy.name());
     let mut summary = Summary::new(&pool, &sel, &batch, config, exclusion, inputs);
+    if let Some(stats) = stats {
+        summary.pool = stats; // the streamed pool holds the batch's scenes only
+    }
     summary.charged_spend = charged;
     summary.overshoot_risk = plan.overshoot_risk(charged, summary.regions);
     summary.reserve = Some(plan);

@@ -112,6 +112,7 @@ fn two_iterations_spend_their_budget_and_never_relabel() {
             cost_model: cm,
             // This test is about the ledger and the selector, not the budget reserve.
             reserve: tessera_select::ReserveConfig::Off,
+            execution: Default::default(),
         };
         let outcome = tessera_select::run(&config, &no_progress).unwrap();
         assert!(!outcome.batch.rows.is_empty(), "iteration {it} selected nothing");

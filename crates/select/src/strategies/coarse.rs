@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 
 use super::ranked::Ranked;
 use super::{
-    SelectContext, Selection, Strategy, StrategyParams, cost_cells, require_scores, take_set, unlabeled_cells,
+    Missing, Resolve, SelectContext, Selection, Strategy, StrategyParams, cost_cells, loaded_scores,
+    require_scores, take_set, unlabeled_cells,
 };
 use crate::config::Criterion;
 use crate::cost::Spend;
@@ -47,21 +48,34 @@ pub(crate) fn scene_totals(pool: &Pool, ctx: &SelectContext, scores: Option<&[f3
     (score, cost)
 }
 
+/// A scene's place in the whole-scene walk: `(value, scene, score, cost)`.
+pub(crate) type WholeKey = (f64, u32, f64, f64);
+
+/// The whole-scene key of scene `s` (its walk index is set by the caller).
+pub(crate) fn whole_scene_key(pool: &Pool, ctx: &SelectContext, scores: &[f32], s: usize) -> WholeKey {
+    let (score, cost) = scene_totals(pool, ctx, Some(scores), s);
+    (ctx.cost_model.value(score, cost), s as u32, score, cost)
+}
+
 /// Walks whole scenes best first by `(value desc, scene asc)`; used by coarse and learnloss.
 pub(crate) fn whole_scenes_by_value(pool: &Pool, ctx: &SelectContext, scores: &[f32]) -> Selection {
-    let cm = &ctx.cost_model;
-    let hw = pool.hw();
-    let keys: Vec<(f64, u32, f64, f64)> = (0..pool.len() as u32)
+    let keys: Vec<WholeKey> = (0..pool.len())
         .into_par_iter()
-        .filter(|&s| pool.is_eligible(s as usize))
-        .map(|s| {
-            let (score, cost) = scene_totals(pool, ctx, Some(scores), s as usize);
-            (cm.value(score, cost), s, score, cost)
-        })
+        .filter(|&s| pool.is_eligible(s))
+        .map(|s| whole_scene_key(pool, ctx, scores, s))
         .collect();
-    let ranked = Ranked::new(keys, 1024, |a: &(f64, u32, f64, f64), b: &(f64, u32, f64, f64)| {
-        b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
-    });
+    walk_whole_scenes(keys, pool, ctx).expect("an in-memory pool holds every scene")
+}
+
+/// The walk of [`whole_scenes_by_value`] over precomputed keys, opening scenes through `src`.
+pub(crate) fn walk_whole_scenes(
+    keys: Vec<WholeKey>,
+    src: &impl Resolve,
+    ctx: &SelectContext,
+) -> Result<Selection, Missing> {
+    let cm = &ctx.cost_model;
+    let ranked =
+        Ranked::new(keys, 1024, |a: &WholeKey, b: &WholeKey| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     let mut sel = Selection::default();
     let mut spend = Spend::new(ctx.budget.get());
     let slack = 1e-9 * spend.budget.abs().max(1.0);
@@ -73,12 +87,17 @@ pub(crate) fn whole_scenes_by_value(pool: &Pool, ctx: &SelectContext, scores: &[
             sel.skipped += 1;
             continue;
         }
-        let s = s as usize;
-        let cells = unlabeled_cells(pool, s);
-        let costs = cost_cells(pool, cm, s, &cells);
-        take_set(&mut sel, &mut spend, s, &cells, &costs, |c| scores[s * hw + c as usize] as f64);
+        let Some((pool, i)) = src.resolve(s) else {
+            src.miss(s)?;
+            spend.spent += cost;
+            continue;
+        };
+        let (scores, hw) = (loaded_scores(pool), pool.hw());
+        let cells = unlabeled_cells(pool, i);
+        let costs = cost_cells(pool, cm, i, &cells);
+        take_set(&mut sel, &mut spend, s as usize, &cells, &costs, |c| scores[i * hw + c as usize] as f64);
     }
-    sel
+    Ok(sel)
 }
 
 impl Strategy for Coarse {

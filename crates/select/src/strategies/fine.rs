@@ -36,7 +36,9 @@ use tessera_core::CostModel;
 
 use super::greedy::RegionGreedy;
 use super::ranked::Ranked;
-use super::{Pick, SelectContext, Selection, Strategy, StrategyParams, require_scores};
+use super::{
+    Missing, Pick, Resolve, SelectContext, Selection, Strategy, StrategyParams, loaded_scores, require_scores,
+};
 use crate::config::{Criterion, SceneRanking};
 use crate::cost::{SceneCoster, Spend, overhead};
 use crate::error::{SelectConfigError, StrategyError};
@@ -166,20 +168,45 @@ pub(crate) fn build_chunk(
 
 /// A scene's place in the walk.
 #[derive(Debug, Clone, Copy)]
-struct SceneKey {
-    scene: u32,
-    key: f64,
-    chunk: ChunkPlan,
+pub(crate) struct SceneKey {
+    /// The scene's walk index.
+    pub scene: u32,
+    pub key: f64,
+    pub chunk: ChunkPlan,
 }
 
 /// What the walk knows of a scene's chunk before it builds it.
 #[derive(Debug, Clone, Copy)]
-enum ChunkPlan {
+pub(crate) enum ChunkPlan {
     /// Built up front (the `ChunkValue` ranking needs it): its cost, score and length.
     Built { cost: f64, score: f64, len: u32 },
     /// Not built yet (`Score` ranking, see [`Fine::keys`]): no chunk of the scene costs less
     /// than this (see [`chunk_cost_floor`]).
     Floor(f64),
+    /// The `Score` ranking's plan with the chunk's cost known too (the streaming path builds
+    /// every chunk in its per-scene pass): the walk decides as with [`ChunkPlan::Floor`] — the
+    /// floor first, then the cost it would have built — without the scene's data.
+    Known { floor: f64, cost: f64 },
+}
+
+/// How [`Fine::scene_key`] plans a scene's chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Plan {
+    /// [`ChunkPlan::Floor`].
+    Floor,
+    /// [`ChunkPlan::Built`].
+    Built,
+    /// [`ChunkPlan::Known`].
+    Known,
+}
+
+/// What the walk over the chunks leaves for the fill: the selection so far, the spend, and
+/// the state of every scene it opened (by walk index).
+pub(crate) struct Walked {
+    pub sel: Selection,
+    pub spend: Spend,
+    pub states: HashMap<u32, SceneCoster>,
+    pub opened: Vec<u32>,
 }
 
 /// A lower bound of the cost of scene `s`'s M-chunk, without building it: the chunk opens
@@ -214,35 +241,52 @@ impl Fine {
     /// the others are skipped on their cost floor exactly where their chunk's cost would
     /// have skipped them. (At paper scale this built ~100,000 chunks for ~4,000 taken.)
     fn keys(&self, pool: &Pool, cm: &CostModel, scores: &[f32], lazy: bool) -> Vec<SceneKey> {
-        let hw = pool.hw();
         let eligible: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
+        let plan = if lazy { Plan::Floor } else { Plan::Built };
         eligible
             .par_iter()
             .map_init(Scratch::default, |scratch, &s| {
-                let s = s as usize;
-                let sc = &scores[s * hw..(s + 1) * hw];
-                let scene_score = || match pool.is_opened(s) {
-                    false => sc.iter().map(|&x| x as f64).sum::<f64>(),
-                    true => (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>(),
-                };
-                if lazy {
-                    let chunk = ChunkPlan::Floor(chunk_cost_floor(pool, cm, s, self.m));
-                    return SceneKey { scene: s as u32, key: scene_score(), chunk };
-                }
-                let mut coster = SceneCoster::new(pool, cm, s);
-                let chunk = build_chunk(&mut coster, pool, cm, sc, self.m, scratch);
-                let (cost, score) = (chunk.costs.iter().sum::<f64>(), chunk.score);
-                let key = match self.ranking {
-                    SceneRanking::Score => scene_score(),
-                    SceneRanking::ChunkValue => cm.value(score, cost),
-                };
-                SceneKey {
-                    scene: s as u32,
-                    key,
-                    chunk: ChunkPlan::Built { cost, score, len: chunk.cells.len() as u32 },
-                }
+                self.scene_key(pool, cm, scores, s as usize, plan, scratch)
             })
             .collect()
+    }
+
+    /// The key of scene `s` (walk index `s`; the streaming path renumbers it).
+    pub(crate) fn scene_key(
+        &self,
+        pool: &Pool,
+        cm: &CostModel,
+        scores: &[f32],
+        s: usize,
+        plan: Plan,
+        scratch: &mut Scratch,
+    ) -> SceneKey {
+        let hw = pool.hw();
+        let sc = &scores[s * hw..(s + 1) * hw];
+        let scene_score = || match pool.is_opened(s) {
+            false => sc.iter().map(|&x| x as f64).sum::<f64>(),
+            true => (0..hw).filter(|&c| !pool.is_labeled(s, c)).map(|c| sc[c] as f64).sum::<f64>(),
+        };
+        if plan == Plan::Floor {
+            let chunk = ChunkPlan::Floor(chunk_cost_floor(pool, cm, s, self.m));
+            return SceneKey { scene: s as u32, key: scene_score(), chunk };
+        }
+        let mut coster = SceneCoster::new(pool, cm, s);
+        let chunk = build_chunk(&mut coster, pool, cm, sc, self.m, scratch);
+        let (cost, score) = (chunk.costs.iter().sum::<f64>(), chunk.score);
+        if plan == Plan::Known {
+            let floor = chunk_cost_floor(pool, cm, s, self.m);
+            return SceneKey { scene: s as u32, key: scene_score(), chunk: ChunkPlan::Known { floor, cost } };
+        }
+        let key = match self.ranking {
+            SceneRanking::Score => scene_score(),
+            SceneRanking::ChunkValue => cm.value(score, cost),
+        };
+        SceneKey {
+            scene: s as u32,
+            key,
+            chunk: ChunkPlan::Built { cost, score, len: chunk.cells.len() as u32 },
+        }
     }
 }
 
@@ -283,9 +327,20 @@ impl Fine {
     /// Steps 1–4 of the module docs for `m > 0`; `lazy` builds chunks only in the walk (see
     /// [`Fine::keys`]), with the same result.
     fn walk(&self, pool: &Pool, ctx: &SelectContext, scores: &[f32], lazy: bool) -> Selection {
+        let keys = self.keys(pool, &ctx.cost_model, scores, lazy);
+        let walked = self.walk_chunks(keys, pool, ctx).expect("an in-memory pool holds every scene");
+        self.fill(pool, ctx, scores, walked)
+    }
+
+    /// Steps 1–3 over precomputed keys, opening scenes through `src`. The scene states are
+    /// those of the pools `src` resolved the scenes in.
+    pub(crate) fn walk_chunks(
+        &self,
+        keys: Vec<SceneKey>,
+        src: &impl Resolve,
+        ctx: &SelectContext,
+    ) -> Result<Walked, Missing> {
         let cm = &ctx.cost_model;
-        let hw = pool.hw();
-        let keys = self.keys(pool, cm, scores, lazy);
         let first_block = 1024;
         let ranked = Ranked::new(keys, first_block, |a: &SceneKey, b: &SceneKey| {
             b.key.total_cmp(&a.key).then(a.scene.cmp(&b.scene))
@@ -299,7 +354,7 @@ impl Fine {
         for k in ranked {
             let (worthless, cost) = match k.chunk {
                 ChunkPlan::Built { cost, score, len } => (len == 0 || score <= 0.0, cost),
-                ChunkPlan::Floor(floor) => (k.key <= 0.0, floor),
+                ChunkPlan::Floor(floor) | ChunkPlan::Known { floor, .. } => (k.key <= 0.0, floor),
             };
             if worthless {
                 continue;
@@ -308,10 +363,27 @@ impl Fine {
                 sel.skipped += 1;
                 continue;
             }
-            let s = k.scene as usize;
-            let mut coster = SceneCoster::new(pool, cm, s);
-            let chunk =
-                build_chunk(&mut coster, pool, cm, &scores[s * hw..(s + 1) * hw], self.m, &mut scratch);
+            // The cost the walk would build next, when known: skip where it would skip.
+            let known = match k.chunk {
+                ChunkPlan::Built { cost, .. } | ChunkPlan::Known { cost, .. } => Some(cost),
+                ChunkPlan::Floor(_) => None,
+            };
+            if known.is_some_and(|cost| spend.spent + cost > spend.budget + slack) {
+                sel.skipped += 1;
+                continue;
+            }
+            let Some((pool, i)) = src.resolve(k.scene) else {
+                src.miss(k.scene)?;
+                let cost = known.unwrap_or(cost);
+                if spend.spent + cost <= spend.budget {
+                    spend.spent += cost;
+                }
+                continue;
+            };
+            let hw = pool.hw();
+            let scores = &loaded_scores(pool)[i * hw..(i + 1) * hw];
+            let mut coster = SceneCoster::new(pool, cm, i);
+            let chunk = build_chunk(&mut coster, pool, cm, scores, self.m, &mut scratch);
             // Only a floor was checked above: skip where the chunk's cost, known up front,
             // would have skipped it (a chunk built up front is the same chunk, and passes).
             if spend.spent + chunk.costs.iter().sum::<f64>() > spend.budget + slack {
@@ -322,7 +394,7 @@ impl Fine {
                 Some(total) => {
                     spend.spent = total;
                     for (&cell, &est_cost) in chunk.cells.iter().zip(&chunk.costs) {
-                        let score = scores[s * hw + cell as usize] as f64;
+                        let score = scores[cell as usize] as f64;
                         sel.picks.push(Pick { scene: k.scene, cell, est_cost, score });
                     }
                     states.insert(k.scene, coster);
@@ -331,9 +403,15 @@ impl Fine {
                 None => sel.skipped += 1,
             }
         }
+        Ok(Walked { sel, spend, states, opened })
+    }
+
+    /// Step 4 on `pool`, whose indices the walk's were (`scores`: its region scores).
+    pub(crate) fn fill(&self, pool: &Pool, ctx: &SelectContext, scores: &[f32], walked: Walked) -> Selection {
+        let Walked { mut sel, mut spend, states, mut opened } = walked;
         if self.fill && !opened.is_empty() {
             opened.sort_unstable();
-            let mut greedy = RegionGreedy { pool, cm, scores, states };
+            let mut greedy = RegionGreedy { pool, cm: &ctx.cost_model, scores, states };
             greedy.run(&opened, &mut spend, &mut sel);
         }
         sel

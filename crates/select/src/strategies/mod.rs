@@ -138,6 +138,37 @@ pub struct StrategyParams {
     pub level: Option<Level>,
 }
 
+/// Where a walk finds the data of a scene it must open: the pool holding the scene and its
+/// index there. An in-memory [`Pool`] holds every scene of the walk (walk index = pool index);
+/// the streaming path's holds only the scenes it expects the walk to take, and tells the walk
+/// what to do with any other ([`Resolve::miss`]).
+pub(crate) trait Resolve {
+    /// The pool holding walk scene `s`, and the scene's index there, if loaded.
+    fn resolve(&self, s: u32) -> Option<(&Pool, usize)>;
+
+    /// Walk scene `s` is needed but not loaded: `Err` stops the walk; `Ok` lets it go on
+    /// speculatively (it records `s` and charges the scene's summarised cost).
+    fn miss(&self, s: u32) -> Result<(), Missing> {
+        Err(Missing(s))
+    }
+}
+
+impl Resolve for Pool {
+    fn resolve(&self, s: u32) -> Option<(&Pool, usize)> {
+        Some((self, s as usize))
+    }
+}
+
+/// A walk needed the data of a scene its [`Resolve`] does not hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Missing(pub u32);
+
+/// The region scores of a pool a value walk resolved a scene in (checked for the criterion
+/// before the walk).
+pub(crate) fn loaded_scores(pool: &Pool) -> &[f32] {
+    pool.scores.as_deref().expect("a value walk's pools hold region scores")
+}
+
 /// The pool's region scores, which must have been loaded for `criterion`.
 pub(crate) fn require_scores<'p>(
     pool: &'p Pool,

@@ -12,7 +12,10 @@
 use serde::{Deserialize, Serialize};
 
 use super::coarse::scene_totals;
-use super::{SelectContext, Selection, Strategy, StrategyParams, cost_cells, take_set, unlabeled_cells};
+use super::{
+    Missing, Resolve, SelectContext, Selection, Strategy, StrategyParams, cost_cells, take_set,
+    unlabeled_cells,
+};
 use crate::cost::Spend;
 use crate::error::{SelectConfigError, StrategyError};
 use crate::pool::Pool;
@@ -43,30 +46,93 @@ pub fn regions_at_density(unlabeled: usize, r: f64) -> usize {
     ((r * unlabeled as f64).round() as usize).clamp(1, unlabeled.max(1))
 }
 
-fn walk(pool: &Pool, ctx: &SelectContext, density: f64) -> Selection {
-    let cm = &ctx.cost_model;
-    let mut order: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
+/// The eligible scenes in the walk's random order (walk indices `0..eligible.len()` map to
+/// the scenes in `eligible`, ascending scene ids).
+pub(crate) fn random_order(seed: u64, eligible: Vec<u32>) -> Vec<u32> {
+    let mut order = eligible;
     let n = order.len();
-    Rng::new(ctx.seed, "random-scenes", 0).partial_shuffle(&mut order, n);
+    Rng::new(seed, "random-scenes", 0).partial_shuffle(&mut order, n);
+    order
+}
+
+/// The regions of scene `s` the walk would take at `density`, ascending.
+pub(crate) fn random_cells(pool: &Pool, ctx: &SelectContext, density: f64, s: usize) -> Vec<u32> {
+    let mut cells = unlabeled_cells(pool, s);
+    if density < 1.0 {
+        let k = regions_at_density(cells.len(), density);
+        Rng::new(ctx.seed, "random-regions", pool.scenes.id[s]).partial_shuffle(&mut cells, k);
+        cells.truncate(k);
+        cells.sort_unstable();
+    }
+    cells
+}
+
+/// What the random walk knows of a scene without its data: at density 1 the cost of the whole
+/// scene (the walk's pre-check, exactly); below, the sum of its set's marginal costs and their
+/// number (so that a set that cannot fit is known without its costs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SetCost {
+    /// The cost.
+    pub cost: f64,
+    /// Marginal costs summed into it.
+    pub terms: u32,
+}
+
+/// The [`SetCost`] of scene `s`.
+pub(crate) fn set_cost(pool: &Pool, ctx: &SelectContext, density: f64, s: usize) -> SetCost {
+    if density >= 1.0 {
+        return SetCost { cost: scene_totals(pool, ctx, None, s).1, terms: 0 };
+    }
+    let cells = random_cells(pool, ctx, density, s);
+    let costs = cost_cells(pool, &ctx.cost_model, s, &cells);
+    SetCost { cost: costs.iter().sum(), terms: costs.len() as u32 }
+}
+
+fn walk(pool: &Pool, ctx: &SelectContext, density: f64) -> Selection {
+    let eligible: Vec<u32> = (0..pool.len() as u32).filter(|&s| pool.is_eligible(s as usize)).collect();
+    let order = random_order(ctx.seed, eligible);
+    let cost = |s: u32| set_cost(pool, ctx, density, s as usize);
+    walk_random(&order, pool, ctx, density, cost).expect("an in-memory pool holds every scene")
+}
+
+/// The random walk over `order` (walk indices), opening scenes through `src`; `cost` is
+/// asked only for scenes `src` does not hold and, at density 1, for the pre-check.
+pub(crate) fn walk_random(
+    order: &[u32],
+    src: &impl Resolve,
+    ctx: &SelectContext,
+    density: f64,
+    cost: impl Fn(u32) -> SetCost,
+) -> Result<Selection, Missing> {
+    let cm = &ctx.cost_model;
     let mut sel = Selection::default();
     let mut spend = Spend::new(ctx.budget.get());
     let slack = 1e-9 * spend.budget.abs().max(1.0);
-    for s in order {
-        let s = s as usize;
-        let mut cells = unlabeled_cells(pool, s);
-        if density < 1.0 {
-            let k = regions_at_density(cells.len(), density);
-            Rng::new(ctx.seed, "random-regions", pool.scenes.id[s]).partial_shuffle(&mut cells, k);
-            cells.truncate(k);
-            cells.sort_unstable();
-        } else if spend.spent + scene_totals(pool, ctx, None, s).1 > spend.budget + slack {
+    for &s in order {
+        let whole = density >= 1.0;
+        if whole && spend.spent + cost(s).cost > spend.budget + slack {
             sel.skipped += 1;
             continue;
         }
-        let costs = cost_cells(pool, cm, s, &cells);
-        take_set(&mut sel, &mut spend, s, &cells, &costs, |_| 0.0);
+        let Some((pool, i)) = src.resolve(s) else {
+            let c = cost(s);
+            // Summed in another order than the walk's, so only a clear miss is decided here.
+            let margin = 4.0 * (c.terms as f64 + 2.0) * f64::EPSILON;
+            if !whole && (spend.spent + c.cost) * (1.0 - margin) > spend.budget {
+                sel.skipped += 1;
+                continue;
+            }
+            src.miss(s)?;
+            if spend.spent + c.cost <= spend.budget {
+                spend.spent += c.cost;
+            }
+            continue;
+        };
+        let cells = random_cells(pool, ctx, density, i);
+        let costs = cost_cells(pool, cm, i, &cells);
+        take_set(&mut sel, &mut spend, s as usize, &cells, &costs, |_| 0.0);
     }
-    sel
+    Ok(sel)
 }
 
 impl Strategy for RandomScenes {

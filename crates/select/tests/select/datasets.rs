@@ -59,6 +59,7 @@ fn two_overlapping_datasets_select_like_the_whole() {
                 batch_id: None,
                 cost_model: inst.cm,
                 reserve: ReserveConfig::Off,
+                execution: Default::default(),
             };
             let out = run(&cfg, &no_progress).unwrap();
             let ctx = tessera_select::SelectContext { budget: cfg.budget, cost_model: inst.cm, seed: 3 };

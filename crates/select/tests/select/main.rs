@@ -7,3 +7,4 @@ mod parquet;
 mod properties;
 mod reserve;
 mod strategies;
+mod streaming;

@@ -36,6 +36,7 @@ fn config(data: &Path, out: &Path, strategy: StrategyConfig, budget: f64) -> Sel
         cost_model: CostModel::PAPER,
         // These tests are about the round trip of the selection, not the reserve.
         reserve: ReserveConfig::Off,
+        execution: Default::default(),
     }
 }
 

@@ -1,0 +1,354 @@
+//! Selection by streaming the score tables: the batch of the in-memory selector, row for row,
+//! in memory that does not grow with the regions table.
+//!
+//! # Design
+//!
+//! The in-memory pool holds every region score (4 bytes × H·W per scene: 1.6 GB at a million
+//! 20×20 scenes). Every streamable strategy splits into a *per-scene stage* — a function of
+//! one scene's regions, detections and ledger rows — and a *walk* over per-scene summaries in
+//! rank order that spends the budget. So:
+//!
+//! 1. **Scenes.** The scenes table is read whole (identity, extent, key: ~90 bytes a scene),
+//!    exactly as [`Pool::load`] reads it, and the ledger is indexed by scene.
+//! 2. **Summaries** (one pass over the data). Scene group by scene group — one scenes file and
+//!    the regions and detections files of the same name (module `groups`, the aggregator's
+//!    layout; other layouts are refused with a typed error) — the group is loaded as a small
+//!    [`Pool`], and the strategy's own per-scene code runs on it: `fine`'s scene key, cost
+//!    floor and M-chunk cost ([`Fine::scene_key`]), the whole-scene value and cost of `coarse`
+//!    and `learnloss`, the random strategies' set costs. Only the summaries are kept
+//!    (`fine`: 48 bytes a scene; `coarse`: 24; random: 16); the group is dropped.
+//! 3. **Walk** (one thread), the strategy's own walk over the summaries ([`Resolve`]). A walk
+//!    needs a scene's data only for the scenes it opens: their marginal costs are summed into
+//!    the running spend in selection order (the bits of the batch's `est_cost` column), and the
+//!    fill phase of `fine` runs the region greedy over them. A first walk runs speculatively —
+//!    charging each scene it would open its summarised cost — and names the scenes it opens;
+//!    a second pass loads just those (at most the budget over the cheapest scene many) into one
+//!    pool; the exact walk then runs on it. If the exact walk meets a scene outside it (a
+//!    rounding-level difference between the two spends changed a decision), those are loaded
+//!    too and the walk runs again, so the result is always the in-memory walk's.
+//!
+//! What stays in memory is the scenes table, the summaries and the opened scenes — a few
+//! hundred bytes a scene — plus one group at a time. `fine` with M = 0 (a region greedy over
+//! every region of the pool) and Core-Set (k-center over all embeddings) have no streaming form
+//! and are refused ([`StreamError::NotStreamable`]).
+
+mod groups;
+
+use std::collections::{BTreeSet, HashMap};
+use std::sync::Mutex;
+
+use rayon::prelude::*;
+
+use crate::config::{Criterion, Level, SceneRanking, SelectConfig, StrategyConfig};
+use crate::error::StreamError;
+use crate::files::Progress;
+use crate::ledger::{Exclusion, Ledger};
+use crate::output::PoolStats;
+use crate::pool::Pool;
+use crate::read::{SceneTable, read_scene_table};
+use crate::strategies::coarse::{WholeKey, walk_whole_scenes, whole_scene_key};
+use crate::strategies::fine::{Plan, SceneKey, Scratch};
+use crate::strategies::random::{SetCost, random_order, set_cost, walk_random};
+use crate::strategies::{Fine, Missing, Resolve, SelectContext, Selection, Strategy};
+use groups::{Group, LedgerIndex, Read, groups, load_group};
+
+/// A strategy's streaming form.
+#[derive(Debug, Clone, Copy)]
+enum Form {
+    /// `fine` with M > 0 (and `learnloss` at region level).
+    Chunks(Fine),
+    /// Whole scenes by value (`coarse`, `learnloss` at scene level).
+    Whole,
+    /// Random scenes at a density (1: `random-scenes`).
+    Random(f64),
+}
+
+fn form(strategy: &StrategyConfig) -> Result<Form, StreamError> {
+    let not = |why| Err(StreamError::NotStreamable { strategy: strategy.name(), why });
+    match strategy {
+        StrategyConfig::Fine(f) if f.m == 0 => not("M = 0 is a region greedy over every region of the pool"),
+        StrategyConfig::Fine(f) => Ok(Form::Chunks(*f)),
+        StrategyConfig::Coarse(_) => Ok(Form::Whole),
+        StrategyConfig::RandomScenes(_) => Ok(Form::Random(1.0)),
+        StrategyConfig::RandomRegions(r) => Ok(Form::Random(r.density)),
+        StrategyConfig::Learnloss(l) => match l.level {
+            Level::Scene => Ok(Form::Whole),
+            Level::Region if l.m == 0 => not("M = 0 is a region greedy over every region of the pool"),
+            Level::Region => Ok(Form::Chunks(Fine {
+                criterion: Criterion::PredictedLoss,
+                m: l.m,
+                ranking: SceneRanking::Score,
+                fill: true,
+            })),
+        },
+        StrategyConfig::Coreset(_) => not("k-center greedy needs every scene embedding at once"),
+    }
+}
+
+/// Whether `strategy` can be selected by streaming.
+pub fn streamable(strategy: &StrategyConfig) -> bool {
+    form(strategy).is_ok()
+}
+
+/// What the streaming path read and kept.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StreamStats {
+    /// Scene groups (scenes files).
+    pub groups: u64,
+    /// Passes over groups after the summary pass (1 unless a walk met an unloaded scene).
+    pub load_passes: u64,
+    /// Bytes of the regions and detections files read, over every pass.
+    pub bytes_read: u64,
+    /// Bytes of the per-scene summaries the walk ran on.
+    pub summary_bytes: u64,
+    /// Scenes loaded for the exact walk.
+    pub loaded_scenes: u64,
+}
+
+/// A streaming selection: the selection over `pool` (the scenes the walk opened, and
+/// possibly a few more), the exclusion the ledger made, and the whole pool's statistics.
+#[derive(Debug, Clone)]
+pub struct Streamed {
+    /// The loaded scenes: every pick's scene index is into this pool.
+    pub pool: Pool,
+    /// The selection.
+    pub selection: Selection,
+    /// What the ledger excluded.
+    pub exclusion: Exclusion,
+    /// The whole pool (not just `pool`).
+    pub pool_stats: PoolStats,
+    /// What was read and kept.
+    pub stats: StreamStats,
+}
+
+/// The summaries of a strategy, by form.
+enum Summaries {
+    Chunks(Vec<SceneKey>),
+    Whole(Vec<WholeKey>),
+    /// Set costs indexed by pool scene, and the eligible scenes.
+    Random(Vec<SetCost>, Vec<u32>),
+}
+
+impl Summaries {
+    fn bytes(&self) -> u64 {
+        let b = match self {
+            Summaries::Chunks(k) => std::mem::size_of_val(k.as_slice()),
+            Summaries::Whole(k) => std::mem::size_of_val(k.as_slice()),
+            Summaries::Random(c, e) => {
+                std::mem::size_of_val(c.as_slice()) + std::mem::size_of_val(e.as_slice())
+            }
+        };
+        b as u64
+    }
+}
+
+/// Loads `config`'s pool by streaming and selects with `ctx` (its budget, cost model and seed:
+/// the reserve's selection budget and charging model when the caller plans one). See the
+/// module docs.
+pub fn select_streaming(
+    config: &SelectConfig,
+    ledger: &Ledger,
+    ctx: &SelectContext,
+    progress: Progress<'_>,
+) -> Result<Streamed, StreamError> {
+    let form = form(&config.strategy)?;
+    let criterion = config.strategy.needs().scores;
+    let table = read_scene_table(&config.data_dirs(), config.model_version.as_deref(), false, progress)?;
+    let groups = groups(&table, criterion.is_some())?;
+    let (ledger, exclusion) = LedgerIndex::new(&table.pool, ledger, progress)?;
+    let mut read = Read::default();
+    let (summaries, detections) = summarise(&table, &groups, form, criterion, &ledger, ctx, &mut read)?;
+    let all = &table.pool;
+    let eligible = (0..all.len() as u32).filter(|&s| ledger.eligible(all, s)).count() as u64;
+    let pool_stats = PoolStats {
+        scenes: all.len() as u64,
+        eligible_scenes: eligible,
+        regions: (all.len() * all.hw()) as u64,
+        detections,
+    };
+    let mut stats =
+        StreamStats { groups: groups.len() as u64, summary_bytes: summaries.bytes(), ..Default::default() };
+    progress(crate::files::ProgressEvent::Selecting { strategy: config.strategy.name() });
+    let mut needed: BTreeSet<u32> = BTreeSet::new();
+    let mut loaded = Loaded::new(all, criterion);
+    loop {
+        let missed = Mutex::new(Vec::new());
+        let src = Speculate { loaded: &loaded, missed: &missed };
+        let selection = walk(&summaries, form, &src, ctx).expect("a speculative walk does not stop");
+        let missed = missed.into_inner().unwrap_or_else(|e| e.into_inner());
+        if missed.is_empty() {
+            let selection = match (form, selection) {
+                (Form::Chunks(fine), Walk::Chunks(w)) => loaded.fill(&fine, ctx, w),
+                (_, Walk::Plain(sel)) => loaded.localise(sel),
+                (_, Walk::Chunks(_)) => unreachable!("only chunk walks leave chunks"),
+            };
+            stats.bytes_read = read.bytes;
+            stats.loaded_scenes = loaded.pool.len() as u64;
+            return Ok(Streamed { pool: loaded.pool, selection, exclusion, pool_stats, stats });
+        }
+        needed.extend(missed);
+        stats.load_passes += 1;
+        loaded = Loaded::load(&table, &groups, &needed, criterion, &ledger, &mut read)?;
+    }
+}
+
+/// Pass 1: every group's summaries, and the pool's detection count.
+fn summarise(
+    table: &SceneTable,
+    groups: &[Group],
+    form: Form,
+    criterion: Option<Criterion>,
+    ledger: &LedgerIndex,
+    ctx: &SelectContext,
+    read: &mut Read,
+) -> Result<(Summaries, u64), StreamError> {
+    let n = table.pool.len();
+    let mut out = match form {
+        Form::Chunks(_) => Summaries::Chunks(Vec::new()),
+        Form::Whole => Summaries::Whole(Vec::new()),
+        Form::Random(_) => Summaries::Random(vec![SetCost { cost: 0.0, terms: 0 }; n], Vec::new()),
+    };
+    let mut detections = 0u64;
+    for g in groups.iter().filter(|g| !g.members.is_empty()) {
+        let pool = load_group(table, g, &g.members, criterion, ledger, read)?;
+        detections += pool.detections().class.len() as u64;
+        let local: Vec<usize> = (0..pool.len()).filter(|&i| pool.is_eligible(i)).collect();
+        let global = |i: usize| g.members[i];
+        match (&mut out, form) {
+            (Summaries::Chunks(keys), Form::Chunks(fine)) => {
+                let scores = pool.scores.as_deref().expect("loaded with scores");
+                // The in-memory walk is lazy for the Score ranking: scores read from files are
+                // never negative (the reader refuses them), which is its other condition.
+                let plan = if fine.ranking == SceneRanking::Score { Plan::Known } else { Plan::Built };
+                let cm = &ctx.cost_model;
+                keys.par_extend(local.par_iter().map_init(Scratch::default, |scratch, &i| {
+                    let mut k = fine.scene_key(&pool, cm, scores, i, plan, scratch);
+                    k.scene = global(i);
+                    k
+                }));
+            }
+            (Summaries::Whole(keys), Form::Whole) => {
+                let scores = pool.scores.as_deref().expect("loaded with scores");
+                keys.par_extend(local.par_iter().map(|&i| {
+                    let mut k = whole_scene_key(&pool, ctx, scores, i);
+                    k.1 = global(i);
+                    k
+                }));
+            }
+            (Summaries::Random(costs, eligible), Form::Random(density)) => {
+                let got: Vec<SetCost> = local.par_iter().map(|&i| set_cost(&pool, ctx, density, i)).collect();
+                for (&i, c) in local.iter().zip(got) {
+                    costs[global(i) as usize] = c;
+                }
+                eligible.extend(local.iter().map(|&i| global(i)));
+            }
+            _ => unreachable!("summaries are made for their form"),
+        }
+    }
+    if let Summaries::Random(_, eligible) = &mut out {
+        eligible.sort_unstable();
+    }
+    Ok((out, detections))
+}
+
+/// A walk's result before the fill.
+enum Walk {
+    Chunks(crate::strategies::fine::Walked),
+    Plain(Selection),
+}
+
+fn walk(summaries: &Summaries, form: Form, src: &impl Resolve, ctx: &SelectContext) -> Result<Walk, Missing> {
+    Ok(match (summaries, form) {
+        (Summaries::Chunks(keys), Form::Chunks(fine)) => {
+            Walk::Chunks(fine.walk_chunks(keys.clone(), src, ctx)?)
+        }
+        (Summaries::Whole(keys), Form::Whole) => Walk::Plain(walk_whole_scenes(keys.clone(), src, ctx)?),
+        (Summaries::Random(costs, eligible), Form::Random(density)) => {
+            let order = random_order(ctx.seed, eligible.clone());
+            Walk::Plain(walk_random(&order, src, ctx, density, |s| costs[s as usize])?)
+        }
+        _ => unreachable!("summaries are made for their form"),
+    })
+}
+
+/// The scenes loaded for the exact walk: one pool, and each pool scene's index in it.
+struct Loaded {
+    pool: Pool,
+    local: HashMap<u32, u32>,
+}
+
+impl Loaded {
+    fn new(like: &Pool, criterion: Option<Criterion>) -> Self {
+        Self { pool: Pool::gather(like, criterion, std::iter::empty()), local: HashMap::new() }
+    }
+
+    /// A pass over the groups holding `needed` scenes, loading just those.
+    fn load(
+        table: &SceneTable,
+        groups: &[Group],
+        needed: &BTreeSet<u32>,
+        criterion: Option<Criterion>,
+        ledger: &LedgerIndex,
+        read: &mut Read,
+    ) -> Result<Self, StreamError> {
+        let mut parts = Vec::new();
+        for g in groups {
+            let members: Vec<u32> = g.members.iter().copied().filter(|s| needed.contains(s)).collect();
+            if !members.is_empty() {
+                parts.push((load_group(table, g, &members, criterion, ledger, read)?, members));
+            }
+        }
+        let mut order: Vec<(u32, usize, usize)> = parts
+            .iter()
+            .enumerate()
+            .flat_map(|(p, (_, m))| m.iter().enumerate().map(move |(i, &s)| (s, p, i)))
+            .collect();
+        order.sort_unstable();
+        let pool = Pool::gather(&table.pool, criterion, order.iter().map(|&(_, p, i)| (&parts[p].0, i)));
+        let local = order.iter().enumerate().map(|(k, &(s, _, _))| (s, k as u32)).collect();
+        Ok(Self { pool, local })
+    }
+
+    fn to_local(&self, s: u32) -> u32 {
+        self.local[&s]
+    }
+
+    /// A walk's selection with its scenes renumbered into the loaded pool.
+    fn localise(&self, mut sel: Selection) -> Selection {
+        for p in &mut sel.picks {
+            p.scene = self.to_local(p.scene);
+        }
+        sel
+    }
+
+    /// The chunk walk's fill phase on the loaded pool.
+    fn fill(&self, fine: &Fine, ctx: &SelectContext, w: crate::strategies::fine::Walked) -> Selection {
+        let crate::strategies::fine::Walked { sel, spend, states, opened } = w;
+        let w = crate::strategies::fine::Walked {
+            sel: self.localise(sel),
+            spend,
+            states: states.into_iter().map(|(s, st)| (self.to_local(s), st)).collect(),
+            opened: opened.into_iter().map(|s| self.to_local(s)).collect(),
+        };
+        let scores = self.pool.scores.as_deref().expect("loaded with scores");
+        fine.fill(&self.pool, ctx, scores, w)
+    }
+}
+
+/// The loaded scenes, and a record of every other scene the walk opens (charged its
+/// summarised cost, so the walk goes on as it would).
+struct Speculate<'a> {
+    loaded: &'a Loaded,
+    missed: &'a Mutex<Vec<u32>>,
+}
+
+impl Resolve for Speculate<'_> {
+    fn resolve(&self, s: u32) -> Option<(&Pool, usize)> {
+        self.loaded.local.get(&s).map(|&i| (&self.loaded.pool, i as usize))
+    }
+
+    fn miss(&self, s: u32) -> Result<(), Missing> {
+        self.missed.lock().unwrap_or_else(|e| e.into_inner()).push(s);
+        Ok(())
+    }
+}
