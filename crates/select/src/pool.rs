@@ -426,7 +426,7 @@ impl Pool {
         let mut out = Pool {
             model_version: like.model_version.clone(),
             datasets: like.datasets.clone(),
-            classes: like.classes.clone(),
+            classes: like.classes,
             grid: like.grid,
             scenes: Scenes::default(),
             index: HashMap::new(),

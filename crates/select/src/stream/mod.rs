@@ -151,6 +151,18 @@ pub fn select_streaming(
     ctx: &SelectContext,
     progress: Progress<'_>,
 ) -> Result<Streamed, StreamError> {
+    select_from(config, ledger, ctx, progress, BTreeSet::new())
+}
+
+/// [`select_streaming`] with the pool scenes `needed` loaded before the first walk (tests
+/// start it from wrong guesses).
+fn select_from(
+    config: &SelectConfig,
+    ledger: &Ledger,
+    ctx: &SelectContext,
+    progress: Progress<'_>,
+    needed: BTreeSet<u32>,
+) -> Result<Streamed, StreamError> {
     let form = form(&config.strategy)?;
     let criterion = config.strategy.needs().scores;
     let table = read_scene_table(&config.data_dirs(), config.model_version.as_deref(), false, progress)?;
@@ -169,26 +181,66 @@ pub fn select_streaming(
     let mut stats =
         StreamStats { groups: groups.len() as u64, summary_bytes: summaries.bytes(), ..Default::default() };
     progress(crate::files::ProgressEvent::Selecting { strategy: config.strategy.name() });
-    let mut needed: BTreeSet<u32> = BTreeSet::new();
-    let mut loaded = Loaded::new(all, criterion);
-    loop {
-        let missed = Mutex::new(Vec::new());
-        let src = Speculate { loaded: &loaded, missed: &missed };
-        let selection = walk(&summaries, form, &src, ctx).expect("a speculative walk does not stop");
-        let missed = missed.into_inner().unwrap_or_else(|e| e.into_inner());
-        if missed.is_empty() {
-            let selection = match (form, selection) {
-                (Form::Chunks(fine), Walk::Chunks(w)) => loaded.fill(&fine, ctx, w),
-                (_, Walk::Plain(sel)) => loaded.localise(sel),
-                (_, Walk::Chunks(_)) => unreachable!("only chunk walks leave chunks"),
-            };
-            stats.bytes_read = read.bytes;
-            stats.loaded_scenes = loaded.pool.len() as u64;
-            return Ok(Streamed { pool: loaded.pool, selection, exclusion, pool_stats, stats });
+    let walked = Walker {
+        table: &table,
+        groups: &groups,
+        summaries: &summaries,
+        form,
+        criterion,
+        ledger: &ledger,
+        ctx,
+    };
+    let (loaded, selection, load_passes) = walked.exact(needed, &mut read)?;
+    stats.load_passes = load_passes;
+    stats.bytes_read = read.bytes;
+    stats.loaded_scenes = loaded.pool.len() as u64;
+    Ok(Streamed { pool: loaded.pool, selection, exclusion, pool_stats, stats })
+}
+
+/// Everything the walk phase works from.
+struct Walker<'a> {
+    table: &'a SceneTable,
+    groups: &'a [Group],
+    summaries: &'a Summaries,
+    form: Form,
+    criterion: Option<Criterion>,
+    ledger: &'a LedgerIndex,
+    ctx: &'a SelectContext,
+}
+
+impl Walker<'_> {
+    /// Walks until a walk opens only loaded scenes, starting with `needed` loaded (empty: the
+    /// first walk is the speculative one); returns the loaded scenes, the selection over them
+    /// and the number of load passes.
+    fn exact(
+        &self,
+        mut needed: BTreeSet<u32>,
+        read: &mut Read,
+    ) -> Result<(Loaded, Selection, u64), StreamError> {
+        let mut passes = 0;
+        let mut loaded = Loaded::new(&self.table.pool, self.criterion);
+        if !needed.is_empty() {
+            passes += 1;
+            loaded = Loaded::load(self.table, self.groups, &needed, self.criterion, self.ledger, read)?;
         }
-        needed.extend(missed);
-        stats.load_passes += 1;
-        loaded = Loaded::load(&table, &groups, &needed, criterion, &ledger, &mut read)?;
+        loop {
+            let missed = Mutex::new(Vec::new());
+            let src = Speculate { loaded: &loaded, missed: &missed };
+            let selection =
+                walk(self.summaries, self.form, &src, self.ctx).expect("a speculative walk does not stop");
+            let missed = missed.into_inner().unwrap_or_else(|e| e.into_inner());
+            if missed.is_empty() {
+                let selection = match (self.form, selection) {
+                    (Form::Chunks(fine), Walk::Chunks(w)) => loaded.fill(&fine, self.ctx, w),
+                    (_, Walk::Plain(sel)) => loaded.localise(sel),
+                    (_, Walk::Chunks(_)) => unreachable!("only chunk walks leave chunks"),
+                };
+                return Ok((loaded, selection, passes));
+            }
+            needed.extend(missed);
+            passes += 1;
+            loaded = Loaded::load(self.table, self.groups, &needed, self.criterion, self.ledger, read)?;
+        }
     }
 }
 
@@ -352,3 +404,6 @@ impl Resolve for Speculate<'_> {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests;
