@@ -450,9 +450,9 @@ pub enum SelectError {
     /// The strategy failed.
     #[error("selection: {0}")]
     Strategy(#[from] StrategyError),
-    /// Selecting by streaming the tables failed.
+    /// Selecting by streaming the tables failed (boxed: it holds a [`ReadError`] and more).
     #[error("streaming selection: {0}")]
-    Stream(#[from] StreamError),
+    Stream(Box<StreamError>),
     /// The batch could not be written.
     #[error("output: {0}")]
     Output(#[from] OutputError),
@@ -469,6 +469,12 @@ pub enum SelectError {
         /// The names of the inputs that differ (`budget`, `ledger`, `data`, …).
         fields: Vec<&'static str>,
     },
+}
+
+impl From<StreamError> for SelectError {
+    fn from(e: StreamError) -> Self {
+        SelectError::Stream(Box::new(e))
+    }
 }
 
 impl ErrorDomain for SelectError {

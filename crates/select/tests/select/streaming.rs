@@ -248,9 +248,10 @@ fn strategies_without_a_streaming_form_are_refused_when_forced_and_run_in_memory
         let mut cfg = config(tmp.path(), strategy.clone(), 5.0, CostModel::PAPER, 0);
         cfg.ledger_dir = None;
         match tessera_select::run(&cfg, &no_progress) {
-            Err(SelectError::Stream(StreamError::NotStreamable { strategy: name, .. })) => {
-                assert_eq!(name, strategy.name())
-            }
+            Err(SelectError::Stream(e)) => match *e {
+                StreamError::NotStreamable { strategy: name, .. } => assert_eq!(name, strategy.name()),
+                e => panic!("{strategy:?}: expected NotStreamable, got {e:?}"),
+            },
             other => panic!("{strategy:?}: expected NotStreamable, got {other:?}"),
         }
         cfg.execution.mode = ExecutionMode::Auto; // above the threshold of 0 scenes
