@@ -59,17 +59,17 @@ pub(crate) fn whole_scene_key(pool: &Pool, ctx: &SelectContext, scores: &[f32], 
 
 /// Walks whole scenes best first by `(value desc, scene asc)`; used by coarse and learnloss.
 pub(crate) fn whole_scenes_by_value(pool: &Pool, ctx: &SelectContext, scores: &[f32]) -> Selection {
-    let keys: Vec<WholeKey> = (0..pool.len())
+    let mut keys: Vec<WholeKey> = (0..pool.len())
         .into_par_iter()
         .filter(|&s| pool.is_eligible(s))
         .map(|s| whole_scene_key(pool, ctx, scores, s))
         .collect();
-    walk_whole_scenes(keys, pool, ctx).expect("an in-memory pool holds every scene")
+    walk_whole_scenes(&mut keys, pool, ctx).expect("an in-memory pool holds every scene")
 }
 
 /// The walk of [`whole_scenes_by_value`] over precomputed keys, opening scenes through `src`.
 pub(crate) fn walk_whole_scenes(
-    keys: Vec<WholeKey>,
+    keys: &mut [WholeKey],
     src: &impl Resolve,
     ctx: &SelectContext,
 ) -> Result<Selection, Missing> {

@@ -327,8 +327,8 @@ impl Fine {
     /// Steps 1–4 of the module docs for `m > 0`; `lazy` builds chunks only in the walk (see
     /// [`Fine::keys`]), with the same result.
     fn walk(&self, pool: &Pool, ctx: &SelectContext, scores: &[f32], lazy: bool) -> Selection {
-        let keys = self.keys(pool, &ctx.cost_model, scores, lazy);
-        let walked = self.walk_chunks(keys, pool, ctx).expect("an in-memory pool holds every scene");
+        let mut keys = self.keys(pool, &ctx.cost_model, scores, lazy);
+        let walked = self.walk_chunks(&mut keys, pool, ctx).expect("an in-memory pool holds every scene");
         self.fill(pool, ctx, scores, walked)
     }
 
@@ -336,7 +336,7 @@ impl Fine {
     /// those of the pools `src` resolved the scenes in.
     pub(crate) fn walk_chunks(
         &self,
-        keys: Vec<SceneKey>,
+        keys: &mut [SceneKey],
         src: &impl Resolve,
         ctx: &SelectContext,
     ) -> Result<Walked, Missing> {

@@ -8,22 +8,23 @@
 
 use std::cmp::Ordering;
 
-/// Iterator over `items` in `cmp` order (smallest first: put the best item first).
-pub(crate) struct Ranked<T, F> {
-    items: Vec<T>,
+/// Iterator over `items` in `cmp` order (smallest first: put the best item first). The items
+/// are reordered in place (a walk run twice over the same keys reuses the sorted prefix).
+pub(crate) struct Ranked<'a, T, F> {
+    items: &'a mut [T],
     pos: usize,
     sorted: usize,
     block: usize,
     cmp: F,
 }
 
-impl<T: Copy, F: FnMut(&T, &T) -> Ordering> Ranked<T, F> {
-    pub(crate) fn new(items: Vec<T>, first_block: usize, cmp: F) -> Self {
+impl<'a, T: Copy, F: FnMut(&T, &T) -> Ordering> Ranked<'a, T, F> {
+    pub(crate) fn new(items: &'a mut [T], first_block: usize, cmp: F) -> Self {
         Self { items, pos: 0, sorted: 0, block: first_block.max(16), cmp }
     }
 }
 
-impl<T: Copy, F: FnMut(&T, &T) -> Ordering> Iterator for Ranked<T, F> {
+impl<T: Copy, F: FnMut(&T, &T) -> Ordering> Iterator for Ranked<'_, T, F> {
     type Item = T;
 
     fn next(&mut self) -> Option<T> {
@@ -52,9 +53,12 @@ mod tests {
     #[test]
     fn yields_a_full_sort_in_order() {
         let mut v: Vec<u32> = (0..1000).map(|i| (i * 7919) % 1000).collect();
-        let got: Vec<u32> = Ranked::new(v.clone(), 3, |a: &u32, b: &u32| b.cmp(a)).collect();
+        let mut items = v.clone();
+        let got: Vec<u32> = Ranked::new(&mut items, 3, |a: &u32, b: &u32| b.cmp(a)).collect();
         v.sort_unstable_by(|a, b| b.cmp(a));
         assert_eq!(got, v);
-        assert_eq!(Ranked::new(Vec::<u32>::new(), 1, u32::cmp).count(), 0);
+        let again: Vec<u32> = Ranked::new(&mut items, 5, |a: &u32, b: &u32| b.cmp(a)).collect();
+        assert_eq!(again, v, "a second pass over the reordered items");
+        assert_eq!(Ranked::new(&mut Vec::<u32>::new(), 1, u32::cmp).count(), 0);
     }
 }

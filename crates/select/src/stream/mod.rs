@@ -125,7 +125,7 @@ pub struct Streamed {
 enum Summaries {
     Chunks(Vec<SceneKey>),
     Whole(Vec<WholeKey>),
-    /// Set costs indexed by pool scene, and the eligible scenes.
+    /// Set costs indexed by pool scene, and the eligible scenes in the walk's random order.
     Random(Vec<SetCost>, Vec<u32>),
 }
 
@@ -169,7 +169,7 @@ fn select_from(
     let groups = groups(&table, criterion.is_some())?;
     let (ledger, exclusion) = LedgerIndex::new(&table.pool, ledger, progress)?;
     let mut read = Read::default();
-    let (summaries, detections) = summarise(&table, &groups, form, criterion, &ledger, ctx, &mut read)?;
+    let (mut summaries, detections) = summarise(&table, &groups, form, criterion, &ledger, ctx, &mut read)?;
     let all = &table.pool;
     let eligible = (0..all.len() as u32).filter(|&s| ledger.eligible(all, s)).count() as u64;
     let pool_stats = PoolStats {
@@ -181,16 +181,8 @@ fn select_from(
     let mut stats =
         StreamStats { groups: groups.len() as u64, summary_bytes: summaries.bytes(), ..Default::default() };
     progress(crate::files::ProgressEvent::Selecting { strategy: config.strategy.name() });
-    let walked = Walker {
-        table: &table,
-        groups: &groups,
-        summaries: &summaries,
-        form,
-        criterion,
-        ledger: &ledger,
-        ctx,
-    };
-    let (loaded, selection, load_passes) = walked.exact(needed, &mut read)?;
+    let walked = Walker { table: &table, groups: &groups, form, criterion, ledger: &ledger, ctx };
+    let (loaded, selection, load_passes) = walked.exact(&mut summaries, needed, &mut read)?;
     stats.load_passes = load_passes;
     stats.bytes_read = read.bytes;
     stats.loaded_scenes = loaded.pool.len() as u64;
@@ -201,7 +193,6 @@ fn select_from(
 struct Walker<'a> {
     table: &'a SceneTable,
     groups: &'a [Group],
-    summaries: &'a Summaries,
     form: Form,
     criterion: Option<Criterion>,
     ledger: &'a LedgerIndex,
@@ -209,11 +200,13 @@ struct Walker<'a> {
 }
 
 impl Walker<'_> {
-    /// Walks until a walk opens only loaded scenes, starting with `needed` loaded (empty: the
-    /// first walk is the speculative one); returns the loaded scenes, the selection over them
-    /// and the number of load passes.
+    /// Walks `summaries` until a walk opens only loaded scenes, starting with `needed` loaded
+    /// (empty: the first walk is the speculative one); returns the loaded scenes, the
+    /// selection over them and the number of load passes. (Each walk reorders the summaries
+    /// in place; the next reuses their sorted prefix.)
     fn exact(
         &self,
+        summaries: &mut Summaries,
         mut needed: BTreeSet<u32>,
         read: &mut Read,
     ) -> Result<(Loaded, Selection, u64), StreamError> {
@@ -227,7 +220,7 @@ impl Walker<'_> {
             let missed = Mutex::new(Vec::new());
             let src = Speculate { loaded: &loaded, missed: &missed };
             let selection =
-                walk(self.summaries, self.form, &src, self.ctx).expect("a speculative walk does not stop");
+                walk(summaries, self.form, &src, self.ctx).expect("a speculative walk does not stop");
             let missed = missed.into_inner().unwrap_or_else(|e| e.into_inner());
             if missed.is_empty() {
                 let selection = match (self.form, selection) {
@@ -255,10 +248,14 @@ fn summarise(
     read: &mut Read,
 ) -> Result<(Summaries, u64), StreamError> {
     let n = table.pool.len();
+    let eligible = (0..n as u32).filter(|&s| ledger.eligible(&table.pool, s)).count();
     let mut out = match form {
-        Form::Chunks(_) => Summaries::Chunks(Vec::new()),
-        Form::Whole => Summaries::Whole(Vec::new()),
-        Form::Random(_) => Summaries::Random(vec![SetCost { cost: 0.0, terms: 0 }; n], Vec::new()),
+        // Sized up front: growing by doubling would hold up to twice the summaries.
+        Form::Chunks(_) => Summaries::Chunks(Vec::with_capacity(eligible)),
+        Form::Whole => Summaries::Whole(Vec::with_capacity(eligible)),
+        Form::Random(_) => {
+            Summaries::Random(vec![SetCost { cost: 0.0, terms: 0 }; n], Vec::with_capacity(eligible))
+        }
     };
     let mut detections = 0u64;
     for g in groups.iter().filter(|g| !g.members.is_empty()) {
@@ -299,6 +296,7 @@ fn summarise(
     }
     if let Summaries::Random(_, eligible) = &mut out {
         eligible.sort_unstable();
+        *eligible = random_order(ctx.seed, std::mem::take(eligible));
     }
     Ok((out, detections))
 }
@@ -309,15 +307,17 @@ enum Walk {
     Plain(Selection),
 }
 
-fn walk(summaries: &Summaries, form: Form, src: &impl Resolve, ctx: &SelectContext) -> Result<Walk, Missing> {
+fn walk(
+    summaries: &mut Summaries,
+    form: Form,
+    src: &impl Resolve,
+    ctx: &SelectContext,
+) -> Result<Walk, Missing> {
     Ok(match (summaries, form) {
-        (Summaries::Chunks(keys), Form::Chunks(fine)) => {
-            Walk::Chunks(fine.walk_chunks(keys.clone(), src, ctx)?)
-        }
-        (Summaries::Whole(keys), Form::Whole) => Walk::Plain(walk_whole_scenes(keys.clone(), src, ctx)?),
-        (Summaries::Random(costs, eligible), Form::Random(density)) => {
-            let order = random_order(ctx.seed, eligible.clone());
-            Walk::Plain(walk_random(&order, src, ctx, density, |s| costs[s as usize])?)
+        (Summaries::Chunks(keys), Form::Chunks(fine)) => Walk::Chunks(fine.walk_chunks(keys, src, ctx)?),
+        (Summaries::Whole(keys), Form::Whole) => Walk::Plain(walk_whole_scenes(keys, src, ctx)?),
+        (Summaries::Random(costs, order), Form::Random(density)) => {
+            Walk::Plain(walk_random(order, src, ctx, density, |s| costs[s as usize])?)
         }
         _ => unreachable!("summaries are made for their form"),
     })
