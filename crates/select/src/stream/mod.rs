@@ -33,8 +33,9 @@
 //! and are refused ([`StreamError::NotStreamable`]).
 
 mod groups;
+mod loaded;
 
-use std::collections::{BTreeSet, HashMap};
+use std::collections::BTreeSet;
 use std::sync::Mutex;
 
 use rayon::prelude::*;
@@ -51,6 +52,7 @@ use crate::strategies::fine::{Plan, SceneKey, Scratch};
 use crate::strategies::random::{SetCost, random_order, set_cost, walk_random};
 use crate::strategies::{Fine, Missing, Resolve, SelectContext, Selection, Strategy};
 use groups::{Group, LedgerIndex, Read, groups, load_group};
+use loaded::{Keep, Loaded};
 
 /// A strategy's streaming form.
 #[derive(Debug, Clone, Copy)]
@@ -151,17 +153,18 @@ pub fn select_streaming(
     ctx: &SelectContext,
     progress: Progress<'_>,
 ) -> Result<Streamed, StreamError> {
-    select_from(config, ledger, ctx, progress, BTreeSet::new())
+    select_from(config, ledger, ctx, progress, BTreeSet::new(), loaded::KEEP_BYTES)
 }
 
-/// [`select_streaming`] with the pool scenes `needed` loaded before the first walk (tests
-/// start it from wrong guesses).
+/// [`select_streaming`] with the pool scenes `needed` loaded before the first walk and
+/// `keep_bytes` of scene data kept from pass 1 (tests start it from wrong guesses).
 fn select_from(
     config: &SelectConfig,
     ledger: &Ledger,
     ctx: &SelectContext,
     progress: Progress<'_>,
     needed: BTreeSet<u32>,
+    keep_bytes: usize,
 ) -> Result<Streamed, StreamError> {
     let form = form(&config.strategy)?;
     let criterion = config.strategy.needs().scores;
@@ -169,7 +172,9 @@ fn select_from(
     let groups = groups(&table, criterion.is_some())?;
     let (ledger, exclusion) = LedgerIndex::new(&table.pool, ledger, progress)?;
     let mut read = Read::default();
-    let (mut summaries, detections) = summarise(&table, &groups, form, criterion, &ledger, ctx, &mut read)?;
+    let walker = Walker { table: &table, groups: &groups, form, criterion, ledger: &ledger, ctx };
+    let mut keep = Keep::new(&table.pool, criterion, form, keep_bytes);
+    let (mut summaries, detections) = summarise(&walker, &mut keep, &mut read)?;
     let all = &table.pool;
     let eligible = (0..all.len() as u32).filter(|&s| ledger.eligible(all, s)).count() as u64;
     let pool_stats = PoolStats {
@@ -181,15 +186,16 @@ fn select_from(
     let mut stats =
         StreamStats { groups: groups.len() as u64, summary_bytes: summaries.bytes(), ..Default::default() };
     progress(crate::files::ProgressEvent::Selecting { strategy: config.strategy.name() });
-    let walked = Walker { table: &table, groups: &groups, form, criterion, ledger: &ledger, ctx };
-    let (loaded, selection, load_passes) = walked.exact(&mut summaries, needed, &mut read)?;
+    let kept = keep.into_loaded(&table.pool);
+    let (loaded, selection, load_passes) = walker.exact(&mut summaries, kept, needed, &mut read)?;
     stats.load_passes = load_passes;
     stats.bytes_read = read.bytes;
     stats.loaded_scenes = loaded.pool.len() as u64;
     Ok(Streamed { pool: loaded.pool, selection, exclusion, pool_stats, stats })
 }
 
-/// Everything the walk phase works from.
+/// Everything the passes and the walks work from.
+#[derive(Clone, Copy)]
 struct Walker<'a> {
     table: &'a SceneTable,
     groups: &'a [Group],
@@ -200,21 +206,21 @@ struct Walker<'a> {
 }
 
 impl Walker<'_> {
-    /// Walks `summaries` until a walk opens only loaded scenes, starting with `needed` loaded
-    /// (empty: the first walk is the speculative one); returns the loaded scenes, the
+    /// Walks `summaries` until a walk opens only loaded scenes, starting from `loaded` (the
+    /// scenes kept in pass 1) and `needed` loaded too; returns the loaded scenes, the
     /// selection over them and the number of load passes. (Each walk reorders the summaries
     /// in place; the next reuses their sorted prefix.)
     fn exact(
         &self,
         summaries: &mut Summaries,
-        mut needed: BTreeSet<u32>,
+        mut loaded: Loaded,
+        needed: BTreeSet<u32>,
         read: &mut Read,
     ) -> Result<(Loaded, Selection, u64), StreamError> {
         let mut passes = 0;
-        let mut loaded = Loaded::new(&self.table.pool, self.criterion);
         if !needed.is_empty() {
             passes += 1;
-            loaded = Loaded::load(self.table, self.groups, &needed, self.criterion, self.ledger, read)?;
+            loaded = loaded.extend(self, &needed, read)?;
         }
         loop {
             let missed = Mutex::new(Vec::new());
@@ -230,23 +236,16 @@ impl Walker<'_> {
                 };
                 return Ok((loaded, selection, passes));
             }
-            needed.extend(missed);
             passes += 1;
-            loaded = Loaded::load(self.table, self.groups, &needed, self.criterion, self.ledger, read)?;
+            loaded = loaded.extend(self, &missed.into_iter().collect(), read)?;
         }
     }
 }
 
-/// Pass 1: every group's summaries, and the pool's detection count.
-fn summarise(
-    table: &SceneTable,
-    groups: &[Group],
-    form: Form,
-    criterion: Option<Criterion>,
-    ledger: &LedgerIndex,
-    ctx: &SelectContext,
-    read: &mut Read,
-) -> Result<(Summaries, u64), StreamError> {
+/// Pass 1: every group's summaries, the pool's detection count, and the scenes whose data
+/// is kept for the walk (`keep`).
+fn summarise(w: &Walker<'_>, keep: &mut Keep, read: &mut Read) -> Result<(Summaries, u64), StreamError> {
+    let Walker { table, groups, form, criterion, ledger, ctx } = *w;
     let n = table.pool.len();
     let eligible = (0..n as u32).filter(|&s| ledger.eligible(&table.pool, s)).count();
     let mut out = match form {
@@ -263,6 +262,11 @@ fn summarise(
         detections += pool.detections().class.len() as u64;
         let local: Vec<usize> = (0..pool.len()).filter(|&i| pool.is_eligible(i)).collect();
         let global = |i: usize| g.members[i];
+        let start = match &out {
+            Summaries::Chunks(k) => k.len(),
+            Summaries::Whole(k) => k.len(),
+            Summaries::Random(..) => 0,
+        };
         match (&mut out, form) {
             (Summaries::Chunks(keys), Form::Chunks(fine)) => {
                 let scores = pool.scores.as_deref().expect("loaded with scores");
@@ -293,6 +297,12 @@ fn summarise(
             }
             _ => unreachable!("summaries are made for their form"),
         }
+        let ranks: Vec<(f64, u32)> = match &out {
+            Summaries::Chunks(k) => k[start..].iter().map(|k| (k.key, k.scene)).collect(),
+            Summaries::Whole(k) => k[start..].iter().map(|k| (k.0, k.1)).collect(),
+            Summaries::Random(..) => Vec::new(),
+        };
+        keep.offer(&pool, &local, &ranks);
     }
     if let Summaries::Random(_, eligible) = &mut out {
         eligible.sort_unstable();
@@ -321,70 +331,6 @@ fn walk(
         }
         _ => unreachable!("summaries are made for their form"),
     })
-}
-
-/// The scenes loaded for the exact walk: one pool, and each pool scene's index in it.
-struct Loaded {
-    pool: Pool,
-    local: HashMap<u32, u32>,
-}
-
-impl Loaded {
-    fn new(like: &Pool, criterion: Option<Criterion>) -> Self {
-        Self { pool: Pool::gather(like, criterion, std::iter::empty()), local: HashMap::new() }
-    }
-
-    /// A pass over the groups holding `needed` scenes, loading just those.
-    fn load(
-        table: &SceneTable,
-        groups: &[Group],
-        needed: &BTreeSet<u32>,
-        criterion: Option<Criterion>,
-        ledger: &LedgerIndex,
-        read: &mut Read,
-    ) -> Result<Self, StreamError> {
-        let mut parts = Vec::new();
-        for g in groups {
-            let members: Vec<u32> = g.members.iter().copied().filter(|s| needed.contains(s)).collect();
-            if !members.is_empty() {
-                parts.push((load_group(table, g, &members, criterion, ledger, read)?, members));
-            }
-        }
-        let mut order: Vec<(u32, usize, usize)> = parts
-            .iter()
-            .enumerate()
-            .flat_map(|(p, (_, m))| m.iter().enumerate().map(move |(i, &s)| (s, p, i)))
-            .collect();
-        order.sort_unstable();
-        let pool = Pool::gather(&table.pool, criterion, order.iter().map(|&(_, p, i)| (&parts[p].0, i)));
-        let local = order.iter().enumerate().map(|(k, &(s, _, _))| (s, k as u32)).collect();
-        Ok(Self { pool, local })
-    }
-
-    fn to_local(&self, s: u32) -> u32 {
-        self.local[&s]
-    }
-
-    /// A walk's selection with its scenes renumbered into the loaded pool.
-    fn localise(&self, mut sel: Selection) -> Selection {
-        for p in &mut sel.picks {
-            p.scene = self.to_local(p.scene);
-        }
-        sel
-    }
-
-    /// The chunk walk's fill phase on the loaded pool.
-    fn fill(&self, fine: &Fine, ctx: &SelectContext, w: crate::strategies::fine::Walked) -> Selection {
-        let crate::strategies::fine::Walked { sel, spend, states, opened } = w;
-        let w = crate::strategies::fine::Walked {
-            sel: self.localise(sel),
-            spend,
-            states: states.into_iter().map(|(s, st)| (self.to_local(s), st)).collect(),
-            opened: opened.into_iter().map(|s| self.to_local(s)).collect(),
-        };
-        let scores = self.pool.scores.as_deref().expect("loaded with scores");
-        fine.fill(&self.pool, ctx, scores, w)
-    }
 }
 
 /// The loaded scenes, and a record of every other scene the walk opens (charged its

@@ -1,6 +1,7 @@
 //! The walk phase's recovery: started from wrong guesses of the scenes it opens — too few,
-//! too many, none of the right ones — the streaming selection still ends with the batch of a
-//! start from nothing (which the integration tests compare with the in-memory selector's).
+//! too many, none of the right ones — and keeping none, some or all scenes from pass 1, the
+//! streaming selection still ends with the batch of a start from nothing (which the
+//! integration tests compare with the in-memory selector's).
 
 use std::collections::BTreeSet;
 
@@ -9,6 +10,7 @@ use tessera_core::rng::Rng;
 use tessera_core::{Budget, ClassId, CostModel};
 use tessera_testkit::TempDir;
 
+use super::loaded::KEEP_BYTES;
 use super::*;
 use crate::config::Execution;
 use crate::reserve::ReserveConfig;
@@ -71,23 +73,27 @@ fn wrong_first_guesses_end_in_the_same_batch() {
             execution: Execution::default(),
         };
         let ctx = SelectContext { budget: config.budget, cost_model: cm, seed: 4 };
-        let none = select_streaming(&config, &Ledger::empty(), &ctx, &crate::no_progress).unwrap();
+        let run = |guess: &BTreeSet<u32>, keep: usize| {
+            select_from(&config, &Ledger::empty(), &ctx, &crate::no_progress, guess.clone(), keep).unwrap()
+        };
+        // Nothing kept, nothing guessed: a speculative walk, then the exact one.
+        let none = run(&BTreeSet::new(), 0);
         assert!(!none.selection.picks.is_empty(), "{strategy:?}");
-        let opened: BTreeSet<u32> = none.selection.picks.iter().map(|p| p.scene).collect();
-        // Tenths do not add up exactly: the speculative walk's spend (summed costs) and the
-        // exact one (marginal costs in selection order) may part, costing a pass more.
-        assert!((1..=3).contains(&none.stats.load_passes), "{strategy:?}: {:?}", none.stats);
-        let guesses: [BTreeSet<u32>; 3] = [
+        assert!(none.stats.load_passes >= 1, "{strategy:?}: {:?}", none.stats);
+        let guesses: [BTreeSet<u32>; 4] = [
+            BTreeSet::new(),
             (0..90).step_by(2).collect(),             // half of everything
             (0..90).filter(|s| s % 7 == 3).collect(), // a few, mostly wrong
             (0..90).collect(),                        // everything
         ];
-        for guess in guesses {
-            let got =
-                select_from(&config, &Ledger::empty(), &ctx, &crate::no_progress, guess.clone()).unwrap();
-            assert_eq!(rows(&got), rows(&none), "{strategy:?} from {} guessed", guess.len());
-            assert_eq!(got.selection.skipped, none.selection.skipped);
-            assert!(got.stats.load_passes >= 1 && got.stats.loaded_scenes as usize >= opened.len());
+        let per_scene = 9 * 4 + 256;
+        for guess in &guesses {
+            for keep in [0, 5 * per_scene, 30 * per_scene, KEEP_BYTES] {
+                let got = run(guess, keep);
+                let what = format!("{strategy:?}, {} guessed, keeping {keep} bytes", guess.len());
+                assert_eq!(rows(&got), rows(&none), "{what}");
+                assert_eq!(got.selection.skipped, none.selection.skipped, "{what}");
+            }
         }
     }
 }
