@@ -35,7 +35,7 @@ fn the_template_parses_strictly_to_the_defaults_and_has_every_key() {
     let schema: BTreeSet<String> = leaf_paths().into_iter().collect();
     assert_eq!(in_template, schema);
     // Each key has its own comment line right above it, or shares the one of a group.
-    assert_eq!(schema.len(), 29);
+    assert_eq!(schema.len(), 30);
     // The defaults pass the range checks, and the template loads with the file's origin.
     assert_eq!(Config::default().problems(), vec![]);
     let r = load(&file(DEFAULT_TOML)).unwrap();

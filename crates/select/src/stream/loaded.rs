@@ -14,14 +14,15 @@ use crate::strategies::{Fine, SelectContext, Selection};
 
 /// Bytes of scene data pass 1 keeps for the walk (scores and detections of the best ranked
 /// scenes); beyond them the walk's scenes are read again.
-pub(super) const KEEP_BYTES: usize = 256 << 20;
+pub(super) const KEEP_BYTES: usize = 64 << 20;
 
 /// The walks' rank order: key descending, then scene ascending.
 fn rank(a: &(f64, u32), b: &(f64, u32)) -> Ordering {
     b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
 }
 
-/// Pass 1's choice of scenes to keep: the `cap` best ranked seen so far, with their data.
+/// Pass 1's choice of scenes to keep: the `cap` best ranked seen so far, with their data
+/// (at most 1.25 `cap` held between compactions).
 pub(super) struct Keep {
     cap: usize,
     criterion: Option<Criterion>,
@@ -36,7 +37,8 @@ impl Keep {
     /// Room for about `bytes` of `like`'s scenes ([`KEEP_BYTES`]); nothing for the random
     /// walks (their order is not a rank of the data).
     pub fn new(like: &Pool, criterion: Option<Criterion>, form: Form, bytes: usize) -> Self {
-        let per_scene = like.hw() * 4 + 256;
+        // Scores, detections, scene columns and index entries (~16 detections a scene).
+        let per_scene = like.hw() * 4 + 512;
         let cap = if matches!(form, Form::Random(_)) { 0 } else { bytes / per_scene };
         Self { cap, criterion, top: Vec::new(), parts: Vec::new(), held: 0 }
     }
@@ -60,7 +62,7 @@ impl Keep {
         let part = Pool::gather(pool, self.criterion, admitted.iter().map(|&j| (pool, local[j])));
         self.held += admitted.len();
         self.parts.push((part, admitted.iter().map(|&j| ranks[j]).collect()));
-        if self.held > 2 * self.cap {
+        if self.held > self.cap + self.cap / 4 {
             self.compact(worst);
         }
     }

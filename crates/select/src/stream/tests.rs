@@ -86,7 +86,7 @@ fn wrong_first_guesses_end_in_the_same_batch() {
             (0..90).filter(|s| s % 7 == 3).collect(), // a few, mostly wrong
             (0..90).collect(),                        // everything
         ];
-        let per_scene = 9 * 4 + 256;
+        let per_scene = 9 * 4 + 512;
         for guess in &guesses {
             for keep in [0, 5 * per_scene, 30 * per_scene, KEEP_BYTES] {
                 let got = run(guess, keep);
