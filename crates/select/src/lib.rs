@@ -36,8 +36,9 @@
 //! scene group by scene group (a scenes file and the regions and detections files of the same
 //! name, as the aggregator commits them), runs each strategy's own per-scene code on the group
 //! (scene score, M-chunk cost, whole-scene value, random set cost) and keeps only those
-//! summaries; the strategy's own walk then runs on the summaries, and a second pass loads just
-//! the scenes it opens, for their exact marginal costs and the fill phase. The batch is the
+//! summaries and the data of the best-ranked scenes; the strategy's own walk then runs on the
+//! summaries, and any scene it opens beyond those kept is loaded by a further pass over just
+//! its group, for its exact marginal costs and the fill phase. The batch is the
 //! in-memory selector's, row for row. `fine` with M = 0 and Core-Set stay in memory.
 //!
 //! [`run`] does all four from a [`SelectConfig`]. A top-up after labels returned with true

@@ -8,29 +8,35 @@
 //! one scene's regions, detections and ledger rows — and a *walk* over per-scene summaries in
 //! rank order that spends the budget. So:
 //!
-//! 1. **Scenes.** The scenes table is read whole (identity, extent, key: ~90 bytes a scene),
+//! 1. **Scenes.** The scenes table is read whole (identity, extent, key and index),
 //!    exactly as [`Pool::load`] reads it, and the ledger is indexed by scene.
 //! 2. **Summaries** (one pass over the data). Scene group by scene group — one scenes file and
 //!    the regions and detections files of the same name (module `groups`, the aggregator's
 //!    layout; other layouts are refused with a typed error) — the group is loaded as a small
 //!    [`Pool`], and the strategy's own per-scene code runs on it: `fine`'s scene key, cost
 //!    floor and M-chunk cost ([`Fine::scene_key`]), the whole-scene value and cost of `coarse`
-//!    and `learnloss`, the random strategies' set costs. Only the summaries are kept
-//!    (`fine`: 48 bytes a scene; `coarse`: 24; random: 16); the group is dropped.
+//!    and `learnloss`, the random strategies' set costs. Only the summaries are kept (40 bytes
+//!    a scene for `fine`, 32 for the whole-scene walk, 20 for the random ones), and the data
+//!    of the best-ranked scenes seen so far, up to 64 MiB (module `loaded`): those are the
+//!    scenes the walk opens first.
 //! 3. **Walk** (one thread), the strategy's own walk over the summaries ([`Resolve`]). A walk
 //!    needs a scene's data only for the scenes it opens: their marginal costs are summed into
 //!    the running spend in selection order (the bits of the batch's `est_cost` column), and the
-//!    fill phase of `fine` runs the region greedy over them. A first walk runs speculatively —
-//!    charging each scene it would open its summarised cost — and names the scenes it opens;
-//!    a second pass loads just those (at most the budget over the cheapest scene many) into one
-//!    pool; the exact walk then runs on it. If the exact walk meets a scene outside it (a
-//!    rounding-level difference between the two spends changed a decision), those are loaded
-//!    too and the walk runs again, so the result is always the in-memory walk's.
+//!    fill phase of `fine` runs the region greedy over them. The walk runs on the kept scenes;
+//!    at a scene it opens that was not kept it goes on speculatively — charging the scene's
+//!    summarised cost — and names it; a further pass over just those scenes' groups loads them
+//!    and the walk runs again. It ends when a walk opens only loaded scenes, so its result is
+//!    always the in-memory walk's (a rounding-level difference between the speculative and
+//!    the exact spend only costs another pass).
 //!
-//! What stays in memory is the scenes table, the summaries and the opened scenes — a few
-//! hundred bytes a scene — plus one group at a time. `fine` with M = 0 (a region greedy over
-//! every region of the pool) and Core-Set (k-center over all embeddings) have no streaming form
-//! and are refused ([`StreamError::NotStreamable`]).
+//! What stays in memory grows with the scene count, not the region count: the scenes table
+//! (identity, extent, key, index), the summaries, the kept and opened scenes, one group at a
+//! time, and the batch. Measured at 5,000,000 20×20 scenes (2 billion region rows), `fine`
+//! peaks at 1.26 GiB (≈ 265 bytes a scene), so 4 GiB holds about 15 M scenes; the batch itself
+//! is as large as the budget buys (with free regions — `per_region = 0` and scenes without
+//! detections — that can be millions of rows). `fine` with M = 0 (a region greedy over every
+//! region of the pool) and Core-Set (k-center over all embeddings) have no streaming form and
+//! are refused ([`StreamError::NotStreamable`]).
 
 mod groups;
 mod loaded;
