@@ -201,9 +201,11 @@ fn resolve_model(data_dirs: &[PathBuf], model_version: Option<&str>) -> Result<S
 }
 
 /// The number of scene rows of the model version `model_version` resolves to, from the
-/// scenes files' footers (nothing else is read).
+/// scenes files' footers (nothing else is read). Checks what [`read_scene_table`] checks
+/// first, in its order, so a bad input gets the same error either way.
 pub(crate) fn scene_count(data_dirs: &[PathBuf], model_version: Option<&str>) -> Result<u64, ReadError> {
     check_datasets(data_dirs)?;
+    classes_of(data_dirs)?;
     let model = resolve_model(data_dirs, model_version)?;
     let (paths, _) = table_files(data_dirs, Table::Scenes, &model)?;
     Ok(files::total_rows(&files::open(Table::Scenes, &paths, &["scene_id"])?))
