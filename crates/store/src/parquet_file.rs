@@ -115,17 +115,19 @@ fn writer_properties(
     Ok(props.build())
 }
 
-/// The bytes of a Parquet file of `table` holding `batch`, encoded exactly as a
-/// [`ParquetFile`] would write it (for an object store, where the upload is the commit);
-/// `name` names the file in errors.
-pub fn parquet_bytes(table: Table, batch: &RecordBatch, name: &str) -> Result<Vec<u8>, StoreError> {
+/// The bytes of a Parquet file of `table` holding `batches` in order, encoded exactly as a
+/// [`ParquetFile`] writing them would (for an object store, where the upload is the
+/// commit); `name` names the file in errors.
+pub fn parquet_bytes(table: Table, batches: &[RecordBatch], name: &str) -> Result<Vec<u8>, StoreError> {
     let fail = |source| StoreError::Parquet { path: PathBuf::from(name), source };
-    if batch.schema().fields() != table.schema().fields() {
-        return Err(StoreError::SchemaMismatch { table: table.name(), detail: "columns differ".into() });
-    }
     let props = writer_properties(table, WriteOptions::default()).map_err(fail)?;
     let mut w = ArrowWriter::try_new(Vec::new(), table.schema(), Some(props)).map_err(fail)?;
-    w.write(batch).map_err(fail)?;
+    for batch in batches {
+        if batch.schema().fields() != table.schema().fields() {
+            return Err(StoreError::SchemaMismatch { table: table.name(), detail: "columns differ".into() });
+        }
+        w.write(batch).map_err(fail)?;
+    }
     w.into_inner().map_err(fail)
 }
 

@@ -169,33 +169,52 @@ struct JsonRow<'a> {
     scene_key: Option<&'a str>,
 }
 
+/// Rows per record batch written: a batch's string columns (up to 4 KiB of scene key a row)
+/// stay far below Arrow's 2 GiB of offsets per array however many rows a budget buys
+/// (millions, when regions are free).
+const ROWS_PER_RECORD_BATCH: usize = 1 << 16;
+
 impl Batch {
-    /// The rows as one Arrow record batch of the `batches` table.
+    /// The rows as one Arrow record batch of the `batches` table (for a batch of at most
+    /// [`ROWS_PER_RECORD_BATCH`]-ish rows; writers use [`Self::to_record_batches`]).
     pub fn to_record_batch(&self) -> Result<RecordBatch, StoreError> {
-        let n = self.rows.len();
-        let col = |f: fn(&BatchRow) -> f32| Arc::new(Float32Array::from_iter_values(self.rows.iter().map(f)));
+        self.record_batch_of(&self.rows)
+    }
+
+    /// The rows as record batches of the `batches` table, in order, at most
+    /// 65,536 rows each (at least one batch, empty for a batch of no rows).
+    pub fn to_record_batches(&self) -> Result<Vec<RecordBatch>, StoreError> {
+        if self.rows.is_empty() {
+            return Ok(vec![self.record_batch_of(&[])?]);
+        }
+        self.rows.chunks(ROWS_PER_RECORD_BATCH).map(|rows| self.record_batch_of(rows)).collect()
+    }
+
+    fn record_batch_of(&self, rows: &[BatchRow]) -> Result<RecordBatch, StoreError> {
+        let n = rows.len();
+        let col = |f: fn(&BatchRow) -> f32| Arc::new(Float32Array::from_iter_values(rows.iter().map(f)));
         let columns: Vec<ArrayRef> = vec![
             Arc::new(StringArray::from_iter_values(std::iter::repeat_n(&self.batch_id, n))),
             Arc::new(UInt32Array::from(vec![self.iteration; n])),
             Arc::new(StringArray::from_iter_values(std::iter::repeat_n(&self.strategy, n))),
-            Arc::new(UInt64Array::from_iter_values(self.rows.iter().map(|r| r.scene_id))),
-            Arc::new(UInt64Array::from_iter_values(self.rows.iter().map(|r| r.log_id))),
+            Arc::new(UInt64Array::from_iter_values(rows.iter().map(|r| r.scene_id))),
+            Arc::new(UInt64Array::from_iter_values(rows.iter().map(|r| r.log_id))),
             Arc::new(
-                TimestampMicrosecondArray::from_iter_values(self.rows.iter().map(|r| r.timestamp))
+                TimestampMicrosecondArray::from_iter_values(rows.iter().map(|r| r.timestamp))
                     .with_timezone("UTC"),
             ),
             Arc::new(StringArray::from_iter_values(std::iter::repeat_n(&self.model_version, n))),
             Arc::new(UInt16Array::from(vec![self.grid.rows(); n])),
             Arc::new(UInt16Array::from(vec![self.grid.cols(); n])),
-            Arc::new(UInt16Array::from_iter_values(self.rows.iter().map(|r| r.region_row))),
-            Arc::new(UInt16Array::from_iter_values(self.rows.iter().map(|r| r.region_col))),
+            Arc::new(UInt16Array::from_iter_values(rows.iter().map(|r| r.region_row))),
+            Arc::new(UInt16Array::from_iter_values(rows.iter().map(|r| r.region_col))),
             col(|r| r.x_min),
             col(|r| r.x_max),
             col(|r| r.y_min),
             col(|r| r.y_max),
-            Arc::new(Float64Array::from_iter_values(self.rows.iter().map(|r| r.est_cost))),
-            Arc::new(Float64Array::from_iter_values(self.rows.iter().map(|r| r.score))),
-            Arc::new(StringArray::from_iter(self.rows.iter().map(|r| r.scene_key.as_deref()))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.est_cost))),
+            Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.score))),
+            Arc::new(StringArray::from_iter(rows.iter().map(|r| r.scene_key.as_deref()))),
         ];
         RecordBatch::try_new(Table::Batches.schema(), columns)
             .map_err(|source| StoreError::Arrow { table: "batches", source })
@@ -252,7 +271,9 @@ impl Batch {
             return Err(StoreError::Exists(p.clone()));
         }
         let mut pq = ParquetFile::create(Table::Batches, &files.parquet, WriteOptions::default())?;
-        pq.write(&self.to_record_batch()?)?;
+        for b in self.to_record_batches()? {
+            pq.write(&b)?;
+        }
         let mut staged = vec![pq.stage()?];
         let rest = (|| {
             let mut jsonl = AtomicFile::create(&files.jsonl)?;
@@ -366,4 +387,49 @@ pub(crate) fn batch_from(path: &Path, batches: Vec<RecordBatch>) -> Result<Batch
     let mut batch = header.ok_or_else(|| TableReadError::Empty(path.to_owned()))?;
     batch.rows = rows;
     Ok(batch)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(n: usize) -> Batch {
+        let bounds = Rect { x_min: 0.0, x_max: 5.0, y_min: -5.0, y_max: 0.0 };
+        let rows = (0..n)
+            .map(|i| {
+                let row = BatchRow::new(
+                    (i as u64 / 7, 3, 1_700_000_000_000_000),
+                    RegionId { row: 1, col: 2 },
+                    bounds,
+                    0.5,
+                    i as f64,
+                );
+                if i % 3 == 0 { row.with_scene_key(&format!("s3://logs/scene-{i}")) } else { row }
+            })
+            .collect();
+        Batch {
+            batch_id: "big".into(),
+            iteration: 1,
+            strategy: "random-scenes".into(),
+            model_version: "m".into(),
+            grid: GridShape::new(20, 20).unwrap(),
+            rows,
+        }
+    }
+
+    #[test]
+    fn a_large_batch_is_written_in_record_batches_and_reads_back_whole() {
+        let b = batch(150_000);
+        let parts = b.to_record_batches().unwrap();
+        let sizes: Vec<usize> = parts.iter().map(RecordBatch::num_rows).collect();
+        assert_eq!(sizes, vec![65_536, 65_536, 18_928]);
+        let dir = tessera_testkit::TempDir::new("store-big-batch");
+        let files = b.write(dir.path(), b"{}\n").unwrap();
+        assert_eq!(read_committed_batch(&files.parquet).unwrap(), b);
+        assert_eq!(
+            batch(0).to_record_batches().unwrap().len(),
+            1,
+            "an empty batch is one empty record batch"
+        );
+    }
 }

@@ -40,7 +40,7 @@ impl Batch {
         if remote.exists(&summary_name)? {
             return Err(StoreError::Exists(PathBuf::from(remote.url_of(&summary_name))));
         }
-        let pq = parquet_bytes(Table::Batches, &self.to_record_batch()?, &remote.url_of(&parquet))?;
+        let pq = parquet_bytes(Table::Batches, &self.to_record_batches()?, &remote.url_of(&parquet))?;
         let mut lines = Vec::new();
         self.write_jsonl(&mut lines).map_err(|source| StoreError::Io {
             action: "encoding",
