@@ -175,8 +175,8 @@ struct JsonRow<'a> {
 const ROWS_PER_RECORD_BATCH: usize = 1 << 16;
 
 impl Batch {
-    /// The rows as one Arrow record batch of the `batches` table (for a batch of at most
-    /// [`ROWS_PER_RECORD_BATCH`]-ish rows; writers use [`Self::to_record_batches`]).
+    /// The rows as one Arrow record batch of the `batches` table (for small batches and
+    /// tests; writers use [`Self::to_record_batches`], whose parts stay within Arrow's limits).
     pub fn to_record_batch(&self) -> Result<RecordBatch, StoreError> {
         self.record_batch_of(&self.rows)
     }
