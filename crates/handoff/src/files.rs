@@ -115,28 +115,28 @@ pub enum WriteError {
 /// left alone (an identical rerun writes nothing), one with other bytes is refused before
 /// anything is written.
 pub fn write_export(out: &Path, files: &[OutFile]) -> Result<Written, WriteError> {
-    let mut todo = Vec::new();
-    let mut done = Written::default();
-    for f in files {
-        let path = out.join(&f.path);
-        match fs::read(&path) {
-            Ok(old) if old == f.bytes => done.unchanged += 1,
-            Ok(_) => return Err(WriteError::Exists { path }),
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => todo.push((path, f)),
-            Err(source) => return Err(WriteError::Io { action: "reading", path, source }),
-        }
-    }
-    for (path, f) in todo {
-        let dir = tessera_store::dir_of(&path);
-        fs::create_dir_all(&dir).map_err(|source| WriteError::Io {
-            action: "creating",
-            path: dir,
-            source,
-        })?;
-        write_atomic(&path, &f.bytes)?;
-        done.written += 1;
-    }
-    Ok(done)
+    write_all(
+        files,
+        |f| {
+            let path = out.join(&f.path);
+            match fs::read(&path) {
+                Ok(old) => Ok(Some((old, path))),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+                Err(source) => Err(WriteError::Io { action: "reading", path, source }),
+            }
+        },
+        |f| {
+            let path = out.join(&f.path);
+            let dir = tessera_store::dir_of(&path);
+            fs::create_dir_all(&dir).map_err(|source| WriteError::Io {
+                action: "creating",
+                path: dir,
+                source,
+            })?;
+            write_atomic(&path, &f.bytes)?;
+            Ok(())
+        },
+    )
 }
 
 /// [`write_export`] into a local directory or an object store prefix (`s3://…`: each
@@ -147,20 +147,36 @@ pub fn write_export_at(out: &Path, files: &[OutFile]) -> Result<Written, WriteEr
         tessera_store::Location::Local(dir) => return write_export(&dir, files),
         tessera_store::Location::Remote(r) => r,
     };
+    write_all(
+        files,
+        |f| Ok(remote.get(&f.path)?.map(|old| (old.to_vec(), PathBuf::from(remote.url_of(&f.path))))),
+        |f| {
+            remote.put_new(&f.path, bytes::Bytes::from(f.bytes.clone())).map_err(|e| match e {
+                tessera_store::RemoteError::Exists(url) => WriteError::Exists { path: PathBuf::from(url) },
+                e => WriteError::Remote(e),
+            })
+        },
+    )
+}
+
+/// The rule of both: every file checked first (`existing`: its bytes there and its name, if
+/// any), then the missing ones written (`write`).
+fn write_all(
+    files: &[OutFile],
+    existing: impl Fn(&OutFile) -> Result<Option<(Vec<u8>, PathBuf)>, WriteError>,
+    mut write: impl FnMut(&OutFile) -> Result<(), WriteError>,
+) -> Result<Written, WriteError> {
     let mut todo = Vec::new();
     let mut done = Written::default();
     for f in files {
-        match remote.get(&f.path)? {
-            Some(old) if old == f.bytes => done.unchanged += 1,
-            Some(_) => return Err(WriteError::Exists { path: PathBuf::from(remote.url_of(&f.path)) }),
+        match existing(f)? {
+            Some((old, _)) if old == f.bytes => done.unchanged += 1,
+            Some((_, path)) => return Err(WriteError::Exists { path }),
             None => todo.push(f),
         }
     }
     for f in todo {
-        remote.put_new(&f.path, bytes::Bytes::from(f.bytes.clone())).map_err(|e| match e {
-            tessera_store::RemoteError::Exists(url) => WriteError::Exists { path: PathBuf::from(url) },
-            e => WriteError::Remote(e),
-        })?;
+        write(f)?;
         done.written += 1;
     }
     Ok(done)

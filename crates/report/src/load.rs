@@ -358,18 +358,17 @@ pub fn input(sources: &Sources) -> Result<(crate::ReportInput, Vec<(u64, crate::
         input.strategies.iter().flat_map(|s| s.entries.iter().map(|e| e.scene_id)).collect();
     wanted.extend(views.iter().map(|v| v.0));
     detections(&sources.data, &model, &classes, &mut input.scenes, &wanted)?;
+    let drawn: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
     if let Some(dir) = &sources.truth
-        && !views.is_empty()
+        && !drawn.is_empty()
     {
-        let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
-        input.truth = Some(truth(dir, &only, &classes)?);
+        input.truth = Some(truth(dir, &drawn, &classes)?);
     }
     if let Some(dir) = &sources.map
-        && !views.is_empty()
+        && !drawn.is_empty()
     {
-        let only: BTreeSet<u64> = views.iter().map(|v| v.0).collect();
-        let maps = SceneMaps::read_dir(dir, Some(&only)).map_err(LoadError::Map)?;
-        maps.require(only.iter().copied()).map_err(LoadError::Map)?;
+        let maps = SceneMaps::read_dir(dir, Some(&drawn)).map_err(LoadError::Map)?;
+        maps.require(drawn.iter().copied()).map_err(LoadError::Map)?;
         input.maps = Some(maps);
     }
     Ok((input, views))

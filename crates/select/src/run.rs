@@ -145,36 +145,29 @@ fn resolved_model(config: &SelectConfig) -> Result<Option<String>, SelectError> 
 /// The batch `batch_id` if an earlier run wrote it completely: with the same inputs it is
 /// this run's result; with other inputs the id clashes.
 fn existing(
-    config: &SelectConfig,
+    out: &Location,
     batch_id: &str,
     inputs: &BatchInputs,
 ) -> Result<Option<SelectOutcome>, SelectError> {
-    let out = Location::of_path(&config.out_dir).map_err(TableReadError::from)?;
-    let (files, text) = match &out {
+    let (files, bytes) = match out {
         Location::Local(dir) => {
             let files = BatchFiles::in_dir(dir, batch_id);
             if !files.is_complete() {
                 return Ok(None);
             }
-            let text = std::fs::read_to_string(&files.summary).map_err(|source| TableReadError::Io {
+            let bytes = std::fs::read(&files.summary).map_err(|source| TableReadError::Io {
                 action: "reading",
                 path: files.summary.clone(),
                 source,
             })?;
-            (files, text)
+            (files, bytes)
         }
         Location::Remote(remote) => {
             let Some(bytes) = remote_summary(remote, batch_id)? else { return Ok(None) };
-            let files = remote_files(remote, batch_id);
-            let text = String::from_utf8(bytes.to_vec()).map_err(|_| TableReadError::Invalid {
-                path: files.summary.clone(),
-                row: 0,
-                problem: "not UTF-8".into(),
-            })?;
-            (files, text)
+            (remote_files(remote, batch_id), bytes.to_vec())
         }
     };
-    let summary: Summary = serde_json::from_str(&text).map_err(|e| TableReadError::Invalid {
+    let summary: Summary = serde_json::from_slice(&bytes).map_err(|e| TableReadError::Invalid {
         path: files.summary.clone(),
         row: 0,
         problem: format!("not a batch summary of this version: {e}"),
@@ -183,7 +176,7 @@ fn existing(
     if !fields.is_empty() {
         return Err(SelectError::Clash { batch_id: batch_id.to_owned(), path: files.summary, fields });
     }
-    let read = match &out {
+    let read = match out {
         Location::Local(_) => read_batch(&files.parquet),
         Location::Remote(remote) => read_committed_batch_remote(remote, batch_id),
     };
@@ -222,6 +215,7 @@ fn existing(
 /// cost nothing and their scenes are opened already.
 pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcome, SelectError> {
     config.validate()?;
+    let out = Location::of_path(&config.out_dir).map_err(|e| SelectError::Output(e.into()))?;
     let early = match resolved_model(config)? {
         Some(model) => Some(BatchInputs::of(config, &model)?),
         None => None,
@@ -230,7 +224,7 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
         config.batch_id.clone().unwrap_or_else(|| inputs.batch_id(config.strategy.name()))
     };
     if let Some(inputs) = &early
-        && let Some(done) = existing(config, &id_of(inputs), inputs)?
+        && let Some(done) = existing(&out, &id_of(inputs), inputs)?
     {
         tracing::info!(batch = %done.batch.batch_id, "batch already written by an identical run");
         return Ok(done);
@@ -261,7 +255,6 @@ pub fn run(config: &SelectConfig, progress: Progress<'_>) -> Result<SelectOutcom
     summary.charged_spend = charged;
     summary.overshoot_risk = plan.overshoot_risk(charged, summary.regions);
     summary.reserve = Some(plan);
-    let out = Location::of_path(&config.out_dir).map_err(|e| SelectError::Output(e.into()))?;
     let files = write_batch_at(&batch, &out, &summary)?;
     tracing::info!(batch = %batch_id, regions = summary.regions, spend = summary.estimated_spend, "batch written");
     Ok(SelectOutcome { batch, summary, files, rerun: false })

@@ -170,7 +170,9 @@ fn a_batch_file_reads_back_as_the_batch() {
     );
     let path = d.path().join("b9.parquet");
     let mut f = ParquetFile::create(Table::Batches, &path, WriteOptions::default()).unwrap();
-    f.write(&b.to_record_batch().unwrap()).unwrap();
+    for rb in b.to_record_batches().unwrap() {
+        f.write(&rb).unwrap();
+    }
     f.commit().unwrap();
     assert_eq!(tessera_store::tables::read_batch(&path).unwrap(), b);
 }

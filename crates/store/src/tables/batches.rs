@@ -175,12 +175,6 @@ struct JsonRow<'a> {
 const ROWS_PER_RECORD_BATCH: usize = 1 << 16;
 
 impl Batch {
-    /// The rows as one Arrow record batch of the `batches` table (for small batches and
-    /// tests; writers use [`Self::to_record_batches`], whose parts stay within Arrow's limits).
-    pub fn to_record_batch(&self) -> Result<RecordBatch, StoreError> {
-        self.record_batch_of(&self.rows)
-    }
-
     /// The rows as record batches of the `batches` table, in order, at most
     /// 65,536 rows each (at least one batch, empty for a batch of no rows).
     pub fn to_record_batches(&self) -> Result<Vec<RecordBatch>, StoreError> {

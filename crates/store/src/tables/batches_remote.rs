@@ -88,19 +88,18 @@ pub fn read_committed_batch_remote(remote: &Remote, batch_id: &str) -> Result<Ba
 /// The batch a `--batch` argument names: a local `<id>.parquet` (read as
 /// [`super::read_committed_batch`] reads it) or an object store URI `s3://…/<id>.parquet`.
 pub fn read_committed_batch_at(batch: &Path) -> Result<Batch, TableReadError> {
-    let Some(uri) = batch.to_str().filter(|s| s.contains("://")) else {
-        return super::read_committed_batch(batch);
+    let file = batch.file_name().unwrap_or_default();
+    let remote = match crate::Location::of_path(batch.parent().unwrap_or(Path::new("")))? {
+        crate::Location::Local(dir) => return super::read_committed_batch(&dir.join(file)),
+        crate::Location::Remote(remote) => remote,
     };
-    let (dir, file) = uri.rsplit_once('/').unwrap_or(("", uri));
-    let Some(batch_id) = file.strip_suffix(".parquet") else {
+    let batch_id = file.to_str().and_then(|f| f.strip_suffix(".parquet"));
+    let Some(batch_id) = batch_id else {
         return Err(TableReadError::Invalid {
             path: batch.to_owned(),
             row: 0,
             problem: "a batch is named by its <batch_id>.parquet".into(),
         });
     };
-    match crate::Location::parse(dir)? {
-        crate::Location::Remote(remote) => read_committed_batch_remote(&remote, batch_id),
-        crate::Location::Local(p) => super::read_committed_batch(&p.join(file)),
-    }
+    read_committed_batch_remote(&remote, batch_id)
 }
